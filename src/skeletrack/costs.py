@@ -1,0 +1,205 @@
+"""Correspondence costs between joints and poses, all measured in 3-space (paper 3.1.1).
+
+- Eq. 1, 2D-2D: length of the common perpendicular of the two back-projected rays;
+- Eq. 2, 2D-3D: distance from a 3D joint to a ray;
+- Eq. 3, 3D-3D: distance between two 3D joints;
+- Eq. 4, pose cost: the mean of a joint cost over the joints both poses have.
+
+Rays are half-lines starting at the camera centre: two rays that would meet behind a camera are
+measured between their nearest points in front of it, so they do not look like a match.
+Everything is vectorised over leading axes; metres throughout.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "ray_ray_distance",
+    "point_ray_distance",
+    "point_point_distance",
+    "pose_cost",
+    "PoseViews",
+    "pairwise_2d2d",
+]
+
+
+def ray_ray_distance(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray) -> np.ndarray:
+    """Eq. 1: distance between two half-line rays ``o + s d`` (s >= 0).
+
+    Parameters
+    ----------
+    o1, o2 : (..., 3) float64, metres
+        Ray origins (camera centres).
+    d1, d2 : (..., 3) float64
+        Unit directions.
+
+    Returns
+    -------
+    (...,) float64, metres; NaN where a direction is NaN.
+    """
+    w0 = o1 - o2
+    b = np.einsum("...i,...i->...", d1, d2)
+    d = np.einsum("...i,...i->...", d1, w0)
+    e = np.einsum("...i,...i->...", d2, w0)
+    denom = 1.0 - b * b
+    parallel = denom < 1e-12
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(parallel, 0.0, (b * e - d) / np.where(parallel, 1.0, denom))
+        t = np.where(parallel, e, (e - b * d) / np.where(parallel, 1.0, denom))
+    inside = (s >= 0) & (t >= 0)
+    free = np.linalg.norm(w0 + s[..., None] * d1 - t[..., None] * d2, axis=-1)
+    if np.all(inside | np.isnan(b)):
+        return free
+    # On the boundary: one parameter at 0, the other clamped to its half-line.
+    t0 = np.maximum(e, 0.0)
+    at_s0 = np.linalg.norm(w0 - t0[..., None] * d2, axis=-1)
+    s0 = np.maximum(-d, 0.0)
+    at_t0 = np.linalg.norm(w0 + s0[..., None] * d1, axis=-1)
+    return np.where(inside, free, np.minimum(at_s0, at_t0))
+
+
+def point_ray_distance(X: np.ndarray, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Eq. 2: distance from points ``X`` to half-line rays ``o + s d`` (s >= 0).
+
+    Parameters
+    ----------
+    X, o : (..., 3) float64, metres
+    d : (..., 3) float64, unit
+
+    Returns
+    -------
+    (...,) float64, metres
+    """
+    v = X - o
+    s = np.maximum(np.einsum("...i,...i->...", v, d), 0.0)
+    return np.linalg.norm(v - s[..., None] * d, axis=-1)
+
+
+def point_point_distance(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Eq. 3: Euclidean distance between 3D joints, (..., 3) -> (...,), metres."""
+    return np.linalg.norm(A - B, axis=-1)
+
+
+def pose_cost(joint_costs: np.ndarray, cap_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 4: mean joint cost over the joints both poses have.
+
+    Parameters
+    ----------
+    joint_costs : (..., J) float64, metres
+        NaN where either pose lacks the joint.
+    cap_m : float, optional
+        Clip each joint's cost at this value before averaging, so one wrong joint cannot veto
+        a match (None = the paper's plain mean).
+
+    Returns
+    -------
+    cost : (...,) float64, metres; ``inf`` where no joint is shared.
+    shared : (...,) int, the number of shared joints (the paper's omega).
+    """
+    ok = np.isfinite(joint_costs)
+    shared = ok.sum(axis=-1)
+    c = np.where(ok, joint_costs, 0.0)
+    if cap_m is not None:
+        c = np.minimum(c, cap_m)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cost = np.where(shared > 0, c.sum(axis=-1) / np.maximum(shared, 1), np.inf)
+    return cost, shared
+
+
+class PoseViews:
+    """All 2D poses of one frame, flattened over cameras, as rays.
+
+    Parameters
+    ----------
+    cam : (N,) int
+        Camera index of each pose.
+    det : (N,) int
+        Index of each pose within its camera's detections.
+    uv : (N, J, 2) float64, px (distorted, as detected; NaN where missing)
+    conf : (N, J) float64, 0 where missing
+    xy : (N, J, 2) float64, undistorted normalised coordinates
+    dirs : (N, J, 3) float64, unit ray directions in the world frame (NaN where missing)
+    centers : (N, 3) float64, metres, the centre of each pose's camera
+    """
+
+    __slots__ = ("cam", "det", "uv", "conf", "xy", "dirs", "centers", "valid")
+
+    def __init__(self, cam, det, uv, conf, xy, dirs, centers):
+        self.cam = cam
+        self.det = det
+        self.uv = uv
+        self.conf = conf
+        self.xy = xy
+        self.dirs = dirs
+        self.centers = centers
+        self.valid = conf > 0
+
+    def __len__(self) -> int:
+        return int(len(self.cam))
+
+    @classmethod
+    def from_frame(cls, rig, poses, num_joints: int, min_confidence: float = 0.0) -> "PoseViews":
+        """Build from per-camera keypoints.
+
+        Parameters
+        ----------
+        rig : Rig
+        poses : sequence of (D_c, J', 3) float64 per camera (x px, y px, confidence); only the first
+            ``num_joints`` keypoints are used.
+        num_joints : int
+        min_confidence : float
+            Joints with a lower confidence count as undetected.
+        """
+        cams, dets, uvs, confs, xys = [], [], [], [], []
+        for c, kp in enumerate(poses):
+            if len(kp) == 0:
+                continue
+            kp = kp[:, :num_joints]
+            conf = np.where(kp[..., 2] > min_confidence, kp[..., 2], 0.0)
+            conf = np.where(np.all(np.isfinite(kp[..., :2]), axis=-1), conf, 0.0)
+            uv = np.where((conf > 0)[..., None], kp[..., :2], np.nan)
+            cams.append(np.full(len(kp), c, dtype=np.intp))
+            dets.append(np.arange(len(kp), dtype=np.intp))
+            uvs.append(uv)
+            confs.append(conf)
+            xys.append(rig[c].normalize(uv))
+        if not cams:
+            e = np.zeros((0, num_joints))
+            return cls(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros((0, num_joints, 2)), e,
+                       np.zeros((0, num_joints, 2)), np.zeros((0, num_joints, 3)), np.zeros((0, 3)))
+        cam = np.concatenate(cams)
+        xy = np.concatenate(xys)
+        xy1 = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
+        dirs = np.einsum("nji,nik->njk", xy1, rig.rotations[cam])
+        dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
+        return cls(cam, np.concatenate(dets), np.concatenate(uvs), np.concatenate(confs), xy, dirs,
+                   rig.centers[cam])
+
+
+def pairwise_2d2d(views: PoseViews, cap_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 1 and 4 for every pair of poses seen by different cameras.
+
+    Returns
+    -------
+    cost : (N, N) float64, metres, symmetric; ``inf`` on the diagonal, for pairs of one camera and
+        for pairs without a shared joint.
+    shared : (N, N) int, joints shared by each pair (the paper's omega), 0 where undefined.
+    """
+    n = len(views)
+    cost = np.full((n, n), np.inf)
+    shared = np.zeros((n, n), dtype=np.intp)
+    if n < 2:
+        return cost, shared
+    i, k = np.triu_indices(n, 1)
+    keep = views.cam[i] != views.cam[k]
+    i, k = i[keep], k[keep]
+    if len(i) == 0:
+        return cost, shared
+    both = views.valid[i] & views.valid[k]
+    d = ray_ray_distance(views.centers[i][:, None, :], views.dirs[i], views.centers[k][:, None, :], views.dirs[k])
+    d = np.where(both, d, np.nan)
+    c, s = pose_cost(d, cap_m)
+    cost[i, k] = cost[k, i] = c
+    shared[i, k] = shared[k, i] = s
+    return cost, shared

@@ -1,0 +1,258 @@
+"""Records passed between pipeline stages.
+
+Arrays follow one convention everywhere: index letters c camera, d detection, j joint, t frame,
+k skeleton or track; pixels are ``px``, world coordinates metres; a missing coordinate is NaN,
+a missing index -1, and an undetected joint has confidence 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Iterable, Iterator, Sequence
+
+import numpy as np
+
+from .camera import Rig
+from .skeleton import Skeleton
+
+__all__ = [
+    "FrameDetections",
+    "DetectionSequence",
+    "JointStatus",
+    "FrameResult",
+    "Track",
+    "Reconstruction",
+    "check_keypoints",
+]
+
+
+def check_keypoints(keypoints: np.ndarray, num_joints: int, what: str = "keypoints") -> np.ndarray:
+    """Validate one camera's poses and return them cleaned.
+
+    Parameters
+    ----------
+    keypoints : (D, J, 3) array-like
+        Per detection and joint: x px, y px, confidence. ``(0, 0, 0)`` (OpenPose's "not detected")
+        or a NaN coordinate marks a missing joint.
+    num_joints : int
+        Expected J.
+    what : str
+        Name used in error messages (``"keypoints[cam_01]"``).
+
+    Returns
+    -------
+    (D, J, 3) float64, a new array: missing joints have NaN coordinates and confidence 0.
+
+    Raises
+    ------
+    ValueError
+        Wrong shape, infinite values, NaN confidences, or confidences outside [0, 1.5] (detectors
+        such as OpenPose exceed 1 slightly; anything beyond is not a confidence).
+    """
+    arr = np.array(keypoints, dtype=float, copy=True)
+    if arr.size == 0:
+        return np.zeros((0, num_joints, 3))
+    if arr.ndim != 3 or arr.shape[1:] != (num_joints, 3):
+        raise ValueError(f"{what} must be (D, {num_joints}, 3); got {arr.shape}")
+    xy, conf = arr[..., :2], arr[..., 2]
+    if np.any(np.isinf(arr)):
+        raise ValueError(f"{what} contains infinite values")
+    if np.any(np.isnan(conf)):
+        raise ValueError(f"{what} contains NaN confidences")
+    if np.any(conf < 0) or np.any(conf > 1.5):
+        raise ValueError(
+            f"{what} has confidences outside [0, 1.5] (min {conf.min():.3g}, max {conf.max():.3g})"
+        )
+    missing = (conf <= 0) | np.any(np.isnan(xy), axis=-1) | np.all(xy == 0, axis=-1)
+    xy[missing] = np.nan
+    conf[missing] = 0.0
+    return arr
+
+
+@dataclass(frozen=True)
+class FrameDetections:
+    """The 2D poses of every camera at one frame.
+
+    Attributes
+    ----------
+    frame : int
+        Frame number as in the input files.
+    poses : tuple of (D_c, J, 3) float64
+        One array per camera in rig order: x px, y px, confidence (see :func:`check_keypoints`).
+        Index d along the first axis is the detection's index in its source file.
+    """
+
+    frame: int
+    poses: tuple[np.ndarray, ...]
+
+    @property
+    def num_poses(self) -> int:
+        return int(sum(len(p) for p in self.poses))
+
+
+class DetectionSequence:
+    """Frames of 2D detections for one rig, read lazily.
+
+    Parameters
+    ----------
+    rig : Rig
+        The cameras, in the order of each frame's ``poses``.
+    skeleton : Skeleton
+        Keypoint layout of the detections.
+    frames : sequence of int
+        Frame numbers available, ascending.
+    loader : callable(int) -> FrameDetections
+        Reads one frame on demand; called in frame order by iteration.
+    source : str
+        Where the detections come from (for messages).
+    fps : float or None
+        Frame rate, when the input states it.
+    """
+
+    def __init__(self, rig: Rig, skeleton: Skeleton, frames: Sequence[int], loader, source: str = "",
+                 fps: float | None = None):
+        self.rig = rig
+        self.skeleton = skeleton
+        self.frames = [int(f) for f in frames]
+        self._loader = loader
+        self.source = source
+        self.fps = fps
+
+    @classmethod
+    def from_frames(cls, rig: Rig, skeleton: Skeleton, frames: Iterable[FrameDetections],
+                    source: str = "memory", fps: float | None = None) -> "DetectionSequence":
+        """A sequence over frames already in memory (tests, synthetic scenes, library calls)."""
+        by_frame = {f.frame: f for f in frames}
+        for f in by_frame.values():
+            if len(f.poses) != len(rig):
+                raise ValueError(f"frame {f.frame} has poses for {len(f.poses)} cameras; the rig has {len(rig)}")
+        return cls(rig, skeleton, sorted(by_frame), by_frame.__getitem__, source=source, fps=fps)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __iter__(self) -> Iterator[FrameDetections]:
+        for f in self.frames:
+            yield self._loader(f)
+
+    def __getitem__(self, frame: int) -> FrameDetections:
+        return self._loader(int(frame))
+
+    def select(self, frames: Iterable[int]) -> "DetectionSequence":
+        """The same sequence restricted to some frame numbers (kept in ascending order)."""
+        wanted = set(int(f) for f in frames)
+        return DetectionSequence(self.rig, self.skeleton, [f for f in self.frames if f in wanted],
+                                 self._loader, self.source, self.fps)
+
+
+class JointStatus(IntEnum):
+    """Outcome of triangulating one joint (expected failures are results, not exceptions)."""
+
+    OK = 0
+    TOO_FEW_VIEWS = 1  # fewer than two views saw it
+    DEGENERATE = 2  # the rays are too close to parallel to fix a depth
+    BEHIND_CAMERA = 3  # the solution lies behind a camera that saw it
+    NO_CONSENSUS = 4  # RANSAC found no two views that agree
+    BONE_LENGTH = 5  # rejected: a bone to it has an implausible length
+    NOT_DETECTED = 6  # no view detected it at all
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """Skeletons of one frame and the detections that made them.
+
+    Attributes
+    ----------
+    frame : int
+    points : (K, J, 3) float64, metres; NaN where a joint was not triangulated.
+    status : (K, J) int8, :class:`JointStatus` codes.
+    labels : tuple of (D_c,) intp, per camera: the skeleton index k of each detection, -1 if none.
+    reproj_px : (K, J) float64, mean reprojection error over the views used, NaN if none.
+    views : (K, J) int16, number of views used for each joint.
+    """
+
+    frame: int
+    points: np.ndarray
+    status: np.ndarray
+    labels: tuple[np.ndarray, ...]
+    reproj_px: np.ndarray
+    views: np.ndarray
+
+    @property
+    def num_skeletons(self) -> int:
+        return int(self.points.shape[0])
+
+
+@dataclass
+class Track:
+    """A person through time.
+
+    Attributes
+    ----------
+    id : int
+        Identity, stable over the sequence.
+    frames : (T,) int64, ascending frame numbers.
+    points : (T, J, 3) float64, metres, NaN where missing.
+    """
+
+    id: int
+    frames: np.ndarray
+    points: np.ndarray
+
+    def __len__(self) -> int:
+        return int(len(self.frames))
+
+
+@dataclass
+class Reconstruction:
+    """The result of a run: tracks and the 2D detections each one came from.
+
+    Attributes
+    ----------
+    skeleton : Skeleton
+    cameras : tuple of str, camera names in calibration order.
+    frames : list of int, the frame numbers processed.
+    tracks : list of Track
+    assignments : (A, 4) int64
+        One row per input 2D pose: frame, camera index, detection index, track id (-1 = none).
+    fps : float or None
+    timings : dict stage -> seconds
+    """
+
+    skeleton: Skeleton
+    cameras: tuple[str, ...]
+    frames: list[int]
+    tracks: list[Track]
+    assignments: np.ndarray
+    fps: float | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def track(self, track_id: int) -> Track:
+        for t in self.tracks:
+            if t.id == track_id:
+                return t
+        raise KeyError(f"no track {track_id}")
+
+    def frame_points(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
+        """Skeletons present at one frame: ids (K,) and points (K, J, 3), metres."""
+        ids, pts = [], []
+        for t in self.tracks:
+            i = np.searchsorted(t.frames, frame)
+            if i < len(t.frames) and t.frames[i] == frame:
+                ids.append(t.id)
+                pts.append(t.points[i])
+        J = self.skeleton.num_joints
+        return np.array(ids, dtype=np.int64), (np.stack(pts) if pts else np.zeros((0, J, 3)))
+
+    def by_frame(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """All frames at once: frame -> (ids (K,), points (K, J, 3)); cheaper than frame_points in a loop."""
+        acc: dict[int, tuple[list, list]] = {f: ([], []) for f in self.frames}
+        for t in self.tracks:
+            for i, f in enumerate(t.frames.tolist()):
+                ids, pts = acc.setdefault(f, ([], []))
+                ids.append(t.id)
+                pts.append(t.points[i])
+        J = self.skeleton.num_joints
+        return {f: (np.array(ids, dtype=np.int64), np.stack(pts) if pts else np.zeros((0, J, 3)))
+                for f, (ids, pts) in acc.items()}

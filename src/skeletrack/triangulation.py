@@ -1,0 +1,402 @@
+"""Robust triangulation of associated 2D joints (paper 3.3, Eq. 11): the "plain triangulation".
+
+Every joint of a person is solved independently: a confidence-weighted linear triangulation
+(DLT, solved as 3x3 normal equations in closed form, batched over joints) reweighted so that it
+minimises the reprojection error in pixels, wrapped in RANSAC over views, followed by the paper's
+rejection of joints whose bone lengths are implausible. Failures are statuses with NaN, never
+exceptions (:class:`~skeletrack.structures.JointStatus`).
+
+Observations are given in undistorted normalised image coordinates (``Camera.normalize``), so that
+every camera is a plain ``[R | t]`` here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+
+from .camera import Rig
+from .skeleton import Skeleton
+from .structures import JointStatus
+
+__all__ = [
+    "TriangulationParams",
+    "GroupTriangulation",
+    "solve3",
+    "triangulate_rays",
+    "triangulate_views",
+    "reject_bone_outliers",
+    "triangulate_poses",
+    "reprojection_errors",
+]
+
+
+@dataclass(frozen=True)
+class TriangulationParams:
+    """Parameters of robust triangulation.
+
+    Attributes
+    ----------
+    inlier_m : float
+        RANSAC inlier gate: the largest distance, metres, from the triangulated point to the ray
+        of an inlier view. Measured in 3-space like the association costs, so one value serves any
+        resolution and camera distance. (The paper uses RANSAC without stating its gate.)
+    ransac : bool
+        Use RANSAC over views for joints seen by three or more views; otherwise plain DLT.
+    max_hypotheses : int
+        Most view pairs tried per joint (all pairs when there are fewer; a fixed subset else).
+    min_ray_angle_deg : float
+        A joint whose inlier rays span less than this angle is ``DEGENERATE`` (depth undefined).
+    refine_iterations : int
+        Reweighting passes that turn the algebraic DLT error into the reprojection error (px).
+    reject_bones : bool
+        Drop joints whose bones are implausibly short or long (paper 3.3).
+    bone_ratio : (float, float)
+        Plausible bone length as a fraction of the reference body's (people of 1.0-2.2 m).
+    bone_slack_m : float
+        Absolute slack added to both bounds, metres (short bones such as the toes).
+    """
+
+    inlier_m: float = 0.10
+    ransac: bool = True
+    max_hypotheses: int = 64
+    min_ray_angle_deg: float = 1.0
+    refine_iterations: int = 2
+    reject_bones: bool = True
+    bone_ratio: tuple[float, float] = (0.5, 1.6)
+    bone_slack_m: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not self.inlier_m > 0:
+            raise ValueError(f"inlier_m must be > 0; got {self.inlier_m}")
+        if self.max_hypotheses < 1:
+            raise ValueError(f"max_hypotheses must be >= 1; got {self.max_hypotheses}")
+        if not 0 <= self.min_ray_angle_deg < 90:
+            raise ValueError(f"min_ray_angle_deg must be in [0, 90); got {self.min_ray_angle_deg}")
+        if self.refine_iterations < 0:
+            raise ValueError(f"refine_iterations must be >= 0; got {self.refine_iterations}")
+        lo, hi = self.bone_ratio
+        if not 0 <= lo < hi:
+            raise ValueError(f"bone_ratio must be (low, high) with 0 <= low < high; got {self.bone_ratio}")
+        if self.bone_slack_m < 0:
+            raise ValueError(f"bone_slack_m must be >= 0; got {self.bone_slack_m}")
+
+
+def solve3(M: np.ndarray, b: np.ndarray, rcond: float = 1e-12) -> np.ndarray:
+    """Solve batched 3x3 systems ``M x = b`` in closed form (Cramer's rule).
+
+    Parameters
+    ----------
+    M : (..., 3, 3) float64
+    b : (..., 3) float64
+    rcond : float
+        Systems with ``|det M| <= rcond * max|M|^3`` are singular and give NaN.
+
+    Returns
+    -------
+    (..., 3) float64
+    """
+    a, b_, c = M[..., 0, 0], M[..., 0, 1], M[..., 0, 2]
+    d, e, f = M[..., 1, 0], M[..., 1, 1], M[..., 1, 2]
+    g, h, i = M[..., 2, 0], M[..., 2, 1], M[..., 2, 2]
+    A = e * i - f * h
+    B = f * g - d * i
+    C = d * h - e * g
+    det = a * A + b_ * B + c * C
+    scale = np.abs(M).max(axis=(-2, -1)) ** 3
+    ok = np.abs(det) > rcond * scale
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv_det = np.where(ok, 1.0 / np.where(ok, det, 1.0), np.nan)
+    x0, x1, x2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(b.shape)
+    out[..., 0] = (A * x0 + (c * h - b_ * i) * x1 + (b_ * f - c * e) * x2) * inv_det
+    out[..., 1] = (B * x0 + (a * i - c * g) * x1 + (c * d - a * f) * x2) * inv_det
+    out[..., 2] = (C * x0 + (b_ * g - a * h) * x1 + (a * e - b_ * d) * x2) * inv_det
+    return out
+
+
+def triangulate_rays(centers: np.ndarray, dirs: np.ndarray, w: np.ndarray,
+                     focal_px: np.ndarray | float = 1.0, iterations: int = 2) -> np.ndarray:
+    """Weighted least-squares intersection of rays, batched; reweighted to pixel units.
+
+    Minimises ``sum_v w_v (f_v / z_v)^2 dist(X, ray_v)^2``: a ray's distance divided by the
+    point's depth ``z_v`` and multiplied by the focal length is its image distance in pixels, so
+    after the reweighting passes this is the confidence-weighted reprojection error of Eq. 11
+    (to first order), solved as 3x3 normal equations in closed form.
+
+    Parameters
+    ----------
+    centers : (..., V, 3) float64, metres
+        Ray origins (camera centres); broadcastable against ``dirs``.
+    dirs : (..., V, 3) float64
+        Unit ray directions; rows with ``w == 0`` are ignored (may be NaN).
+    w : (..., V) float64
+        Non-negative weights (detector confidences); 0 = not observed.
+    focal_px : float or (V,) float64
+        Focal length of each view, px.
+    iterations : int
+        Reweighting passes by depth.
+
+    Returns
+    -------
+    (..., 3) float64, metres; NaN where fewer than two views or the rays are parallel.
+    """
+    seen = np.isfinite(w) & (w > 0)
+    w = np.where(seen, w, 0.0)
+    dirs = np.where(seen[..., None], dirs, 0.0)
+    centers = np.broadcast_to(centers, dirs.shape)
+    f2 = np.asarray(focal_px, dtype=float) ** 2
+    weight = w * f2
+    # Projection of each centre off its own ray: (I - d d^T) o.
+    off = centers - dirs * np.sum(dirs * centers, axis=-1, keepdims=True)
+    eye = np.eye(3)
+    X = None
+    for it in range(iterations + 1):
+        wd = dirs * weight[..., None]
+        M = weight.sum(axis=-1)[..., None, None] * eye - np.swapaxes(wd, -1, -2) @ dirs
+        b = np.sum(off * weight[..., None], axis=-2)
+        X = solve3(M, b)
+        if it == iterations:
+            break
+        depth = np.sum((X[..., None, :] - centers) * dirs, axis=-1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            weight = np.where(depth > 1e-6, w * f2 / (depth * depth), 0.0)
+        weight = np.where(np.isfinite(weight), weight, 0.0)
+    return np.where((seen.sum(axis=-1) >= 2)[..., None], X, np.nan)
+
+
+def _ray_distance(X: np.ndarray, centers: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """Distance, metres, of points X (..., 3) to half-line rays (centers, unit dirs) (..., 3)."""
+    v = X - centers
+    s = np.maximum(np.sum(v * dirs, axis=-1), 0.0)
+    return np.linalg.norm(v - s[..., None] * dirs, axis=-1)
+
+
+def _closest_midpoints(o1, d1, o2, d2):
+    """Midpoints of the common perpendiculars of line pairs, (..., 3); NaN when parallel."""
+    w0 = o1 - o2
+    b = np.sum(d1 * d2, axis=-1)
+    d = np.sum(d1 * w0, axis=-1)
+    e = np.sum(d2 * w0, axis=-1)
+    denom = 1.0 - b * b
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv = np.where(denom > 1e-12, 1.0 / denom, np.nan)
+    s = (b * e - d) * inv
+    t = (e - b * d) * inv
+    return 0.5 * (o1 + s[..., None] * d1 + o2 + t[..., None] * d2)
+
+
+@dataclass(frozen=True)
+class GroupTriangulation:
+    """Triangulation of one person's joints.
+
+    Attributes
+    ----------
+    points : (J, 3) float64, metres, NaN unless ``status == OK``.
+    status : (J,) int8, :class:`JointStatus`.
+    inliers : (J, C) bool, views used for each joint.
+    """
+
+    points: np.ndarray
+    status: np.ndarray
+    inliers: np.ndarray
+
+    @property
+    def views(self) -> np.ndarray:
+        """(J,) int: number of views used per joint."""
+        return self.inliers.sum(axis=1)
+
+
+_PAIRS_CACHE: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _view_pairs(num_views: int, max_pairs: int) -> np.ndarray:
+    """(H, 2) int: the view pairs RANSAC tries (all, or a fixed spread-out subset)."""
+    key = (num_views, max_pairs)
+    if key not in _PAIRS_CACHE:
+        pairs = np.array(list(combinations(range(num_views), 2)), dtype=np.intp).reshape(-1, 2)
+        if len(pairs) > max_pairs:
+            pick = np.random.default_rng(0).choice(len(pairs), size=max_pairs, replace=False)
+            pairs = pairs[np.sort(pick)]
+        _PAIRS_CACHE[key] = pairs
+    return _PAIRS_CACHE[key]
+
+
+def triangulate_views(dirs: np.ndarray, w: np.ndarray, centers: np.ndarray, focal_px: np.ndarray,
+                      params: TriangulationParams = TriangulationParams()) -> GroupTriangulation:
+    """Triangulate J joints seen by up to C cameras, robustly (RANSAC over views).
+
+    Parameters
+    ----------
+    dirs : (J, C, 3) float64
+        Unit world directions of the ray of each joint in each camera (ignored where ``w == 0``).
+    w : (J, C) float64
+        Confidence of each observation, 0 if unseen.
+    centers : (C, 3) float64, metres
+        Camera centres (``Rig.centers``).
+    focal_px : (C,) float64
+        Focal lengths (``Rig.focal_px``).
+    params : TriangulationParams
+
+    Returns
+    -------
+    GroupTriangulation (bone lengths are not checked here; see :func:`reject_bone_outliers`).
+    """
+    J, C = w.shape
+    seen = (w > 0) & np.all(np.isfinite(dirs), axis=-1)
+    w = np.where(seen, w, 0.0)
+    nviews = seen.sum(axis=1)
+    status = np.full(J, JointStatus.OK, dtype=np.int8)
+    status[nviews == 0] = JointStatus.NOT_DETECTED
+    status[nviews == 1] = JointStatus.TOO_FEW_VIEWS
+    inliers = seen & (nviews >= 2)[:, None]
+    gate = params.inlier_m
+
+    multi = nviews >= 3
+    if params.ransac and np.any(multi):
+        # RANSAC over views, exhaustive over view pairs: each pair's rays give a hypothesis, scored
+        # by MSAC (truncated squared ray distances of every view that saw the joint).
+        pairs = _view_pairs(C, params.max_hypotheses)
+        jm = np.flatnonzero(multi)
+        d1, d2 = dirs[jm][:, pairs[:, 0]], dirs[jm][:, pairs[:, 1]]
+        Xh = _closest_midpoints(centers[pairs[:, 0]], d1, centers[pairs[:, 1]], d2)  # (M, H, 3)
+        valid_h = seen[jm][:, pairs[:, 0]] & seen[jm][:, pairs[:, 1]] & np.all(np.isfinite(Xh), axis=-1)
+        dist = _ray_distance(Xh[:, :, None, :], centers, dirs[jm][:, None, :, :])  # (M, H, C)
+        front = np.sum((Xh[:, :, None, :] - centers) * dirs[jm][:, None], axis=-1) > 0
+        seen_m = seen[jm][:, None, :]
+        d2_trunc = np.where(front & (dist < gate), dist * dist, gate * gate)
+        score = np.where(valid_h, np.where(seen_m, d2_trunc, 0.0).sum(-1), np.inf)
+        best = np.argmin(score, axis=1)
+        rows = np.arange(len(jm))
+        best_inl = (seen_m & front & (dist < gate))[rows, best]
+        failed = ~np.isfinite(score[rows, best]) | (best_inl.sum(axis=1) < 2)
+        inliers[jm] = best_inl & ~failed[:, None]
+        status[jm[failed]] = JointStatus.NO_CONSENSUS
+
+    X = triangulate_rays(centers, dirs, np.where(inliers, w, 0.0), focal_px, params.refine_iterations)
+
+    ok = status == JointStatus.OK
+    dist = _ray_distance(X[:, None, :], centers, dirs)
+    # Two views cannot outvote each other: their rays must at least agree within the gate.
+    check = ok & (inliers.sum(axis=1) == 2)
+    disagree = check & np.any(inliers & ~(dist < gate), axis=1)
+    status[disagree] = JointStatus.NO_CONSENSUS
+    depth = np.sum((X[:, None, :] - centers) * dirs, axis=-1)
+    behind = (status == JointStatus.OK) & np.any(inliers & ~(depth > 0), axis=1)
+    status[behind] = JointStatus.BEHIND_CAMERA
+    if params.min_ray_angle_deg > 0:
+        dots = dirs @ np.swapaxes(dirs, -1, -2)  # (J, C, C)
+        pair_ok = inliers[:, :, None] & inliers[:, None, :]
+        min_dot = np.where(pair_ok, dots, 1.0).min(axis=(1, 2))
+        narrow = (status == JointStatus.OK) & (min_dot > np.cos(np.radians(params.min_ray_angle_deg)))
+        status[narrow] = JointStatus.DEGENERATE
+    status[(status == JointStatus.OK) & ~np.all(np.isfinite(X), axis=1)] = JointStatus.DEGENERATE
+    good = status == JointStatus.OK
+    X[~good] = np.nan
+    return GroupTriangulation(X, status, inliers & good[:, None])
+
+
+def reject_bone_outliers(points: np.ndarray, status: np.ndarray, skeleton: Skeleton,
+                         params: TriangulationParams = TriangulationParams()) -> tuple[np.ndarray, np.ndarray]:
+    """Drop joints that make bones implausibly short or long (paper 3.3).
+
+    Joints are removed one at a time, the one with the most implausible bones first (ties: the
+    larger share of its bones implausible), until every remaining bone is plausible.
+
+    Parameters
+    ----------
+    points : (J, 3) float64, metres
+    status : (J,) int8
+    skeleton : Skeleton
+
+    Returns
+    -------
+    points, status : new arrays with rejected joints NaN and ``BONE_LENGTH``.
+    """
+    points = points.copy()
+    status = status.copy()
+    bones = skeleton.bone_array
+    nominal = skeleton.nominal_bone_lengths_m
+    known = np.isfinite(nominal)
+    bones, nominal = bones[known], nominal[known]
+    if len(bones) == 0:
+        return points, status
+    lo = params.bone_ratio[0] * nominal - params.bone_slack_m
+    hi = params.bone_ratio[1] * nominal + params.bone_slack_m
+    J = len(points)
+    for _ in range(J):
+        length = np.linalg.norm(points[bones[:, 0]] - points[bones[:, 1]], axis=1)
+        present = np.isfinite(length)
+        bad = present & ((length < lo) | (length > hi))
+        if not np.any(bad):
+            break
+        n_bad = np.bincount(bones[bad].ravel(), minlength=J)
+        n_present = np.bincount(bones[present].ravel(), minlength=J)
+        share = n_bad / np.maximum(n_present, 1)
+        worst = np.lexsort((-share, -n_bad))[0]
+        points[worst] = np.nan
+        status[worst] = JointStatus.BONE_LENGTH
+    return points, status
+
+
+def triangulate_poses(rig: Rig, skeleton: Skeleton, poses: dict[int, np.ndarray],
+                      params: TriangulationParams = TriangulationParams()) -> GroupTriangulation:
+    """Triangulate one person from its 2D poses, one per camera (the library entry point).
+
+    Parameters
+    ----------
+    rig : Rig
+    skeleton : Skeleton
+    poses : dict camera index -> (J, 3) float64
+        x px, y px, confidence (0 = undetected) in each camera that saw the person.
+    params : TriangulationParams
+
+    Returns
+    -------
+    GroupTriangulation, bone-length outliers rejected when ``params.reject_bones``.
+
+    Example
+    -------
+    >>> result = triangulate_poses(rig, get_skeleton("body25"), {0: pose_cam0, 2: pose_cam2})
+    >>> result.points.shape
+    (25, 3)
+    """
+    J, C = skeleton.num_joints, len(rig)
+    dirs = np.full((J, C, 3), np.nan)
+    w = np.zeros((J, C))
+    for c, pose in poses.items():
+        pose = np.asarray(pose, dtype=float)
+        if pose.ndim != 2 or pose.shape[0] < J or pose.shape[1] != 3:
+            raise ValueError(f"pose of camera {rig[c].name} must be ({J}, 3); got {pose.shape}")
+        pose = pose[:J]
+        seen = (pose[:, 2] > 0) & np.all(np.isfinite(pose[:, :2]), axis=1)
+        dirs[seen, c] = rig[c].rays(pose[seen, :2])
+        w[seen, c] = pose[seen, 2]
+    out = triangulate_views(dirs, w, rig.centers, rig.focal_px, params)
+    if params.reject_bones:
+        pts, st = reject_bone_outliers(out.points, out.status, skeleton, params)
+        out = GroupTriangulation(pts, st, out.inliers & (st == JointStatus.OK)[:, None])
+    return out
+
+
+def reprojection_errors(rig: Rig, points: np.ndarray, inliers: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Mean reprojection error of each joint over the views it used, px.
+
+    Parameters
+    ----------
+    rig : Rig
+    points : (J, 3) float64, metres
+    inliers : (J, C) bool
+    xy : (J, C, 2) float64, undistorted normalised coordinates of the observations
+
+    Returns
+    -------
+    (J,) float64, px; NaN for joints without views.
+    """
+    cam = np.einsum("cik,jk->jci", rig.rotations, points) + rig.translations
+    with np.errstate(invalid="ignore", divide="ignore"):
+        err = np.linalg.norm(cam[..., :2] / cam[..., 2:3] - xy, axis=-1) * rig.focal_px
+        n = inliers.sum(axis=1)
+        return np.where(n > 0, np.where(inliers, err, 0.0).sum(axis=1) / n, np.nan)
