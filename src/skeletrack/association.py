@@ -40,10 +40,12 @@ from .triangulation import (
     TriangulationParams,
     reject_bone_outliers,
     reprojection_errors,
+    solve3,
     triangulate_views,
 )
 
-__all__ = ["AssociationParams", "FrameAssociation", "associate", "associate_frame", "group_observations"]
+__all__ = ["AssociationParams", "FrameAssociation", "associate", "associate_frame", "group_observations",
+           "triangulate_groups"]
 
 log = logging.getLogger(__name__)
 
@@ -159,27 +161,31 @@ def group_observations(views: PoseViews, members, num_cameras: int) -> tuple[np.
 
 
 class _Groups:
-    """State of Algorithm 1: groups as roots, their cameras, skeletons and pair costs."""
+    """State of Algorithm 1: groups as roots, their cameras, skeletons and pair costs.
 
-    def __init__(self, views: PoseViews, rig: Rig, skeleton: Skeleton, params: AssociationParams,
-                 tri: TriangulationParams):
+    Inside the loop a group's skeleton is the least-squares intersection of its rays, kept as
+    summed normal equations so that a merge costs one addition and one 3x3 solve per joint; the
+    robust triangulation (RANSAC, bone lengths) runs once on the final groups.
+    """
+
+    def __init__(self, views: PoseViews, rig: Rig, skeleton: Skeleton, params: AssociationParams):
         self.v = views
         self.rig = rig
-        self.skeleton = skeleton
         self.p = params
-        self.tri = tri
         n = len(views)
         self.n = n
         self.J = skeleton.num_joints
         self.members: dict[int, list[int]] = {i: [i] for i in range(n)}
         self.cams: dict[int, int] = {i: 1 << int(views.cam[i]) for i in range(n)}
-        self.skel: dict[int, GroupTriangulation] = {}
+        self.normal: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.skel: dict[int, np.ndarray] = {}
         self.graph = nx.Graph()
         self.graph.add_nodes_from(range(n))
         self.d2, self.w2 = pairwise_2d2d(views, params.joint_cost_cap_m)
         self.cost = self.d2.copy()
         self.shared = self.w2.copy()
-        self.rank = self._rank(self.cost, self.shared, np.zeros(n), np.zeros(n))
+        zeros = np.zeros(n)
+        self.rank = self._rank(self.cost, self.shared, zeros[:, None], zeros[None, :])
         np.fill_diagonal(self.rank, np.inf)
         self.accepted = 0
         self.rejected = 0
@@ -191,8 +197,7 @@ class _Groups:
         ok = (cost < p.tau_m) & (shared >= p.min_shared_joints)
         with np.errstate(invalid="ignore", divide="ignore"):
             r = cost * (self.J / np.maximum(shared, 1)) ** p.rank_joint_exponent
-            nu = np.add.outer(nu_a, nu_b) if np.ndim(nu_a) else nu_a + nu_b
-            r = r / (1.0 + nu) ** p.rank_group_exponent
+            r = r / (1.0 + nu_a + nu_b) ** p.rank_group_exponent
         return np.where(ok, r, np.inf)
 
     # ----- validity ------------------------------------------------------------------------
@@ -228,25 +233,32 @@ class _Groups:
         return True
 
     # ----- merging -------------------------------------------------------------------------
-    def triangulate(self, members) -> GroupTriangulation:
-        dirs, w, _ = group_observations(self.v, members, len(self.rig))
-        out = triangulate_views(dirs, w, self.rig.centers, self.rig.focal_px, self.tri)
-        if self.tri.reject_bones:
-            pts, st = reject_bone_outliers(out.points, out.status, self.skeleton, self.tri)
-            out = GroupTriangulation(pts, st, out.inliers & (st == JointStatus.OK)[:, None])
-        return out
+    def _normal_of(self, root: int):
+        if root not in self.normal:
+            M, b = self.v.normal_equations()
+            self.normal[root] = (M[root], b[root], self.v.valid[root].astype(np.intp))
+        return self.normal[root]
 
     def merge(self, a: int, b: int) -> int:
         root, other = min(a, b), max(a, b)
         self.graph.add_edge(a, b)
+        # Re-issue labels: the new group is the connected component of the accepted edges.
         members = sorted(nx.node_connected_component(self.graph, root))
         self.members[root] = members
         del self.members[other]
         self.cams[root] |= self.cams.pop(other)
-        self.skel.pop(other, None)
         if bin(self.cams[root]).count("1") < len(members):
             self.splits.append((a, b))
-        self.skel[root] = self.triangulate(members)
+        Ma, ba, na = self._normal_of(root)
+        Mb, bb, nb = self._normal_of(other)
+        del self.normal[other]
+        M, rhs, nv = Ma + Mb, ba + bb, na + nb
+        self.normal[root] = (M, rhs, nv)
+        few = nv < 2
+        pts = solve3(np.where(few[:, None, None], np.eye(3), M), rhs)
+        pts[few] = np.nan
+        self.skel.pop(other, None)
+        self.skel[root] = pts
         self.rank[other, :] = self.rank[:, other] = np.inf
         self.cost[other, :] = self.cost[:, other] = np.inf
         self._refresh(root)
@@ -255,27 +267,23 @@ class _Groups:
 
     def _refresh(self, root: int) -> None:
         """Recompute the costs of a changed group against every other group (Eq. 2, 3, 5)."""
-        roots = np.array([r for r in self.members if r != root], dtype=np.intp)
+        roots = np.fromiter((r for r in self.members if r != root), dtype=np.intp)
         if len(roots) == 0:
             return
-        pts = self.skel[root].points  # (J, 3)
-        sizes = np.array([len(self.members[r]) for r in roots])
-        single = roots[sizes == 1]
-        multi = roots[sizes > 1]
-        cost = np.full(len(roots), np.inf)
-        shared = np.zeros(len(roots), dtype=np.intp)
+        pts = self.skel[root]  # (J, 3)
+        sizes = np.fromiter((len(self.members[r]) for r in roots), dtype=np.intp, count=len(roots))
+        single = sizes == 1
         v = self.v
-        cap = self.p.joint_cost_cap_m
-        if len(single):
+        d = np.empty((len(roots), self.J))
+        if np.any(single):
             # Eq. 2: skeleton joint to the ray of the other pose's joint.
-            d = point_ray_distance(pts[None], v.centers[single][:, None, :], v.dirs[single])
-            d = np.where(v.valid[single], d, np.nan)
-            cost[sizes == 1], shared[sizes == 1] = pose_cost(d, cap)
-        if len(multi):
+            s = roots[single]
+            d[single] = np.where(v.valid[s], point_ray_distance(pts, v.centers[s][:, None, :], v.dirs[s]), np.nan)
+        if not np.all(single):
             # Eq. 3: joint to joint.
-            other = np.stack([self.skel[r].points for r in multi])
-            d = point_point_distance(pts[None], other)
-            cost[sizes > 1], shared[sizes > 1] = pose_cost(d, cap)
+            other = np.stack([self.skel[r] for r in roots[~single]])
+            d[~single] = point_point_distance(pts, other)
+        cost, shared = pose_cost(d, self.p.joint_cost_cap_m)
         self.cost[root, roots] = self.cost[roots, root] = cost
         self.shared[root, roots] = self.shared[roots, root] = shared
         r = self._rank(cost, shared, len(self.members[root]) - 1, sizes - 1)
@@ -299,6 +307,27 @@ class _Groups:
                 self.rejected += 1
 
 
+def triangulate_groups(views: PoseViews, groups: list[np.ndarray], rig: Rig, skeleton: Skeleton,
+                       params: TriangulationParams = TriangulationParams()) -> list[GroupTriangulation]:
+    """Robust triangulation (paper 3.3) of several groups at once, batched over their joints."""
+    if not groups:
+        return []
+    C, J = len(rig), skeleton.num_joints
+    obs = [group_observations(views, g, C) for g in groups]
+    dirs = np.concatenate([o[0] for o in obs])
+    w = np.concatenate([o[1] for o in obs])
+    tri = triangulate_views(dirs, w, rig.centers, rig.focal_px, params)
+    out = []
+    for i in range(len(groups)):
+        sl = slice(i * J, (i + 1) * J)
+        pts, st, inl = tri.points[sl], tri.status[sl], tri.inliers[sl]
+        if params.reject_bones:
+            pts, st = reject_bone_outliers(pts, st, skeleton, params)
+            inl = inl & (st == JointStatus.OK)[:, None]
+        out.append(GroupTriangulation(pts, st, inl))
+    return out
+
+
 def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
               params: AssociationParams = AssociationParams(),
               tri_params: TriangulationParams = TriangulationParams()) -> FrameAssociation:
@@ -317,7 +346,7 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
     -------
     FrameAssociation
     """
-    state = _Groups(views, rig, skeleton, params, tri_params)
+    state = _Groups(views, rig, skeleton, params)
     state.run()
     labels = np.arange(len(views), dtype=np.intp)
     groups = {}
@@ -325,7 +354,8 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
         members = np.array(sorted(comp), dtype=np.intp)
         labels[members] = members[0]
         groups[int(members[0])] = members
-    tris = {r: state.skel[r] for r in groups if r in state.skel}
+    multi = [r for r, m in groups.items() if len(set(views.cam[m].tolist())) >= 2]
+    tris = dict(zip(multi, triangulate_groups(views, [groups[r] for r in multi], rig, skeleton, tri_params)))
     return FrameAssociation(views, labels, groups, tris, state.graph, state.accepted, state.rejected, state.splits)
 
 

@@ -102,8 +102,8 @@ def pose_cost(joint_costs: np.ndarray, cap_m: float | None = None) -> tuple[np.n
     c = np.where(ok, joint_costs, 0.0)
     if cap_m is not None:
         c = np.minimum(c, cap_m)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cost = np.where(shared > 0, c.sum(axis=-1) / np.maximum(shared, 1), np.inf)
+    total = c.sum(axis=-1)
+    cost = np.divide(total, shared, out=np.full(np.shape(total), np.inf), where=shared > 0)
     return cost, shared
 
 
@@ -123,7 +123,7 @@ class PoseViews:
     centers : (N, 3) float64, metres, the centre of each pose's camera
     """
 
-    __slots__ = ("cam", "det", "uv", "conf", "xy", "dirs", "centers", "valid")
+    __slots__ = ("cam", "det", "uv", "conf", "xy", "dirs", "centers", "valid", "_normal")
 
     def __init__(self, cam, det, uv, conf, xy, dirs, centers):
         self.cam = cam
@@ -134,6 +134,25 @@ class PoseViews:
         self.dirs = dirs
         self.centers = centers
         self.valid = conf > 0
+        self._normal = None
+
+    def normal_equations(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each joint ray's share of a least-squares ray intersection.
+
+        Returns
+        -------
+        M : (N, J, 3, 3) float64, ``w (I - d d^T)``
+        b : (N, J, 3) float64, ``w (I - d d^T) o``
+            with ``w`` the confidence (0 where undetected). Summing them over the poses of a group
+            and solving ``M X = b`` gives the point closest to all its rays.
+        """
+        if self._normal is None:
+            d = np.where(self.valid[..., None], self.dirs, 0.0)
+            w = self.conf[..., None, None]
+            M = w * (np.eye(3) - d[..., :, None] * d[..., None, :])
+            b = np.einsum("njik,nk->nji", M, self.centers)
+            self._normal = (M, b)
+        return self._normal
 
     def __len__(self) -> int:
         return int(len(self.cam))

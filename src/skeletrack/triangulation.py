@@ -85,36 +85,29 @@ class TriangulationParams:
 
 
 def solve3(M: np.ndarray, b: np.ndarray, rcond: float = 1e-12) -> np.ndarray:
-    """Solve batched 3x3 systems ``M x = b`` in closed form (Cramer's rule).
+    """Solve batched 3x3 systems ``M x = b``; singular systems give NaN instead of raising.
 
     Parameters
     ----------
     M : (..., 3, 3) float64
     b : (..., 3) float64
     rcond : float
-        Systems with ``|det M| <= rcond * max|M|^3`` are singular and give NaN.
+        In the fallback for exactly singular batches, systems with
+        ``|det M| <= rcond * max|M|^3`` give NaN.
 
     Returns
     -------
     (..., 3) float64
     """
-    a, b_, c = M[..., 0, 0], M[..., 0, 1], M[..., 0, 2]
-    d, e, f = M[..., 1, 0], M[..., 1, 1], M[..., 1, 2]
-    g, h, i = M[..., 2, 0], M[..., 2, 1], M[..., 2, 2]
-    A = e * i - f * h
-    B = f * g - d * i
-    C = d * h - e * g
-    det = a * A + b_ * B + c * C
-    scale = np.abs(M).max(axis=(-2, -1)) ** 3
-    ok = np.abs(det) > rcond * scale
-    with np.errstate(invalid="ignore", divide="ignore"):
-        inv_det = np.where(ok, 1.0 / np.where(ok, det, 1.0), np.nan)
-    x0, x1, x2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(b.shape)
-    out[..., 0] = (A * x0 + (c * h - b_ * i) * x1 + (b_ * f - c * e) * x2) * inv_det
-    out[..., 1] = (B * x0 + (a * i - c * g) * x1 + (c * d - a * f) * x2) * inv_det
-    out[..., 2] = (C * x0 + (b_ * g - a * h) * x1 + (a * e - b_ * d) * x2) * inv_det
-    return out
+    try:
+        return np.linalg.solve(M, b[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        pass
+    det = np.linalg.det(M)
+    ok = np.abs(det) > rcond * np.abs(M).max(axis=(-2, -1)) ** 3
+    x = np.linalg.solve(np.where(ok[..., None, None], M, np.eye(3)), b[..., None])[..., 0]
+    x[~ok] = np.nan
+    return x
 
 
 def triangulate_rays(centers: np.ndarray, dirs: np.ndarray, w: np.ndarray,
@@ -152,12 +145,13 @@ def triangulate_rays(centers: np.ndarray, dirs: np.ndarray, w: np.ndarray,
     # Projection of each centre off its own ray: (I - d d^T) o.
     off = centers - dirs * np.sum(dirs * centers, axis=-1, keepdims=True)
     eye = np.eye(3)
+    enough = (seen.sum(axis=-1) >= 2)[..., None, None]
     X = None
     for it in range(iterations + 1):
         wd = dirs * weight[..., None]
         M = weight.sum(axis=-1)[..., None, None] * eye - np.swapaxes(wd, -1, -2) @ dirs
         b = np.sum(off * weight[..., None], axis=-2)
-        X = solve3(M, b)
+        X = solve3(np.where(enough, M, eye), b)
         if it == iterations:
             break
         depth = np.sum((X[..., None, :] - centers) * dirs, axis=-1)
@@ -263,8 +257,15 @@ def triangulate_views(dirs: np.ndarray, w: np.ndarray, centers: np.ndarray, foca
         d1, d2 = dirs[jm][:, pairs[:, 0]], dirs[jm][:, pairs[:, 1]]
         Xh = _closest_midpoints(centers[pairs[:, 0]], d1, centers[pairs[:, 1]], d2)  # (M, H, 3)
         valid_h = seen[jm][:, pairs[:, 0]] & seen[jm][:, pairs[:, 1]] & np.all(np.isfinite(Xh), axis=-1)
-        dist = _ray_distance(Xh[:, :, None, :], centers, dirs[jm][:, None, :, :])  # (M, H, C)
-        front = np.sum((Xh[:, :, None, :] - centers) * dirs[jm][:, None], axis=-1) > 0
+        # Distance of each hypothesis to each ray, from dot products: |v|^2 - (v.d)^2, v = X - o.
+        dm = dirs[jm]  # (M, C, 3)
+        xd = Xh @ np.swapaxes(np.nan_to_num(dm), 1, 2)  # (M, H, C)
+        od = np.einsum("ci,mci->mc", centers, np.nan_to_num(dm))
+        along = xd - od[:, None, :]
+        vv = (np.sum(Xh * Xh, axis=-1)[..., None] - 2.0 * (Xh @ centers.T)
+              + np.sum(centers * centers, axis=-1))
+        front = along > 0
+        dist = np.sqrt(np.maximum(vv - np.where(front, along * along, 0.0), 0.0))
         seen_m = seen[jm][:, None, :]
         d2_trunc = np.where(front & (dist < gate), dist * dist, gate * gate)
         score = np.where(valid_h, np.where(seen_m, d2_trunc, 0.0).sum(-1), np.inf)
