@@ -1,0 +1,316 @@
+"""The ``skeletrack`` command line: thin subcommands over the library.
+
+Errors in the input print one line (``skeletrack: error: FILE: what is wrong``) and exit with
+status 2; progress goes to stderr, results to stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import InputError
+
+log = logging.getLogger("skeletrack")
+
+_LAYOUT = """\
+input layout:
+  --calibration  a Pose2Sim/anipose TOML, OpenCV intri.yml+extri.yml (a folder or either
+                 file), a folder of 3x4 P*.txt matrices, 4D Association calibration.json,
+                 VoxelPose or CMU Panoptic calibration JSON (recognised from content)
+  --detections   a folder with one subfolder of OpenPose JSON files per camera
+                 (cam01_json/cam01.000012.json or *_000000000012_keypoints.json; subfolders
+                 are matched to calibration cameras by name), a VoxelPose prediction .pkl,
+                 or a 4D Association detection/ folder of bottom-up candidates
+  PROJECT_DIR    a Pose2Sim project: calibration/Calib*.toml and pose/<camera>_json/
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line and exit 2, as for input errors
+        self.print_usage(sys.stderr)
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _progress(total: int, desc: str, quiet: bool):
+    """A tqdm bar on stderr (silent with -q)."""
+    from tqdm import tqdm
+
+    # disable=None: tqdm stays silent when stderr is not a terminal (logs, CI).
+    return tqdm(total=total, desc=desc, unit="frame", file=sys.stderr, disable=True if quiet else None, leave=False,
+                dynamic_ncols=True)
+
+
+# ----- reconstruct ---------------------------------------------------------------------------
+
+def _load_inputs(args):
+    from .io import read_calibration, read_detections
+    from .project import find_project_inputs
+    from .skeleton import get_skeleton
+
+    calibration, detections = args.calibration, args.detections
+    if args.project:
+        calib_p, pose_p = find_project_inputs(args.project)
+        calibration = calibration or calib_p
+        detections = detections or pose_p
+    if not calibration or not detections:
+        raise InputError("give --calibration and --detections, or a Pose2Sim PROJECT_DIR")
+    rig = read_calibration(calibration, format=args.calibration_format)
+    skeleton = get_skeleton(args.skeleton) if args.skeleton else None
+    seq = read_detections(detections, rig, format=args.format, skeleton=skeleton)
+    if args.frames:
+        seq = seq.select(_frame_range(args.frames, seq.frames))
+    return seq
+
+
+def _frame_range(text: str, available: list[int]) -> list[int]:
+    try:
+        if ":" in text:
+            lo, hi = text.split(":", 1)
+            lo_i = int(lo) if lo else min(available, default=0)
+            hi_i = int(hi) if hi else max(available, default=-1) + 1
+            wanted = [f for f in available if lo_i <= f < hi_i]
+        else:
+            wanted = [f for f in available if f == int(text)]
+    except ValueError:
+        raise InputError(f"--frames must be N or A:B (frames A..B-1); got {text!r}") from None
+    if not wanted:
+        raise InputError(f"--frames {text} selects none of the {len(available)} frames available")
+    return wanted
+
+
+def _config(args):
+    from .config import Config, load_config
+
+    return load_config(args.config) if args.config else Config()
+
+
+def _summary_lines(rec, seconds: float) -> list[str]:
+    n_frames = len(rec.frames)
+    per_frame = np.bincount(np.concatenate([t.frames for t in rec.tracks]) - min(rec.frames), minlength=n_frames) \
+        if rec.tracks and n_frames else np.zeros(max(n_frames, 1))
+    a = rec.assignments
+    assigned = int((a[:, 3] >= 0).sum()) if len(a) else 0
+    lines = [
+        f"frames: {n_frames}   2D poses: {len(a)} ({assigned} assigned to a skeleton)",
+        f"skeletons per frame: mean {per_frame.mean():.2f}, max {int(per_frame.max()) if len(per_frame) else 0}"
+        f"   tracks: {len(rec.tracks)}",
+    ]
+    if rec.timings:
+        stages = ", ".join(f"{k} {v * 1e3 / max(n_frames, 1):.2f}" for k, v in rec.timings.items())
+        lines.append(f"time per frame (ms): {stages}")
+    lines.append(f"total time: {seconds:.2f} s")
+    return lines
+
+
+def _run_reconstruct(seq, config, quiet: bool):
+    from .pipeline import reconstruct
+
+    bar = _progress(len(seq), "reconstruct", quiet)
+    t0 = time.perf_counter()
+    try:
+        rec = reconstruct(seq, config, on_frame=lambda _: bar.update(1))
+    finally:
+        bar.close()
+    return rec, time.perf_counter() - t0
+
+
+def cmd_reconstruct(args) -> int:
+    from .io.reconstruction import write_reconstruction
+
+    seq = _load_inputs(args)
+    config = _config(args)
+    out = args.output
+    if out is None:
+        if not args.project:
+            raise InputError("give the output file with -o OUT.json")
+        out = Path(args.project) / "pose-3d" / "skeletrack.json"
+    log.info("%d frames, %d cameras (%s), skeleton %s", len(seq), len(seq.rig), ", ".join(seq.rig.names),
+             seq.skeleton.name)
+    rec, seconds = _run_reconstruct(seq, config, args.quiet)
+    write_reconstruction(rec, out)
+    for line in _summary_lines(rec, seconds):
+        print(line)
+    print(f"wrote {out}")
+    return 0
+
+
+# ----- evaluate ------------------------------------------------------------------------------
+
+def cmd_evaluate(args) -> int:
+    from .evaluation import evaluate_files
+
+    report = evaluate_files(args.reconstruction, args.truth, frame_offset=args.frame_offset)
+    print(_report_text(report))
+    return 0
+
+
+def _report_text(report) -> str:
+    return report.format_table() if hasattr(report, "format_table") else str(report)
+
+
+# ----- synth and demo ------------------------------------------------------------------------
+
+def cmd_synth(args) -> int:
+    from .project import write_scene
+    from .synthetic import make_scene
+
+    overrides = {}
+    for key in ("people", "cameras", "frames"):
+        value = getattr(args, key)
+        if value is not None:
+            overrides[key] = value
+    try:
+        scene = make_scene(args.preset, seed=args.seed, **overrides)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    paths = write_scene(scene, args.out)
+    print(f"wrote preset {args.preset!r} (seed {args.seed}): {len(scene.rig)} cameras, "
+          f"{len(scene.detections)} frames, {len(scene.person_ids)} people")
+    for what, path in paths.items():
+        print(f"  {what}: {path}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from .evaluation import evaluate_files
+    from .io import read_calibration, read_detections
+    from .io.reconstruction import write_reconstruction
+    from .project import write_scene
+    from .synthetic import make_scene
+
+    t0 = time.perf_counter()
+    tmp = None
+    if args.out is None:
+        tmp = tempfile.TemporaryDirectory(prefix="skeletrack-demo-")
+        out_dir = Path(tmp.name)
+    else:
+        out_dir = Path(args.out)
+    try:
+        scene = make_scene("demo", seed=args.seed)
+        paths = write_scene(scene, out_dir)
+        print(f"skeletrack demo: a synthetic scene of {len(scene.person_ids)} people walking, seen by "
+              f"{len(scene.rig)} cameras for {len(scene.detections)} frames, with detector noise, "
+              f"missing joints, swaps, splits and false positives")
+        print(f"  written as a Pose2Sim project in {out_dir}")
+        rig = read_calibration(paths["calibration"])
+        seq = read_detections(paths["detections"], rig)
+        rec, seconds = _run_reconstruct(seq, _config(args), args.quiet)
+        out = out_dir / "reconstruction.json"
+        write_reconstruction(rec, out)
+        print("reconstruction:")
+        for line in _summary_lines(rec, seconds):
+            print("  " + line)
+        print("accuracy against the scene's ground truth:")
+        for line in _report_text(evaluate_files(out, paths["truth"])).splitlines():
+            print("  " + line)
+        if tmp is None:
+            print(f"  output: {out}")
+        print(f"demo finished in {time.perf_counter() - t0:.1f} s")
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    return 0
+
+
+def cmd_config(args) -> int:
+    from .config import config_to_toml
+
+    print(config_to_toml(_config(args)), end="")
+    return 0
+
+
+# ----- parser --------------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    common.add_argument("-v", "--verbose", action="count", default=0, help="log what happens (-vv for debug)")
+
+    p = _Parser(prog="skeletrack", description="Tracked 3D skeletons of many people from multi-view 2D detections.",
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"skeletrack {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    r = sub.add_parser("reconstruct", parents=[common], help="2D detections + calibration -> 3D skeletons (OUT.json)",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Associate, triangulate and write 3D skeletons.",
+                       epilog=_LAYOUT + "\nexamples:\n"
+                       "  skeletrack reconstruct --calibration calib.toml --detections pose/ -o out.json\n"
+                       "  skeletrack reconstruct my_pose2sim_project/\n")
+    r.add_argument("project", nargs="?", metavar="PROJECT_DIR", help="a Pose2Sim-layout project folder")
+    r.add_argument("--calibration", metavar="PATH")
+    r.add_argument("--calibration-format", metavar="F", help="force a calibration format (toml, opencv, pmat, 4da, voxelpose, panoptic)")
+    r.add_argument("--detections", metavar="PATH")
+    r.add_argument("--format", metavar="F", help="force a detection format (openpose, voxelpose, bottomup)")
+    r.add_argument("--skeleton", metavar="NAME", help="keypoint layout (body25, body25b, coco17, halpe26, coco133); guessed when unambiguous")
+    r.add_argument("--config", metavar="FILE", help="TOML configuration (see `skeletrack config`)")
+    r.add_argument("--frames", metavar="A:B", help="process frames A..B-1 only")
+    r.add_argument("-o", "--output", metavar="OUT.json", help="output file")
+    r.set_defaults(func=cmd_reconstruct)
+
+    e = sub.add_parser("evaluate", parents=[common], help="score a reconstruction against ground truth",
+                       description="Score OUT.json against ground truth: a skeletrack truth file (from "
+                       "`skeletrack synth`) gives MPJPE and association F1; Shelf/Campus ground truth "
+                       "(gt.txt or actorsGT.mat) gives PCP per actor and part.")
+    e.add_argument("reconstruction", metavar="OUT.json")
+    e.add_argument("--truth", required=True, metavar="TRUTH")
+    e.add_argument("--frame-offset", type=int, default=0, metavar="N",
+                   help="truth frame = reconstruction frame + N (300 for actorsGT.mat with 4D Association's detections)")
+    e.set_defaults(func=cmd_evaluate)
+
+    s = sub.add_parser("synth", parents=[common], help="write a synthetic scene (Pose2Sim layout + truth)",
+                       description="Write a seeded synthetic scene: calibration/*.toml, pose/<camera>_json/*.json and truth.json.")
+    s.add_argument("--preset", default="demo", help="table1, lab, pitch, demo or clean")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--people", type=int)
+    s.add_argument("--cameras", type=int)
+    s.add_argument("--frames", type=int)
+    s.add_argument("--out", required=True, metavar="DIR")
+    s.set_defaults(func=cmd_synth)
+
+    d = sub.add_parser("demo", parents=[common], help="run the whole pipeline on a bundled synthetic scene",
+                       description="Generate a small synthetic scene, reconstruct it from disk and score it.")
+    d.add_argument("--out", metavar="DIR", help="keep the scene and results here (default: a temporary folder)")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--config", metavar="FILE")
+    d.set_defaults(func=cmd_demo)
+
+    c = sub.add_parser("config", parents=[common], help="print the configuration (defaults, or --config FILE merged)")
+    c.add_argument("--config", metavar="FILE")
+    c.set_defaults(func=cmd_config)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    level = logging.WARNING - 10 * min(getattr(args, "verbose", 0), 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    try:
+        return int(args.func(args) or 0)
+    except InputError as exc:
+        print(f"skeletrack: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("skeletrack: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

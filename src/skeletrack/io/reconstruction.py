@@ -1,0 +1,156 @@
+"""The reconstruction file, ``OUT.json`` (schema ``skeletrack.reconstruction/1``).
+
+::
+
+    { "schema": "skeletrack.reconstruction/1",
+      "skeleton": {"name": "body25", "joints": [...], "bones": [[a, b], ...]},
+      "units": "m", "cameras": [names, calibration order], "frames": [frame numbers processed],
+      "tracks": [ {"id": 7, "frames": [f0, f1, ...],
+                   "joints": [ [ [x, y, z] or null for each joint ], one list per frame ] } ],
+      "assignments": [ {"frame": f, "camera": "cam_01", "detection": d, "track": 7 or null} ] }
+
+``detection`` is the index of the pose in that camera's input for that frame; every input pose
+appears once in ``assignments``. Later versions add fields, never change these. Ground truth of
+synthetic scenes is written in the same schema (tracks = people, ``track`` = the true person, null
+for false positives), so that :func:`skeletrack.metrics` can compare two such files.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..skeleton import Skeleton, get_skeleton
+from ..structures import Reconstruction, Track
+from ._util import atomic_write_text, load_json
+
+__all__ = ["SCHEMA", "reconstruction_to_dict", "write_reconstruction", "read_reconstruction"]
+
+SCHEMA = "skeletrack.reconstruction/1"
+_DECIMALS = 6  # micrometres: far below any pose estimate's accuracy, keeps files small
+
+
+def _joints_json(points: np.ndarray) -> list:
+    rounded = np.round(points, _DECIMALS)
+    out = []
+    for frame in rounded:
+        ok = np.all(np.isfinite(frame), axis=1)
+        out.append([p if k else None for p, k in zip(frame.tolist(), ok.tolist())])
+    return out
+
+
+def reconstruction_to_dict(rec: Reconstruction, extra: dict | None = None) -> dict:
+    """The JSON document of a reconstruction (see the module docstring)."""
+    sk = rec.skeleton
+    cams = list(rec.cameras)
+    a = rec.assignments
+    assignments = [
+        {"frame": int(f), "camera": cams[int(c)], "detection": int(d), "track": (int(t) if t >= 0 else None)}
+        for f, c, d, t in a.tolist()
+    ]
+    doc = {
+        "schema": SCHEMA,
+        "skeleton": {"name": sk.name, "joints": list(sk.joints), "bones": [list(b) for b in sk.bones]},
+        "units": "m",
+        "cameras": cams,
+        "frames": [int(f) for f in rec.frames],
+        "tracks": [
+            {"id": int(t.id), "frames": [int(f) for f in t.frames], "joints": _joints_json(t.points)}
+            for t in rec.tracks
+        ],
+        "assignments": assignments,
+    }
+    if rec.fps:
+        doc["fps"] = float(rec.fps)
+    if extra:
+        doc.update(extra)
+    return doc
+
+
+def write_reconstruction(rec: Reconstruction, path: str | os.PathLike, extra: dict | None = None) -> Path:
+    """Write ``OUT.json`` atomically (an interrupted run never leaves a truncated file).
+
+    Parameters
+    ----------
+    rec : Reconstruction
+    path : path-like
+    extra : dict, optional
+        Further top-level fields (run summary, timings).
+    """
+    text = json.dumps(reconstruction_to_dict(rec, extra), separators=(",", ":"))
+    return atomic_write_text(path, text)
+
+
+def _need(doc: dict, key: str, kind, path, where: str = ""):
+    if key not in doc:
+        raise InputError(f"missing key {where}{key!r}", path)
+    value = doc[key]
+    if not isinstance(value, kind):
+        raise InputError(f"{where}{key!r} must be a {getattr(kind, '__name__', kind)}; got {type(value).__name__}", path)
+    return value
+
+
+def read_reconstruction(path: str | os.PathLike) -> Reconstruction:
+    """Read a reconstruction (or ground-truth) file written by :func:`write_reconstruction`.
+
+    Raises
+    ------
+    InputError
+        Naming the file, for invalid JSON, another schema, missing keys or malformed tracks.
+    """
+    doc = load_json(path)
+    if not isinstance(doc, dict):
+        raise InputError("expected a JSON object", path)
+    schema = doc.get("schema")
+    if schema != SCHEMA:
+        raise InputError(f"schema must be {SCHEMA!r}; got {schema!r}", path)
+    sk_doc = _need(doc, "skeleton", dict, path)
+    try:
+        skeleton: Skeleton = get_skeleton(_need(sk_doc, "name", str, path, "skeleton."))
+    except ValueError as exc:
+        raise InputError(str(exc), path) from None
+    cameras = tuple(str(c) for c in _need(doc, "cameras", list, path))
+    frames = [int(f) for f in _need(doc, "frames", list, path)]
+    J = skeleton.num_joints
+    tracks = []
+    for i, t in enumerate(_need(doc, "tracks", list, path)):
+        where = f"tracks[{i}]."
+        if not isinstance(t, dict):
+            raise InputError(f"tracks[{i}] must be an object", path)
+        tid = _need(t, "id", int, path, where)
+        tf = np.asarray(_need(t, "frames", list, path, where), dtype=np.int64)
+        joints = _need(t, "joints", list, path, where)
+        if len(joints) != len(tf):
+            raise InputError(f"{where}joints has {len(joints)} frames; frames has {len(tf)}", path)
+        pts = np.full((len(tf), J, 3), np.nan)
+        for k, frame in enumerate(joints):
+            if not isinstance(frame, list) or len(frame) != J:
+                raise InputError(f"{where}joints[{k}] must list {J} joints for {skeleton.name}", path)
+            for j, p in enumerate(frame):
+                if p is None:
+                    continue
+                if not (isinstance(p, list) and len(p) == 3 and all(isinstance(v, (int, float)) for v in p)):
+                    raise InputError(f"{where}joints[{k}][{j}] must be [x, y, z] or null; got {p!r}", path)
+                pts[k, j] = p
+        tracks.append(Track(int(tid), tf, pts))
+    cam_index = {c: i for i, c in enumerate(cameras)}
+    rows = []
+    for i, a in enumerate(_need(doc, "assignments", list, path)):
+        if not isinstance(a, dict):
+            raise InputError(f"assignments[{i}] must be an object", path)
+        cam = a.get("camera")
+        if cam not in cam_index:
+            raise InputError(f"assignments[{i}] names camera {cam!r}, which is not in 'cameras'", path)
+        try:
+            track = a.get("track")
+            rows.append((int(a["frame"]), cam_index[cam], int(a["detection"]), -1 if track is None else int(track)))
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"assignments[{i}] needs integer 'frame', 'detection' and 'track' (or null)", path) from None
+    assignments = np.array(rows, dtype=np.int64).reshape(-1, 4)
+    fps = doc.get("fps")
+    return Reconstruction(skeleton, cameras, frames, tracks, assignments,
+                          float(fps) if isinstance(fps, (int, float)) else None)

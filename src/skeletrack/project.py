@@ -1,0 +1,82 @@
+"""Pose2Sim-layout project folders: finding their inputs and writing synthetic scenes as one.
+
+A Pose2Sim project holds ``calibration/Calib*.toml`` and ``pose/<camera>_json/*.json`` (one
+OpenPose JSON file per frame). ``skeletrack synth`` writes a scene in that layout plus
+``truth.json``, the scene's ground truth in the reconstruction schema (one track per person; the
+true person of every 2D pose in ``assignments``, null for false positives and fused poses without
+a 70 % majority).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .structures import Reconstruction, Track
+
+__all__ = ["find_project_inputs", "truth_reconstruction", "write_scene"]
+
+
+def find_project_inputs(project: str | os.PathLike) -> tuple[Path, Path]:
+    """The calibration file and the pose folder of a Pose2Sim project.
+
+    Raises
+    ------
+    InputError
+        When the folder is missing, has no ``calibration/*.toml`` or no ``pose/`` folder, or has
+        several calibration files.
+    """
+    root = Path(project)
+    if not root.is_dir():
+        raise InputError("project folder not found", root)
+    calib_dir = root / "calibration"
+    tomls = sorted(calib_dir.glob("*.toml")) if calib_dir.is_dir() else []
+    if not tomls:
+        raise InputError("a Pose2Sim project needs calibration/Calib*.toml", root)
+    preferred = [p for p in tomls if p.name.lower().startswith("calib")]
+    tomls = preferred or tomls
+    if len(tomls) > 1:
+        names = ", ".join(p.name for p in tomls)
+        raise InputError(f"several calibration files ({names}); pass one with --calibration", calib_dir)
+    pose = root / "pose"
+    if not pose.is_dir():
+        raise InputError("a Pose2Sim project needs a pose/ folder of <camera>_json subfolders", root)
+    return tomls[0], pose
+
+
+def truth_reconstruction(scene) -> Reconstruction:
+    """A synthetic scene's ground truth as a :class:`Reconstruction` (tracks = people)."""
+    truth = scene.truth
+    frames = [int(f) for f in truth.frames]
+    tracks = [Track(int(pid), np.asarray(truth.frames, dtype=np.int64), truth.points[:, p].copy())
+              for p, pid in enumerate(truth.person_ids)]
+    rows = []
+    for ft in truth:
+        for c, ct in enumerate(ft.cameras):
+            for d, label in enumerate(ct.labels.tolist()):
+                rows.append((ft.frame, c, d, label if label >= 0 else -1))
+    assignments = np.array(rows, dtype=np.int64).reshape(-1, 4)
+    return Reconstruction(scene.skeleton, scene.rig.names, frames, tracks, assignments, scene.fps)
+
+
+def write_scene(scene, out_dir: str | os.PathLike) -> dict[str, Path]:
+    """Write a synthetic scene as a Pose2Sim project plus its truth.
+
+    Returns
+    -------
+    dict with the paths of ``"calibration"`` (the TOML), ``"detections"`` (the ``pose/`` folder)
+    and ``"truth"`` (``truth.json``).
+    """
+    from .io import write_calibration_toml, write_openpose
+    from .io.reconstruction import write_reconstruction
+
+    out = Path(out_dir)
+    calib = write_calibration_toml(scene.rig, out / "calibration" / "Calib_scene.toml")
+    pose = out / "pose"
+    write_openpose(scene.detections, scene.rig, pose)
+    truth = write_reconstruction(truth_reconstruction(scene), out / "truth.json",
+                                 extra={"truth": {"preset": scene.preset, "seed": int(scene.seed)}})
+    return {"calibration": calib, "detections": pose, "truth": truth}
