@@ -46,11 +46,11 @@ def test_point_point_and_pose_cost():
     a = np.zeros((3, 3))
     b = np.array([[0.1, 0, 0], [0, 0.2, 0], [np.nan, 0, 0]])
     d = point_point_distance(a, b)
-    cost, shared = pose_cost(d)
+    cost, shared, _ = pose_cost(d)
     assert shared == 2 and cost == pytest.approx(0.15)
-    cost, _ = pose_cost(np.array([0.01, 0.01, 1.0]), cap_m=0.2)
-    assert cost == pytest.approx(0.22 / 3)
-    cost, shared = pose_cost(np.full(4, np.nan))
+    cost, shared, agree = pose_cost(np.array([0.01, 0.01, 1.0]), cap_m=0.2, agree_m=0.3)
+    assert cost == pytest.approx(0.22 / 3) and shared == 3 and agree == 2
+    cost, shared, _ = pose_cost(np.full(4, np.nan))
     assert shared == 0 and np.isinf(cost)
 
 
@@ -60,7 +60,7 @@ def test_pairwise_true_pairs_cost_zero_without_noise():
     people = [place(sk.reference_pose(), -1.0, 0.0, 0.3), place(sk.reference_pose(), 1.2, 0.5, 2.0)]
     poses = project_all(rig, people)
     views = PoseViews.from_frame(rig, poses, sk.num_joints)
-    cost, shared = pairwise_2d2d(views)
+    cost, shared, _ = pairwise_2d2d(views)
     person = np.tile([0, 1], 4)
     same = (person[:, None] == person[None]) & (views.cam[:, None] != views.cam[None])
     assert np.all(cost[same] < 1e-9)

@@ -32,7 +32,15 @@ import networkx as nx
 import numpy as np
 
 from .camera import Rig
-from .costs import PoseViews, pairwise_2d2d, point_point_distance, point_ray_distance, pose_cost
+from .costs import (
+    PoseViews,
+    pairwise_2d2d,
+    point_point_distance,
+    point_ray_distance,
+    pose_cost,
+    ray_ray_distance,
+)
+from .correction import CorrectionParams, correct_swaps, exchange_limbs, swaps_against_skeletons
 from .skeleton import Skeleton
 from .structures import FrameDetections, FrameResult, JointStatus
 from .triangulation import (
@@ -48,6 +56,9 @@ __all__ = ["AssociationParams", "FrameAssociation", "associate", "associate_fram
            "triangulate_groups"]
 
 log = logging.getLogger(__name__)
+
+# Added to the rank of a deferred seed: larger than any rank a candidate can have.
+_DEFERRED = 1e6
 
 
 @dataclass(frozen=True)
@@ -73,9 +84,29 @@ class AssociationParams:
     min_confidence : float
         Joints with a lower detector confidence are ignored.
     joint_cost_cap_m : float or None
-        Cap on each joint's cost inside a pose cost (None = the paper's plain mean).
+        Cap on each joint's cost inside a pose cost (None = the paper's plain mean), metres: a few
+        wrong joints (a swapped limb, a fused person's arm) cannot veto an otherwise good match.
+    min_agreement : float
+        A single pose joins a skeleton only when this share of their shared joints agree (Eq. 2
+        distance below ``agreement_m`` to the joint or to its mirror image, so that a swapped limb
+        still agrees). 0.7 follows the paper's labelling rule for fused poses: a pose belongs to a
+        person when at least 70 % of its joints do. 0 switches the test off.
+    agreement_m : float
+        A joint farther than this from its counterpart belongs to someone else, metres.
     min_skeleton_joints : int
         Skeletons with fewer triangulated joints are not reported (their poses stay unassigned).
+    confirm_seeds : bool
+        Before two single poses start a group, look for a third view that agrees with their
+        skeleton (a pose of another camera within ``tau_m``, Eq. 2). A seed that other cameras could
+        confirm but none does is deferred behind every confirmed candidate (not rejected): with
+        close-together cameras, rays of different people nearly meet, and such ghost pairs would
+        otherwise take poses from the true groups.
+    group_cost : {"rays", "points"}
+        Cost between two groups that both have a skeleton. ``"points"`` is the paper's Eq. 3
+        (joint to joint). ``"rays"`` measures each group's skeleton against the other group's
+        rays (Eq. 2 both ways, averaged over the poses): a skeleton seen from close-together
+        cameras is poorly fixed in depth, along exactly those rays, so this cost ignores the
+        uncertain direction that Eq. 3 counts in full.
     """
 
     tau_m: float = 0.1
@@ -86,10 +117,16 @@ class AssociationParams:
     split_rule: bool = True
     split_identical_px: float = 2.0
     min_confidence: float = 0.0
-    joint_cost_cap_m: float | None = None
+    joint_cost_cap_m: float | None = 0.15
+    min_agreement: float = 0.7
+    agreement_m: float = 0.3
     min_skeleton_joints: int = 3
+    group_cost: str = "rays"
+    confirm_seeds: bool = True
 
     def __post_init__(self) -> None:
+        if self.group_cost not in ("rays", "points"):
+            raise ValueError(f"group_cost must be 'rays' or 'points'; got {self.group_cost!r}")
         if not self.tau_m > 0:
             raise ValueError(f"tau_m must be > 0; got {self.tau_m}")
         if self.min_shared_joints < 1:
@@ -102,6 +139,10 @@ class AssociationParams:
             raise ValueError(f"min_confidence must be in [0, 1.5); got {self.min_confidence}")
         if self.joint_cost_cap_m is not None and not self.joint_cost_cap_m > 0:
             raise ValueError(f"joint_cost_cap_m must be > 0 or None; got {self.joint_cost_cap_m}")
+        if not self.agreement_m > 0:
+            raise ValueError(f"agreement_m must be > 0; got {self.agreement_m}")
+        if not 0 <= self.min_agreement <= 1:
+            raise ValueError(f"min_agreement must be in [0, 1]; got {self.min_agreement}")
         if self.min_skeleton_joints < 1:
             raise ValueError(f"min_skeleton_joints must be >= 1; got {self.min_skeleton_joints}")
 
@@ -124,6 +165,8 @@ class FrameAssociation:
         Poses as nodes, accepted associations as edges.
     iterations : int
         Accepted associations.
+    flipped : (N, G) bool
+        Limb groups (``skeleton.limb_pairs`` order) exchanged by swap correction, net of both passes.
     """
 
     views: PoseViews
@@ -134,6 +177,7 @@ class FrameAssociation:
     iterations: int = 0
     rejected: int = 0
     splits: list[tuple[int, int]] = field(default_factory=list)
+    flipped: np.ndarray | None = None
 
 
 def group_observations(views: PoseViews, members, num_cameras: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -175,26 +219,35 @@ class _Groups:
         n = len(views)
         self.n = n
         self.J = skeleton.num_joints
+        self.flip = skeleton.flip_index
         self.members: dict[int, list[int]] = {i: [i] for i in range(n)}
         self.cams: dict[int, int] = {i: 1 << int(views.cam[i]) for i in range(n)}
         self.normal: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self.skel: dict[int, np.ndarray] = {}
+        # Per group, the ray of each joint that only one view has seen (NaN elsewhere): Eq. 5
+        # read per joint, so that a joint without a 3D point still counts, as a 2D term.
+        self.lone_o: dict[int, np.ndarray] = {}
+        self.lone_d: dict[int, np.ndarray] = {}
         self.graph = nx.Graph()
         self.graph.add_nodes_from(range(n))
-        self.d2, self.w2 = pairwise_2d2d(views, params.joint_cost_cap_m)
+        # Two single rays cannot tell a fused person from a swapped limb: the agreement test waits
+        # for a skeleton (2D-3D and group costs).
+        self.d2, self.w2, agree = pairwise_2d2d(views, params.joint_cost_cap_m)
         self.cost = self.d2.copy()
         self.shared = self.w2.copy()
         zeros = np.zeros(n)
-        self.rank = self._rank(self.cost, self.shared, zeros[:, None], zeros[None, :])
+        self.rank = self._rank(self.cost, self.shared, agree, zeros[:, None], zeros[None, :])
         np.fill_diagonal(self.rank, np.inf)
         self.accepted = 0
         self.rejected = 0
+        self.deferred = 0
+        self.checked: set[tuple[int, int]] = set()
         self.splits: list[tuple[int, int]] = []
 
     # ----- Eq. 6 ---------------------------------------------------------------------------
-    def _rank(self, cost, shared, nu_a, nu_b):
+    def _rank(self, cost, shared, agree, nu_a, nu_b):
         p = self.p
-        ok = (cost < p.tau_m) & (shared >= p.min_shared_joints)
+        ok = (cost < p.tau_m) & (shared >= p.min_shared_joints) & (agree >= p.min_agreement * shared)
         with np.errstate(invalid="ignore", divide="ignore"):
             r = cost * (self.J / np.maximum(shared, 1)) ** p.rank_joint_exponent
             r = r / (1.0 + nu_a + nu_b) ** p.rank_group_exponent
@@ -232,7 +285,34 @@ class _Groups:
                 return False
         return True
 
+    def confirmed(self, a: int, b: int) -> bool:
+        """Does a third camera's pose agree with the skeleton of the single poses a and b?
+
+        True also when no other camera has a pose to check with.
+        """
+        v = self.v
+        others = np.flatnonzero((v.cam != v.cam[a]) & (v.cam != v.cam[b]))
+        if len(others) == 0:
+            return True
+        Ma, ba, na = self._normal_of(a)
+        Mb, bb, nb = self._normal_of(b)
+        few = (na + nb) < 2
+        pts = solve3(np.where(few[:, None, None], np.eye(3), Ma + Mb), ba + bb)
+        pts[few] = np.nan
+        d = point_ray_distance(pts, v.centers[others][:, None, :], v.dirs[others])
+        d = np.where(v.valid[others], d, np.nan)
+        cost, shared, _ = pose_cost(d, self.p.joint_cost_cap_m)
+        return bool(np.any((cost < self.p.tau_m) & (shared >= self.p.min_shared_joints)))
+
     # ----- merging -------------------------------------------------------------------------
+    def _lone_of(self, root: int) -> tuple[np.ndarray, np.ndarray]:
+        if root not in self.lone_o:
+            v = self.v
+            ok = v.valid[root][:, None]
+            self.lone_o[root] = np.where(ok, v.centers[root], np.nan)
+            self.lone_d[root] = np.where(ok, v.dirs[root], np.nan)
+        return self.lone_o[root], self.lone_d[root]
+
     def _normal_of(self, root: int):
         if root not in self.normal:
             M, b = self.v.normal_equations()
@@ -257,7 +337,13 @@ class _Groups:
         few = nv < 2
         pts = solve3(np.where(few[:, None, None], np.eye(3), M), rhs)
         pts[few] = np.nan
-        self.skel.pop(other, None)
+        oa, da = self._lone_of(root)
+        ob, db = self._lone_of(other)
+        one = (nv == 1)[:, None]
+        self.lone_o[root] = np.where(one, np.where(np.isfinite(oa), oa, ob), np.nan)
+        self.lone_d[root] = np.where(one, np.where(np.isfinite(da), da, db), np.nan)
+        for store in (self.lone_o, self.lone_d, self.skel):
+            store.pop(other, None)
         self.skel[root] = pts
         self.rank[other, :] = self.rank[:, other] = np.inf
         self.cost[other, :] = self.cost[:, other] = np.inf
@@ -275,19 +361,73 @@ class _Groups:
         single = sizes == 1
         v = self.v
         d = np.empty((len(roots), self.J))
+        agree = None
         if np.any(single):
-            # Eq. 2: skeleton joint to the ray of the other pose's joint.
+            # Eq. 2: skeleton joint to the ray of the other pose's joint; Eq. 1 for the joints the
+            # group has seen in one view only.
             s = roots[single]
-            d[single] = np.where(v.valid[s], point_ray_distance(pts, v.centers[s][:, None, :], v.dirs[s]), np.nan)
+            cs, ds_dirs = v.centers[s][:, None, :], v.dirs[s]
+            ds = point_ray_distance(pts, cs, ds_dirs)
+            lone_o, lone_d = self.lone_o[root], self.lone_d[root]
+            lone = np.isfinite(lone_d[:, 0])
+            if np.any(lone):
+                ds[:, lone] = ray_ray_distance(lone_o[lone], lone_d[lone], cs, ds_dirs[:, lone])
+            d[single] = np.where(v.valid[s], ds, np.nan)
+            if self.p.min_agreement > 0:
+                # A joint agrees when it or its mirror image is near: a swapped limb is the same
+                # person, a fused person's limb is not.
+                mirror = point_ray_distance(pts[self.flip], cs, ds_dirs)
+                near = np.minimum(np.where(np.isfinite(ds), ds, np.inf), np.where(np.isfinite(mirror), mirror, np.inf))
+                agree = np.zeros(len(roots), dtype=np.intp)
+                agree[single] = (v.valid[s] & (near < self.p.agreement_m)).sum(axis=1)
         if not np.all(single):
-            # Eq. 3: joint to joint.
-            other = np.stack([self.skel[r] for r in roots[~single]])
-            d[~single] = point_point_distance(pts, other)
-        cost, shared = pose_cost(d, self.p.joint_cost_cap_m)
+            multi = roots[~single]
+            if self.p.group_cost == "points":
+                # Eq. 3: joint to joint.
+                other = np.stack([self.skel[r] for r in multi])
+                d[~single] = point_point_distance(pts, other)
+            else:
+                d[~single] = np.stack([self._ray_cost(root, r) for r in multi])
+        cost, shared, _ = pose_cost(d, self.p.joint_cost_cap_m)
+        if agree is None:
+            agree = shared
+        else:
+            agree[~single] = shared[~single]
         self.cost[root, roots] = self.cost[roots, root] = cost
         self.shared[root, roots] = self.shared[roots, root] = shared
-        r = self._rank(cost, shared, len(self.members[root]) - 1, sizes - 1)
+        r = self._rank(cost, shared, agree, len(self.members[root]) - 1, sizes - 1)
         self.rank[root, roots] = self.rank[roots, root] = r
+
+    def _ray_cost(self, a: int, b: int) -> np.ndarray:
+        """(J,) per-joint cost between two groups that both have skeletons.
+
+        The skeleton of the group with more poses against the rays of the other (Eq. 2), both ways
+        when they are the same size: a skeleton from few, close-together views is poorly fixed in
+        depth and would be measured by that error. A joint that each group has seen in one view
+        only is the distance between those two rays (Eq. 1).
+        """
+        v = self.v
+        total = np.zeros(self.J)
+        count = np.zeros(self.J)
+        na, nb = len(self.members[a]), len(self.members[b])
+        sides = []
+        if na >= nb:
+            sides.append((self.skel[a], self.members[b]))
+        if nb >= na:
+            sides.append((self.skel[b], self.members[a]))
+        for pts, poses in sides:
+            m = np.asarray(poses)
+            d = point_ray_distance(pts, v.centers[m][:, None, :], v.dirs[m])
+            ok = v.valid[m] & np.isfinite(d)
+            total += np.where(ok, d, 0.0).sum(axis=0)
+            count += ok.sum(axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = np.where(count > 0, total / count, np.nan)
+        both = np.isnan(out) & np.isfinite(self.lone_d[a][:, 0]) & np.isfinite(self.lone_d[b][:, 0])
+        if np.any(both):
+            out[both] = ray_ray_distance(self.lone_o[a][both], self.lone_d[a][both],
+                                         self.lone_o[b][both], self.lone_d[b][both])
+        return out
 
     def run(self) -> None:
         """Algorithm 1: while a valid association exists, take the best-ranked one."""
@@ -300,11 +440,18 @@ class _Groups:
             if not np.isfinite(flat[k]):
                 break
             a, b = divmod(k, n)
-            if self.valid(a, b):
-                self.merge(a, b)
-            else:
+            if not self.valid(a, b):
                 self.rank[a, b] = self.rank[b, a] = np.inf
                 self.rejected += 1
+                continue
+            if (self.p.confirm_seeds and len(self.members[a]) == 1 and len(self.members[b]) == 1
+                    and (a, b) not in self.checked):
+                self.checked.add((a, b))
+                if not self.confirmed(a, b):
+                    self.rank[a, b] = self.rank[b, a] = self.rank[a, b] + _DEFERRED
+                    self.deferred += 1
+                    continue
+            self.merge(a, b)
 
 
 def triangulate_groups(views: PoseViews, groups: list[np.ndarray], rig: Rig, skeleton: Skeleton,
@@ -330,22 +477,28 @@ def triangulate_groups(views: PoseViews, groups: list[np.ndarray], rig: Rig, ske
 
 def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
               params: AssociationParams = AssociationParams(),
-              tri_params: TriangulationParams = TriangulationParams()) -> FrameAssociation:
-    """Run Algorithm 1 on the poses of one frame.
+              tri_params: TriangulationParams = TriangulationParams(),
+              correction: CorrectionParams = CorrectionParams()) -> FrameAssociation:
+    """Correct swaps, run Algorithm 1 and triangulate the groups of one frame.
 
     Parameters
     ----------
     rig : Rig
     skeleton : Skeleton
     views : PoseViews
-        The frame's poses (``PoseViews.from_frame``).
+        The frame's poses (``PoseViews.from_frame``); not modified.
     params : AssociationParams
     tri_params : TriangulationParams
+    correction : CorrectionParams
+        Swap correction before (Eq. 7-10) and after (against the skeletons) the association.
 
     Returns
     -------
     FrameAssociation
+        Its ``views`` are the corrected poses.
     """
+    swap = correct_swaps(views, skeleton, len(rig), correction)
+    views, flipped = swap.views, swap.flipped
     state = _Groups(views, rig, skeleton, params)
     state.run()
     labels = np.arange(len(views), dtype=np.intp)
@@ -355,13 +508,22 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
         labels[members] = members[0]
         groups[int(members[0])] = members
     multi = [r for r, m in groups.items() if len(set(views.cam[m].tolist())) >= 2]
+    if correction.swaps and correction.swaps_3d:
+        again = swaps_against_skeletons(views, [groups[r] for r in multi], skeleton, params.tau_m, correction)
+        if np.any(again):
+            views = views.copy()
+            for g, name in enumerate(swap.groups):
+                exchange_limbs(views, np.flatnonzero(again[:, g]), skeleton.limb_pairs[name])
+            flipped = flipped ^ again
     tris = dict(zip(multi, triangulate_groups(views, [groups[r] for r in multi], rig, skeleton, tri_params)))
-    return FrameAssociation(views, labels, groups, tris, state.graph, state.accepted, state.rejected, state.splits)
+    return FrameAssociation(views, labels, groups, tris, state.graph, state.accepted, state.rejected, state.splits,
+                            flipped)
 
 
 def associate_frame(rig: Rig, skeleton: Skeleton, frame: FrameDetections,
                     params: AssociationParams = AssociationParams(),
-                    tri_params: TriangulationParams = TriangulationParams()) -> FrameResult:
+                    tri_params: TriangulationParams = TriangulationParams(),
+                    correction: CorrectionParams = CorrectionParams()) -> FrameResult:
     """Associate and triangulate one frame: the per-frame pipeline (stages 3 and 4).
 
     Parameters
@@ -371,7 +533,7 @@ def associate_frame(rig: Rig, skeleton: Skeleton, frame: FrameDetections,
     skeleton : Skeleton
         Layout of the keypoints.
     frame : FrameDetections
-    params, tri_params : stage parameters
+    params, tri_params, correction : stage parameters
 
     Returns
     -------
@@ -388,7 +550,7 @@ def associate_frame(rig: Rig, skeleton: Skeleton, frame: FrameDetections,
     if len(frame.poses) != len(rig):
         raise ValueError(f"frame {frame.frame} has poses for {len(frame.poses)} cameras; the rig has {len(rig)}")
     views = PoseViews.from_frame(rig, frame.poses, skeleton.num_joints, params.min_confidence)
-    assoc = associate(rig, skeleton, views, params, tri_params)
+    assoc = associate(rig, skeleton, views, params, tri_params, correction)
     return frame_result(rig, frame.frame, frame.poses, assoc, skeleton.num_joints, params.min_skeleton_joints)
 
 

@@ -15,6 +15,7 @@ import typing
 from dataclasses import dataclass, field, fields, is_dataclass
 
 from .association import AssociationParams
+from .correction import CorrectionParams
 from .errors import InputError
 from .triangulation import TriangulationParams
 
@@ -25,6 +26,7 @@ __all__ = ["Config", "load_config", "config_from_dict", "config_to_toml", "updat
 class Config:
     """All parameters of :func:`skeletrack.pipeline.reconstruct`, one field per stage."""
 
+    correction: CorrectionParams = field(default_factory=CorrectionParams)
     association: AssociationParams = field(default_factory=AssociationParams)
     triangulation: TriangulationParams = field(default_factory=TriangulationParams)
 

@@ -81,7 +81,8 @@ def point_point_distance(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     return np.linalg.norm(A - B, axis=-1)
 
 
-def pose_cost(joint_costs: np.ndarray, cap_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+def pose_cost(joint_costs: np.ndarray, cap_m: float | None = None,
+              agree_m: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq. 4: mean joint cost over the joints both poses have.
 
     Parameters
@@ -91,20 +92,24 @@ def pose_cost(joint_costs: np.ndarray, cap_m: float | None = None) -> tuple[np.n
     cap_m : float, optional
         Clip each joint's cost at this value before averaging, so one wrong joint cannot veto
         a match (None = the paper's plain mean).
+    agree_m : float, optional
+        Gate for ``agree``.
 
     Returns
     -------
     cost : (...,) float64, metres; ``inf`` where no joint is shared.
     shared : (...,) int, the number of shared joints (the paper's omega).
+    agree : (...,) int, shared joints whose cost is below ``agree_m`` (all of them without it).
     """
     ok = np.isfinite(joint_costs)
     shared = ok.sum(axis=-1)
     c = np.where(ok, joint_costs, 0.0)
+    agree = shared if agree_m is None else (ok & (c < agree_m)).sum(axis=-1)
     if cap_m is not None:
         c = np.minimum(c, cap_m)
     total = c.sum(axis=-1)
     cost = np.divide(total, shared, out=np.full(np.shape(total), np.inf), where=shared > 0)
-    return cost, shared
+    return cost, shared, agree
 
 
 class PoseViews:
@@ -134,6 +139,15 @@ class PoseViews:
         self.dirs = dirs
         self.centers = centers
         self.valid = conf > 0
+        self._normal = None
+
+    def copy(self) -> "PoseViews":
+        """An independent copy (arrays copied)."""
+        return PoseViews(self.cam.copy(), self.det.copy(), self.uv.copy(), self.conf.copy(), self.xy.copy(),
+                         self.dirs.copy(), self.centers.copy())
+
+    def reset_cache(self) -> None:
+        """Forget derived arrays after the poses were edited in place."""
         self._normal = None
 
     def normal_equations(self) -> tuple[np.ndarray, np.ndarray]:
@@ -196,7 +210,8 @@ class PoseViews:
                    rig.centers[cam])
 
 
-def pairwise_2d2d(views: PoseViews, cap_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+def pairwise_2d2d(views: PoseViews, cap_m: float | None = None,
+                  agree_m: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq. 1 and 4 for every pair of poses seen by different cameras.
 
     Returns
@@ -204,21 +219,24 @@ def pairwise_2d2d(views: PoseViews, cap_m: float | None = None) -> tuple[np.ndar
     cost : (N, N) float64, metres, symmetric; ``inf`` on the diagonal, for pairs of one camera and
         for pairs without a shared joint.
     shared : (N, N) int, joints shared by each pair (the paper's omega), 0 where undefined.
+    agree : (N, N) int, shared joints whose cost is below ``agree_m`` (see :func:`pose_cost`).
     """
     n = len(views)
     cost = np.full((n, n), np.inf)
     shared = np.zeros((n, n), dtype=np.intp)
+    agree = np.zeros((n, n), dtype=np.intp)
     if n < 2:
-        return cost, shared
+        return cost, shared, agree
     i, k = np.triu_indices(n, 1)
     keep = views.cam[i] != views.cam[k]
     i, k = i[keep], k[keep]
     if len(i) == 0:
-        return cost, shared
+        return cost, shared, agree
     both = views.valid[i] & views.valid[k]
     d = ray_ray_distance(views.centers[i][:, None, :], views.dirs[i], views.centers[k][:, None, :], views.dirs[k])
     d = np.where(both, d, np.nan)
-    c, s = pose_cost(d, cap_m)
+    c, s, a = pose_cost(d, cap_m, agree_m)
     cost[i, k] = cost[k, i] = c
     shared[i, k] = shared[k, i] = s
-    return cost, shared
+    agree[i, k] = agree[k, i] = a
+    return cost, shared, agree

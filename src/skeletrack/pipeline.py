@@ -41,7 +41,8 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
         except StopIteration:
             break
         t1 = clock()
-        result = associate_frame(rig, skeleton, frame, config.association, config.triangulation)
+        result = associate_frame(rig, skeleton, frame, config.association, config.triangulation,
+                                 config.correction)
         t2 = clock()
         if timings is not None:
             timings["read"] = timings.get("read", 0.0) + (t1 - t0)

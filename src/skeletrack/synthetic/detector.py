@@ -118,7 +118,7 @@ class DetectorParams:
     split_rate : float
         Probability that a pose is split in two along a lost limb connection.
     split_min_joints : int
-        Fewest visible joints of each part of a split.
+        Fewest visible joints of each part of a split (3: OpenPose drops people with fewer parts).
     split_shared_joint : float
         Probability that the second part repeats the cut's parent joint at identical coordinates
         (bottom-up detectors do this; the method ignores such near-identical shared joints).
@@ -157,7 +157,7 @@ class DetectorParams:
     swap_rate: float = 0.0
     swap_kinds: tuple[float, float, float] = (0.4, 0.4, 0.2)
     split_rate: float = 0.0
-    split_min_joints: int = 2
+    split_min_joints: int = 3
     split_shared_joint: float = 0.0
     fuse_rate: float = 0.0
     fuse_radius: float = 0.6

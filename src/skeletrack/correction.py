@@ -1,0 +1,282 @@
+"""2D pose error correction before association (paper 3.2).
+
+**Left/right swaps** (Eq. 7-10). A detector sometimes labels a person's left arm as the right one
+(or the legs): the pose then matches the other views badly. For pose p of camera a and each other
+camera b, let M(p, b) be the smallest 2D-2D pose cost (Eq. 4 with Eq. 1 joint costs) between p and
+the poses of b (Eq. 9), phi(M) = 1 when M < tau_m_match (Eq. 10), and
+
+    L(p) = sum_b phi(M(p, b)) M(p, b) / (sum_b phi(M(p, b)))^2             (Eq. 8)
+
+the average minimum cost, its squared denominator favouring poses that match in many views. A limb
+pair (arms, legs) of p is exchanged when L(p with the pair swapped) / L(p) < tau_flip (Eq. 7). A pose
+that matches no view as it is but does once flipped is flipped too (L(p) is then infinite).
+Arms and legs are tested independently against the other poses as detected.
+
+**Split people** are repaired inside the association (its split rule): two poses of one image that
+share no joint may join one person when both match a third pose of another view.
+
+**Fused people** are not repaired explicitly (as in the paper): a fused pose either fails to
+associate or joins the person owning most of its joints, the rest being rejected as outliers by
+the robust pose cost and by RANSAC in triangulation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .costs import PoseViews, point_ray_distance, ray_ray_distance
+from .skeleton import Skeleton
+from .triangulation import solve3
+
+__all__ = ["CorrectionParams", "SwapResult", "swap_scores", "correct_swaps", "swaps_against_skeletons",
+           "exchange_limbs"]
+
+
+@dataclass(frozen=True)
+class CorrectionParams:
+    """Parameters of the 2D error correction (paper 3.2).
+
+    Attributes
+    ----------
+    swaps : bool
+        Repair left/right limb swaps (Eq. 7-10).
+    tau_m_match : float
+        The paper's tau_M: a view counts in L(p) when p's best pose cost there is below it, metres
+        (paper: 0.2).
+    tau_flip : float
+        Swap a limb pair when it lowers L(p) to below this fraction (Eq. 7; empirical in the paper).
+    swaps_3d : bool
+        After association, test every pose's limb pairs again against its person's skeleton
+        triangulated from the other views (beyond the paper; see :func:`swaps_against_skeletons`).
+    tau_flip_3d : float
+        Swap when the limb pair's mean distance to that skeleton (Eq. 2) falls below this fraction.
+    """
+
+    swaps: bool = True
+    tau_m_match: float = 0.2
+    tau_flip: float = 0.5
+    swaps_3d: bool = True
+    tau_flip_3d: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not self.tau_m_match > 0:
+            raise ValueError(f"tau_m_match must be > 0; got {self.tau_m_match}")
+        if not 0 < self.tau_flip <= 1:
+            raise ValueError(f"tau_flip must be in (0, 1]; got {self.tau_flip}")
+        if not 0 < self.tau_flip_3d <= 1:
+            raise ValueError(f"tau_flip_3d must be in (0, 1]; got {self.tau_flip_3d}")
+
+
+@dataclass(frozen=True)
+class SwapResult:
+    """Outcome of swap correction for one frame.
+
+    Attributes
+    ----------
+    views : PoseViews
+        The poses with the flipped limb pairs exchanged (a new object; the input is unchanged).
+    flipped : (N, G) bool
+        Which limb group (``groups``, e.g. arms and legs) of each pose was exchanged.
+    groups : tuple of str
+    score : (N,) float64
+        L(p) of each pose before correction (Eq. 8; inf where no view matches).
+    """
+
+    views: PoseViews
+    flipped: np.ndarray
+    groups: tuple[str, ...]
+    score: np.ndarray
+
+
+def _pair_index(views: PoseViews) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i < k) of poses seen by different cameras."""
+    n = len(views)
+    i, k = np.triu_indices(n, 1)
+    keep = views.cam[i] != views.cam[k]
+    return i[keep], k[keep]
+
+
+def _mean(x: np.ndarray) -> np.ndarray:
+    """Row means over finite entries of (P, J); inf where a row has none."""
+    ok = np.isfinite(x)
+    cnt = ok.sum(axis=1)
+    return np.divide(np.where(ok, x, 0.0).sum(axis=1), cnt, out=np.full(len(x), np.inf), where=cnt > 0)
+
+
+def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
+                tau_m_match: float) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """L(p) of every pose's limb pairs as detected and swapped (Eq. 8-10).
+
+    For pose p and camera b, the matching pose q*(p, b) is the one of least 2D-2D pose cost
+    (Eq. 9), and the view counts when that cost is below ``tau_m_match`` (Eq. 10). L(p) (Eq. 8)
+    then averages, over the counted views, the cost of the limb pair's joints only: the rest of
+    the pose is the same either way and would only dilute the comparison (with both pairs swapped,
+    the other pair's error would hide this one's).
+
+    Returns
+    -------
+    dict group -> (original, swapped), each (N,) float64, metres (inf where no view counts).
+    """
+    n, J = views.conf.shape
+    groups = skeleton.limb_pairs
+    out = {g: (np.full(n, np.inf), np.full(n, np.inf)) for g in groups}
+    i, k = _pair_index(views)
+    if len(i) == 0:
+        return out
+    ci, ck = views.centers[i][:, None, :], views.centers[k][:, None, :]
+    both = views.valid[i] & views.valid[k]
+    d = np.where(both, ray_ray_distance(ci, views.dirs[i], ck, views.dirs[k]), np.nan)
+    full = np.full((n, n), np.inf)
+    full[i, k] = full[k, i] = _mean(d)  # Eq. 4 with Eq. 1 joint costs, as detected
+    # Eq. 9: the best pose of each other camera, Eq. 10: only views that match well count.
+    best = np.full((n, num_cameras), -1, dtype=np.intp)
+    for b in range(num_cameras):
+        cols = np.flatnonzero(views.cam == b)
+        if len(cols):
+            j = np.argmin(full[:, cols], axis=1)
+            ok = full[np.arange(n), cols[j]] < tau_m_match
+            best[:, b] = np.where(ok, cols[j], -1)
+    p_idx, b_idx = np.nonzero(best >= 0)
+    q_idx = best[p_idx, b_idx]
+    counted = np.bincount(p_idx, minlength=n).astype(float)
+    cp, cq = views.centers[p_idx][:, None, :], views.centers[q_idx][:, None, :]
+    for g, pairs in groups.items():
+        limb = pairs.ravel()
+        swap = pairs[:, ::-1].ravel()  # each left joint faces the right one and vice versa
+        dp = views.dirs[p_idx][:, limb]
+        dq = views.dirs[q_idx][:, limb]
+        valid_q = views.valid[q_idx][:, limb]
+        orig = np.where(views.valid[p_idx][:, limb] & valid_q, ray_ray_distance(cp, dp, cq, dq), np.nan)
+        dps = views.dirs[p_idx][:, swap]
+        flip = np.where(views.valid[p_idx][:, swap] & valid_q, ray_ray_distance(cp, dps, cq, dq), np.nan)
+        results = []
+        for c in (_mean(orig), _mean(flip)):
+            # Views where the pair cannot be compared (no common limb joint) do not count.
+            usable = np.isfinite(c)
+            total = np.bincount(p_idx[usable], weights=c[usable], minlength=n)
+            cnt = np.bincount(p_idx[usable], minlength=n).astype(float)
+            results.append(np.divide(total, cnt * cnt, out=np.full(n, np.inf), where=cnt > 0))  # Eq. 8
+        out[g] = (results[0], results[1])
+    return out
+
+
+def exchange_limbs(views: PoseViews, rows: np.ndarray, pairs: np.ndarray) -> None:
+    """Exchange the joints of ``pairs`` ((P, 2) left/right indices) in poses ``rows``, in place."""
+    left, right = pairs[:, 0], pairs[:, 1]
+    for name in ("uv", "conf", "xy", "dirs", "valid"):
+        arr = getattr(views, name)
+        a = arr[rows[:, None], left[None, :]].copy()
+        arr[rows[:, None], left[None, :]] = arr[rows[:, None], right[None, :]]
+        arr[rows[:, None], right[None, :]] = a
+    views.reset_cache()
+
+
+def correct_swaps(views: PoseViews, skeleton: Skeleton, num_cameras: int,
+                  params: CorrectionParams = CorrectionParams()) -> SwapResult:
+    """Repair left/right limb swaps of one frame's poses (Eq. 7-10).
+
+    Parameters
+    ----------
+    views : PoseViews
+        The frame's poses (not modified).
+    skeleton : Skeleton
+        Gives the left/right limb groups (:attr:`Skeleton.limb_pairs`).
+    num_cameras : int
+    params : CorrectionParams
+
+    Returns
+    -------
+    SwapResult
+    """
+    groups = tuple(skeleton.limb_pairs)
+    n = len(views)
+    out = views.copy()
+    flipped = np.zeros((n, len(groups)), dtype=bool)
+    score = np.full(n, np.inf)
+    if not params.swaps or n < 2:
+        return SwapResult(out, flipped, groups, score)
+    scores = swap_scores(views, skeleton, num_cameras, params.tau_m_match)
+    for g, name in enumerate(groups):
+        original, swapped = scores[name]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = swapped / original
+        # Eq. 7; a pair that only matches once swapped has L(p) = inf and ratio 0.
+        flipped[:, g] = np.isfinite(swapped) & ((ratio < params.tau_flip) | ~np.isfinite(original))
+        score = np.minimum(score, original) if g else original
+    for g, name in enumerate(groups):
+        rows = np.flatnonzero(flipped[:, g])
+        if len(rows):
+            exchange_limbs(out, rows, skeleton.limb_pairs[name])
+    return SwapResult(out, flipped, groups, score)
+
+
+def swaps_against_skeletons(views: PoseViews, groups: list[np.ndarray], skeleton: Skeleton, tau_m: float,
+                            params: CorrectionParams = CorrectionParams()) -> np.ndarray:
+    """Find limb swaps by comparing each pose with its person triangulated from the other views.
+
+    For every pose p of a group seen by at least three cameras, the group's joints are intersected
+    by least squares without p (leave-one-out, so p cannot pull the skeleton towards itself), and
+    each limb pair of p is measured against it as detected and swapped: the mean distance of the
+    pair's joint rays to the skeleton's joints (Eq. 2). The pair is swapped when that lowers the
+    distance to below ``params.tau_flip_3d`` of its value and below ``tau_m``. Unlike the 2D test
+    (Eq. 7), this one stays sharp with close-together cameras, whose rays nearly meet anyway.
+
+    Parameters
+    ----------
+    views : PoseViews
+    groups : list of (M,) int arrays
+        Pose indices of each person (from the association).
+    skeleton : Skeleton
+    tau_m : float
+        The association's validity threshold, metres.
+    params : CorrectionParams
+
+    Returns
+    -------
+    (N, G) bool: limb group g (``skeleton.limb_pairs`` order) of pose n is swapped.
+    """
+    names = tuple(skeleton.limb_pairs)
+    n = len(views)
+    flipped = np.zeros((n, len(names)), dtype=bool)
+    if not params.swaps_3d or n == 0:
+        return flipped
+    M, b = views.normal_equations()
+    rows = []
+    owners = []
+    for members in groups:
+        if len(set(views.cam[members].tolist())) < 3:
+            continue
+        Mg, bg = M[members].sum(axis=0), b[members].sum(axis=0)
+        ng = views.valid[members].sum(axis=0)
+        for p in members:
+            rows.append((Mg - M[p], bg - b[p], ng - views.valid[p]))
+            owners.append(p)
+    if not rows:
+        return flipped
+    owners = np.asarray(owners)
+    Mo = np.stack([r[0] for r in rows])
+    bo = np.stack([r[1] for r in rows])
+    no = np.stack([r[2] for r in rows])
+    few = no < 2
+    pts = solve3(np.where(few[..., None, None], np.eye(3), Mo), bo)  # (P, J, 3)
+    pts[few] = np.nan
+    for g, name in enumerate(names):
+        pairs = skeleton.limb_pairs[name]
+        limb = pairs.ravel()
+        swap = pairs[:, ::-1].ravel()
+        target = pts[:, limb]
+        o = views.centers[owners][:, None, :]
+
+        def mean_dist(joints):
+            d = point_ray_distance(target, o, views.dirs[owners][:, joints])
+            d = np.where(views.valid[owners][:, joints] & np.isfinite(d), d, np.nan)
+            ok = np.isfinite(d)
+            cnt = ok.sum(axis=1)
+            return np.divide(np.where(ok, d, 0.0).sum(axis=1), cnt, out=np.full(len(d), np.inf), where=cnt > 0)
+
+        orig, sw = mean_dist(limb), mean_dist(swap)
+        flip = np.isfinite(sw) & (sw < tau_m) & (sw < params.tau_flip_3d * orig)
+        flipped[owners[flip], g] = True
+    return flipped
