@@ -26,20 +26,14 @@ poses already associated with either side. ``alpha`` > 0 favours pairs that shar
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import networkx as nx
 import numpy as np
 
+from . import _algorithm1
 from .camera import Rig
-from .costs import (
-    PoseViews,
-    pairwise_2d2d,
-    point_point_distance,
-    point_ray_distance,
-    pose_cost,
-    ray_ray_distance,
-)
+from .costs import PoseViews, pairwise_2d2d
 from .correction import CorrectionParams, correct_swaps, exchange_limbs, swaps_against_skeletons
 from .skeleton import Skeleton
 from .structures import FrameDetections, FrameResult, JointStatus
@@ -48,17 +42,14 @@ from .triangulation import (
     TriangulationParams,
     reject_bone_outliers,
     reprojection_errors,
-    solve3,
     triangulate_views,
 )
 
 __all__ = ["AssociationParams", "FrameAssociation", "associate", "associate_frame", "group_observations",
-           "triangulate_groups"]
+           "run_algorithm1", "triangulate_groups"]
 
 log = logging.getLogger(__name__)
 
-# Added to the rank of a deferred seed: larger than any rank a candidate can have.
-_DEFERRED = 1e6
 
 
 @dataclass(frozen=True)
@@ -176,8 +167,13 @@ class FrameAssociation:
     graph: nx.Graph
     iterations: int = 0
     rejected: int = 0
-    splits: list[tuple[int, int]] = field(default_factory=list)
     flipped: np.ndarray | None = None
+
+    @property
+    def split_groups(self) -> list[int]:
+        """Roots of the groups holding two poses of one camera (a split person rejoined)."""
+        cam = self.views.cam
+        return [r for r, m in self.groups.items() if len(set(cam[m].tolist())) < len(m)]
 
 
 def group_observations(views: PoseViews, members, num_cameras: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -204,254 +200,35 @@ def group_observations(views: PoseViews, members, num_cameras: int) -> tuple[np.
     return dirs, w, xy
 
 
-class _Groups:
-    """State of Algorithm 1: groups as roots, their cameras, skeletons and pair costs.
+def run_algorithm1(views: PoseViews, num_cameras: int, skeleton: Skeleton,
+                   params: AssociationParams = AssociationParams()) -> tuple[nx.Graph, dict[str, int]]:
+    """Algorithm 1 on one frame's poses: the accepted associations as a networkx graph.
 
-    Inside the loop a group's skeleton is the least-squares intersection of its rays, kept as
-    summed normal equations so that a merge costs one addition and one 3x3 solve per joint; the
-    robust triangulation (RANSAC, bone lengths) runs once on the final groups.
+    The greedy loop runs compiled (:mod:`skeletrack._algorithm1`); inside it a group's skeleton is
+    the least-squares intersection of its rays, kept as summed normal equations so that a merge is
+    one addition and one 3x3 solve per joint. Labels are the graph's connected components.
+
+    Returns
+    -------
+    graph : networkx.Graph
+        Poses as nodes (index n of ``views``), accepted associations as edges.
+    stats : dict
+        ``accepted``, ``rejected`` (invalid candidates) and ``deferred`` (unconfirmed seeds).
     """
-
-    def __init__(self, views: PoseViews, rig: Rig, skeleton: Skeleton, params: AssociationParams):
-        self.v = views
-        self.rig = rig
-        self.p = params
-        n = len(views)
-        self.n = n
-        self.J = skeleton.num_joints
-        self.flip = skeleton.flip_index
-        self.members: dict[int, list[int]] = {i: [i] for i in range(n)}
-        self.cams: dict[int, int] = {i: 1 << int(views.cam[i]) for i in range(n)}
-        self.normal: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        self.skel: dict[int, np.ndarray] = {}
-        # Per group, the ray of each joint that only one view has seen (NaN elsewhere): Eq. 5
-        # read per joint, so that a joint without a 3D point still counts, as a 2D term.
-        self.lone_o: dict[int, np.ndarray] = {}
-        self.lone_d: dict[int, np.ndarray] = {}
-        self.graph = nx.Graph()
-        self.graph.add_nodes_from(range(n))
-        # Two single rays cannot tell a fused person from a swapped limb: the agreement test waits
-        # for a skeleton (2D-3D and group costs).
-        self.d2, self.w2, agree = pairwise_2d2d(views, params.joint_cost_cap_m)
-        self.cost = self.d2.copy()
-        self.shared = self.w2.copy()
-        zeros = np.zeros(n)
-        self.rank = self._rank(self.cost, self.shared, agree, zeros[:, None], zeros[None, :])
-        np.fill_diagonal(self.rank, np.inf)
-        self.accepted = 0
-        self.rejected = 0
-        self.deferred = 0
-        self.checked: set[tuple[int, int]] = set()
-        self.splits: list[tuple[int, int]] = []
-
-    # ----- Eq. 6 ---------------------------------------------------------------------------
-    def _rank(self, cost, shared, agree, nu_a, nu_b):
-        p = self.p
-        ok = (cost < p.tau_m) & (shared >= p.min_shared_joints) & (agree >= p.min_agreement * shared)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            r = cost * (self.J / np.maximum(shared, 1)) ** p.rank_joint_exponent
-            r = r / (1.0 + nu_a + nu_b) ** p.rank_group_exponent
-        return np.where(ok, r, np.inf)
-
-    # ----- validity ------------------------------------------------------------------------
-    def _split_compatible(self, pa: int, pb: int, pool: list[int]) -> bool:
-        """Paper 3.2: two poses of one image may be one person when they share no joint and
-        both associate well with a third pose of another image."""
-        v = self.v
-        both = v.valid[pa] & v.valid[pb]
-        if np.any(both):
-            gap = np.linalg.norm(v.uv[pa][both] - v.uv[pb][both], axis=-1)
-            if np.any(gap > self.p.split_identical_px):
-                return False
-        c = v.cam[pa]
-        tau = self.p.tau_m
-        return any(v.cam[r] != c and self.d2[pa, r] < tau and self.d2[pb, r] < tau for r in pool)
-
-    def valid(self, a: int, b: int) -> bool:
-        ma, mb = self.members[a], self.members[b]
-        if self.cams[a] & self.cams[b]:
-            if not self.p.split_rule:
-                return False
-            pool = ma + mb
-            cam = self.v.cam
-            for pa in ma:
-                for pb in mb:
-                    if cam[pa] == cam[pb] and not self._split_compatible(pa, pb, pool):
-                        return False
-        if self.p.check_implied and len(ma) + len(mb) > 2:
-            sub = self.d2[np.ix_(ma, mb)]
-            sub = sub[np.isfinite(sub)]
-            if sub.size and sub.mean() >= self.p.tau_m:
-                return False
-        return True
-
-    def confirmed(self, a: int, b: int) -> bool:
-        """Does a third camera's pose agree with the skeleton of the single poses a and b?
-
-        True also when no other camera has a pose to check with.
-        """
-        v = self.v
-        others = np.flatnonzero((v.cam != v.cam[a]) & (v.cam != v.cam[b]))
-        if len(others) == 0:
-            return True
-        Ma, ba, na = self._normal_of(a)
-        Mb, bb, nb = self._normal_of(b)
-        few = (na + nb) < 2
-        pts = solve3(np.where(few[:, None, None], np.eye(3), Ma + Mb), ba + bb)
-        pts[few] = np.nan
-        d = point_ray_distance(pts, v.centers[others][:, None, :], v.dirs[others])
-        d = np.where(v.valid[others], d, np.nan)
-        cost, shared, _ = pose_cost(d, self.p.joint_cost_cap_m)
-        return bool(np.any((cost < self.p.tau_m) & (shared >= self.p.min_shared_joints)))
-
-    # ----- merging -------------------------------------------------------------------------
-    def _lone_of(self, root: int) -> tuple[np.ndarray, np.ndarray]:
-        if root not in self.lone_o:
-            v = self.v
-            ok = v.valid[root][:, None]
-            self.lone_o[root] = np.where(ok, v.centers[root], np.nan)
-            self.lone_d[root] = np.where(ok, v.dirs[root], np.nan)
-        return self.lone_o[root], self.lone_d[root]
-
-    def _normal_of(self, root: int):
-        if root not in self.normal:
-            M, b = self.v.normal_equations()
-            self.normal[root] = (M[root], b[root], self.v.valid[root].astype(np.intp))
-        return self.normal[root]
-
-    def merge(self, a: int, b: int) -> int:
-        root, other = min(a, b), max(a, b)
-        self.graph.add_edge(a, b)
-        # Re-issue labels: the new group is the connected component of the accepted edges.
-        members = sorted(nx.node_connected_component(self.graph, root))
-        self.members[root] = members
-        del self.members[other]
-        self.cams[root] |= self.cams.pop(other)
-        if bin(self.cams[root]).count("1") < len(members):
-            self.splits.append((a, b))
-        Ma, ba, na = self._normal_of(root)
-        Mb, bb, nb = self._normal_of(other)
-        del self.normal[other]
-        M, rhs, nv = Ma + Mb, ba + bb, na + nb
-        self.normal[root] = (M, rhs, nv)
-        few = nv < 2
-        pts = solve3(np.where(few[:, None, None], np.eye(3), M), rhs)
-        pts[few] = np.nan
-        oa, da = self._lone_of(root)
-        ob, db = self._lone_of(other)
-        one = (nv == 1)[:, None]
-        self.lone_o[root] = np.where(one, np.where(np.isfinite(oa), oa, ob), np.nan)
-        self.lone_d[root] = np.where(one, np.where(np.isfinite(da), da, db), np.nan)
-        for store in (self.lone_o, self.lone_d, self.skel):
-            store.pop(other, None)
-        self.skel[root] = pts
-        self.rank[other, :] = self.rank[:, other] = np.inf
-        self.cost[other, :] = self.cost[:, other] = np.inf
-        self._refresh(root)
-        self.accepted += 1
-        return root
-
-    def _refresh(self, root: int) -> None:
-        """Recompute the costs of a changed group against every other group (Eq. 2, 3, 5)."""
-        roots = np.fromiter((r for r in self.members if r != root), dtype=np.intp)
-        if len(roots) == 0:
-            return
-        pts = self.skel[root]  # (J, 3)
-        sizes = np.fromiter((len(self.members[r]) for r in roots), dtype=np.intp, count=len(roots))
-        single = sizes == 1
-        v = self.v
-        d = np.empty((len(roots), self.J))
-        agree = None
-        if np.any(single):
-            # Eq. 2: skeleton joint to the ray of the other pose's joint; Eq. 1 for the joints the
-            # group has seen in one view only.
-            s = roots[single]
-            cs, ds_dirs = v.centers[s][:, None, :], v.dirs[s]
-            ds = point_ray_distance(pts, cs, ds_dirs)
-            lone_o, lone_d = self.lone_o[root], self.lone_d[root]
-            lone = np.isfinite(lone_d[:, 0])
-            if np.any(lone):
-                ds[:, lone] = ray_ray_distance(lone_o[lone], lone_d[lone], cs, ds_dirs[:, lone])
-            d[single] = np.where(v.valid[s], ds, np.nan)
-            if self.p.min_agreement > 0:
-                # A joint agrees when it or its mirror image is near: a swapped limb is the same
-                # person, a fused person's limb is not.
-                mirror = point_ray_distance(pts[self.flip], cs, ds_dirs)
-                near = np.minimum(np.where(np.isfinite(ds), ds, np.inf), np.where(np.isfinite(mirror), mirror, np.inf))
-                agree = np.zeros(len(roots), dtype=np.intp)
-                agree[single] = (v.valid[s] & (near < self.p.agreement_m)).sum(axis=1)
-        if not np.all(single):
-            multi = roots[~single]
-            if self.p.group_cost == "points":
-                # Eq. 3: joint to joint.
-                other = np.stack([self.skel[r] for r in multi])
-                d[~single] = point_point_distance(pts, other)
-            else:
-                d[~single] = np.stack([self._ray_cost(root, r) for r in multi])
-        cost, shared, _ = pose_cost(d, self.p.joint_cost_cap_m)
-        if agree is None:
-            agree = shared
-        else:
-            agree[~single] = shared[~single]
-        self.cost[root, roots] = self.cost[roots, root] = cost
-        self.shared[root, roots] = self.shared[roots, root] = shared
-        r = self._rank(cost, shared, agree, len(self.members[root]) - 1, sizes - 1)
-        self.rank[root, roots] = self.rank[roots, root] = r
-
-    def _ray_cost(self, a: int, b: int) -> np.ndarray:
-        """(J,) per-joint cost between two groups that both have skeletons.
-
-        The skeleton of the group with more poses against the rays of the other (Eq. 2), both ways
-        when they are the same size: a skeleton from few, close-together views is poorly fixed in
-        depth and would be measured by that error. A joint that each group has seen in one view
-        only is the distance between those two rays (Eq. 1).
-        """
-        v = self.v
-        total = np.zeros(self.J)
-        count = np.zeros(self.J)
-        na, nb = len(self.members[a]), len(self.members[b])
-        sides = []
-        if na >= nb:
-            sides.append((self.skel[a], self.members[b]))
-        if nb >= na:
-            sides.append((self.skel[b], self.members[a]))
-        for pts, poses in sides:
-            m = np.asarray(poses)
-            d = point_ray_distance(pts, v.centers[m][:, None, :], v.dirs[m])
-            ok = v.valid[m] & np.isfinite(d)
-            total += np.where(ok, d, 0.0).sum(axis=0)
-            count += ok.sum(axis=0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out = np.where(count > 0, total / count, np.nan)
-        both = np.isnan(out) & np.isfinite(self.lone_d[a][:, 0]) & np.isfinite(self.lone_d[b][:, 0])
-        if np.any(both):
-            out[both] = ray_ray_distance(self.lone_o[a][both], self.lone_d[a][both],
-                                         self.lone_o[b][both], self.lone_d[b][both])
-        return out
-
-    def run(self) -> None:
-        """Algorithm 1: while a valid association exists, take the best-ranked one."""
-        n = self.n
-        if n < 2:
-            return
-        flat = self.rank.reshape(-1)
-        while True:
-            k = int(np.argmin(flat))
-            if not np.isfinite(flat[k]):
-                break
-            a, b = divmod(k, n)
-            if not self.valid(a, b):
-                self.rank[a, b] = self.rank[b, a] = np.inf
-                self.rejected += 1
-                continue
-            if (self.p.confirm_seeds and len(self.members[a]) == 1 and len(self.members[b]) == 1
-                    and (a, b) not in self.checked):
-                self.checked.add((a, b))
-                if not self.confirmed(a, b):
-                    self.rank[a, b] = self.rank[b, a] = self.rank[a, b] + _DEFERRED
-                    self.deferred += 1
-                    continue
-            self.merge(a, b)
+    n = len(views)
+    d2, w2, _ = pairwise_2d2d(views, params.joint_cost_cap_m)
+    cap = np.inf if params.joint_cost_cap_m is None else float(params.joint_cost_cap_m)
+    edges, stats = _algorithm1.run(
+        views.cam.astype(np.int64), int(num_cameras), views.centers, views.dirs, views.valid, views.conf,
+        views.uv, skeleton.flip_index.astype(np.int64), d2, w2.astype(np.int64),
+        float(params.tau_m), int(params.min_shared_joints), float(params.rank_joint_exponent),
+        float(params.rank_group_exponent), bool(params.check_implied), bool(params.split_rule),
+        float(params.split_identical_px), cap, float(params.min_agreement), float(params.agreement_m),
+        bool(params.confirm_seeds), params.group_cost == "points")
+    graph = nx.Graph()
+    graph.add_nodes_from(range(n))
+    graph.add_edges_from(edges.tolist())
+    return graph, {"accepted": int(stats[0]), "rejected": int(stats[1]), "deferred": int(stats[2])}
 
 
 def triangulate_groups(views: PoseViews, groups: list[np.ndarray], rig: Rig, skeleton: Skeleton,
@@ -499,11 +276,10 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
     """
     swap = correct_swaps(views, skeleton, len(rig), correction)
     views, flipped = swap.views, swap.flipped
-    state = _Groups(views, rig, skeleton, params)
-    state.run()
+    graph, stats = run_algorithm1(views, len(rig), skeleton, params)
     labels = np.arange(len(views), dtype=np.intp)
     groups = {}
-    for comp in nx.connected_components(state.graph):
+    for comp in nx.connected_components(graph):
         members = np.array(sorted(comp), dtype=np.intp)
         labels[members] = members[0]
         groups[int(members[0])] = members
@@ -516,8 +292,7 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
                 exchange_limbs(views, np.flatnonzero(again[:, g]), skeleton.limb_pairs[name])
             flipped = flipped ^ again
     tris = dict(zip(multi, triangulate_groups(views, [groups[r] for r in multi], rig, skeleton, tri_params)))
-    return FrameAssociation(views, labels, groups, tris, state.graph, state.accepted, state.rejected, state.splits,
-                            flipped)
+    return FrameAssociation(views, labels, groups, tris, graph, stats["accepted"], stats["rejected"], flipped)
 
 
 def associate_frame(rig: Rig, skeleton: Skeleton, frame: FrameDetections,

@@ -90,14 +90,6 @@ class SwapResult:
     score: np.ndarray
 
 
-def _pair_index(views: PoseViews) -> tuple[np.ndarray, np.ndarray]:
-    """Index pairs (i < k) of poses seen by different cameras."""
-    n = len(views)
-    i, k = np.triu_indices(n, 1)
-    keep = views.cam[i] != views.cam[k]
-    return i[keep], k[keep]
-
-
 def _mean(x: np.ndarray) -> np.ndarray:
     """Row means over finite entries of (P, J); inf where a row has none."""
     ok = np.isfinite(x)
@@ -122,12 +114,9 @@ def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
     n, J = views.conf.shape
     groups = skeleton.limb_pairs
     out = {g: (np.full(n, np.inf), np.full(n, np.inf)) for g in groups}
-    i, k = _pair_index(views)
+    i, k, d = views.pair_distances()
     if len(i) == 0:
         return out
-    ci, ck = views.centers[i][:, None, :], views.centers[k][:, None, :]
-    both = views.valid[i] & views.valid[k]
-    d = np.where(both, ray_ray_distance(ci, views.dirs[i], ck, views.dirs[k]), np.nan)
     full = np.full((n, n), np.inf)
     full[i, k] = full[k, i] = _mean(d)  # Eq. 4 with Eq. 1 joint costs, as detected
     # Eq. 9: the best pose of each other camera, Eq. 10: only views that match well count.
@@ -140,7 +129,6 @@ def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
             best[:, b] = np.where(ok, cols[j], -1)
     p_idx, b_idx = np.nonzero(best >= 0)
     q_idx = best[p_idx, b_idx]
-    counted = np.bincount(p_idx, minlength=n).astype(float)
     cp, cq = views.centers[p_idx][:, None, :], views.centers[q_idx][:, None, :]
     for g, pairs in groups.items():
         limb = pairs.ravel()
@@ -170,7 +158,7 @@ def exchange_limbs(views: PoseViews, rows: np.ndarray, pairs: np.ndarray) -> Non
         a = arr[rows[:, None], left[None, :]].copy()
         arr[rows[:, None], left[None, :]] = arr[rows[:, None], right[None, :]]
         arr[rows[:, None], right[None, :]] = a
-    views.reset_cache()
+    views.reset_cache(rows)
 
 
 def correct_swaps(views: PoseViews, skeleton: Skeleton, num_cameras: int,

@@ -24,6 +24,11 @@ __all__ = [
 ]
 
 
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot product over the last axis (einsum: about twice as fast as ``(a * b).sum(-1)`` here)."""
+    return np.einsum("...i,...i->...", a, b)
+
+
 def ray_ray_distance(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray) -> np.ndarray:
     """Eq. 1: distance between two half-line rays ``o + s d`` (s >= 0).
 
@@ -39,24 +44,26 @@ def ray_ray_distance(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndar
     (...,) float64, metres; NaN where a direction is NaN.
     """
     w0 = o1 - o2
-    b = np.einsum("...i,...i->...", d1, d2)
-    d = np.einsum("...i,...i->...", d1, w0)
-    e = np.einsum("...i,...i->...", d2, w0)
+    b = _dot(d1, d2)
+    d = _dot(d1, w0)
+    e = _dot(d2, w0)
     denom = 1.0 - b * b
     parallel = denom < 1e-12
     with np.errstate(invalid="ignore", divide="ignore"):
-        s = np.where(parallel, 0.0, (b * e - d) / np.where(parallel, 1.0, denom))
-        t = np.where(parallel, e, (e - b * d) / np.where(parallel, 1.0, denom))
+        inv = 1.0 / np.where(parallel, 1.0, denom)
+        s = np.where(parallel, 0.0, (b * e - d) * inv)
+        t = np.where(parallel, e, (e - b * d) * inv)
     inside = (s >= 0) & (t >= 0)
-    free = np.linalg.norm(w0 + s[..., None] * d1 - t[..., None] * d2, axis=-1)
+    r = w0 + s[..., None] * d1 - t[..., None] * d2
+    free = np.sqrt(_dot(r, r))
     if np.all(inside | np.isnan(b)):
         return free
     # On the boundary: one parameter at 0, the other clamped to its half-line.
-    t0 = np.maximum(e, 0.0)
-    at_s0 = np.linalg.norm(w0 - t0[..., None] * d2, axis=-1)
-    s0 = np.maximum(-d, 0.0)
-    at_t0 = np.linalg.norm(w0 + s0[..., None] * d1, axis=-1)
-    return np.where(inside, free, np.minimum(at_s0, at_t0))
+    r = w0 - np.maximum(e, 0.0)[..., None] * d2
+    at_s0 = _dot(r, r)
+    r = w0 + np.maximum(-d, 0.0)[..., None] * d1
+    at_t0 = _dot(r, r)
+    return np.where(inside, free, np.sqrt(np.minimum(at_s0, at_t0)))
 
 
 def point_ray_distance(X: np.ndarray, o: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -72,13 +79,16 @@ def point_ray_distance(X: np.ndarray, o: np.ndarray, d: np.ndarray) -> np.ndarra
     (...,) float64, metres
     """
     v = X - o
-    s = np.maximum(np.einsum("...i,...i->...", v, d), 0.0)
-    return np.linalg.norm(v - s[..., None] * d, axis=-1)
+    s = _dot(v, d)
+    # |v|^2 - s^2 is the squared distance to the line; behind the camera it is |v|^2.
+    sq = _dot(v, v) - np.where(s > 0, s * s, 0.0)
+    return np.sqrt(np.maximum(sq, 0.0))
 
 
 def point_point_distance(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Eq. 3: Euclidean distance between 3D joints, (..., 3) -> (...,), metres."""
-    return np.linalg.norm(A - B, axis=-1)
+    r = A - B
+    return np.sqrt(_dot(r, r))
 
 
 def pose_cost(joint_costs: np.ndarray, cap_m: float | None = None,
@@ -128,7 +138,7 @@ class PoseViews:
     centers : (N, 3) float64, metres, the centre of each pose's camera
     """
 
-    __slots__ = ("cam", "det", "uv", "conf", "xy", "dirs", "centers", "valid", "_normal")
+    __slots__ = ("cam", "det", "uv", "conf", "xy", "dirs", "centers", "valid", "_normal", "_pairs")
 
     def __init__(self, cam, det, uv, conf, xy, dirs, centers):
         self.cam = cam
@@ -140,15 +150,51 @@ class PoseViews:
         self.centers = centers
         self.valid = conf > 0
         self._normal = None
+        self._pairs = None
 
     def copy(self) -> "PoseViews":
-        """An independent copy (arrays copied)."""
-        return PoseViews(self.cam.copy(), self.det.copy(), self.uv.copy(), self.conf.copy(), self.xy.copy(),
-                         self.dirs.copy(), self.centers.copy())
+        """An independent copy (arrays copied; cached pair distances shared until edited)."""
+        out = PoseViews(self.cam.copy(), self.det.copy(), self.uv.copy(), self.conf.copy(), self.xy.copy(),
+                        self.dirs.copy(), self.centers.copy())
+        out._pairs = self._pairs
+        return out
 
-    def reset_cache(self) -> None:
-        """Forget derived arrays after the poses were edited in place."""
+    def reset_cache(self, rows: np.ndarray | None = None) -> None:
+        """Update derived arrays after the poses ``rows`` (default: all) were edited in place."""
         self._normal = None
+        if self._pairs is None:
+            return
+        if rows is None:
+            self._pairs = None
+            return
+        i, k, d = self._pairs
+        touched = np.flatnonzero(np.isin(i, rows) | np.isin(k, rows))
+        if len(touched):
+            d = d.copy()
+            d[touched] = self._joint_distances(i[touched], k[touched])
+            self._pairs = (i, k, d)
+
+    def _joint_distances(self, i: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """Eq. 1 for every joint of the pose pairs (i, k): (P, J), NaN where either lacks it."""
+        d = ray_ray_distance(self.centers[i][:, None, :], self.dirs[i], self.centers[k][:, None, :], self.dirs[k])
+        d[~(self.valid[i] & self.valid[k])] = np.nan
+        return d
+
+    def pair_distances(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Eq. 1 for every joint of every pair of poses seen by different cameras.
+
+        Returns
+        -------
+        i, k : (P,) int, the pairs (i < k)
+        d : (P, J) float64, metres; NaN where either pose lacks the joint.
+        """
+        if self._pairs is None:
+            n = len(self)
+            i, k = np.triu_indices(n, 1)
+            keep = self.cam[i] != self.cam[k]
+            i, k = i[keep], k[keep]
+            self._pairs = (i, k, self._joint_distances(i, k))
+        return self._pairs
 
     def normal_equations(self) -> tuple[np.ndarray, np.ndarray]:
         """Each joint ray's share of a least-squares ray intersection.
@@ -227,14 +273,9 @@ def pairwise_2d2d(views: PoseViews, cap_m: float | None = None,
     agree = np.zeros((n, n), dtype=np.intp)
     if n < 2:
         return cost, shared, agree
-    i, k = np.triu_indices(n, 1)
-    keep = views.cam[i] != views.cam[k]
-    i, k = i[keep], k[keep]
+    i, k, d = views.pair_distances()
     if len(i) == 0:
         return cost, shared, agree
-    both = views.valid[i] & views.valid[k]
-    d = ray_ray_distance(views.centers[i][:, None, :], views.dirs[i], views.centers[k][:, None, :], views.dirs[k])
-    d = np.where(both, d, np.nan)
     c, s, a = pose_cost(d, cap_m, agree_m)
     cost[i, k] = cost[k, i] = c
     shared[i, k] = shared[k, i] = s

@@ -1,0 +1,390 @@
+"""Compiled inner loop of Algorithm 1 (see :mod:`skeletrack.association` for the method).
+
+The greedy loop is sequential by nature: every accepted association changes the costs that pick
+the next one, so NumPy cannot batch it, and its per-call overhead (~100 small calls per merge)
+made the loop the slowest part of a frame. This module runs the whole loop in one numba-compiled
+function over flat arrays. The geometry is the same as :mod:`skeletrack.costs` (Eq. 1, 2, 4 with
+half-line rays); tests check the two against each other.
+
+Groups are identified by their root (smallest pose index); per-group arrays are valid at roots.
+Members of a group form a linked list (``head``, ``nxt``, ``tail``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# Added to the rank of a deferred seed: larger than any rank a candidate can have.
+DEFERRED = 1e6
+# After a merge, only groups within this many tau of either part are re-costed: the merged
+# skeleton lies near both parts, so a group farther than that from both cannot come within tau.
+REFRESH_REACH = 3.0
+
+
+@njit(cache=True, inline="always")
+def _point_ray(px, py, pz, ox, oy, oz, dx, dy, dz):
+    """Eq. 2: distance of a point to the half-line ray o + s d, s >= 0."""
+    vx, vy, vz = px - ox, py - oy, pz - oz
+    s = vx * dx + vy * dy + vz * dz
+    sq = vx * vx + vy * vy + vz * vz
+    if s > 0:
+        sq -= s * s
+    return np.sqrt(sq) if sq > 0 else 0.0
+
+
+@njit(cache=True)
+def _ray_ray(o1, d1, o2, d2):
+    """Eq. 1: distance between two half-line rays (3-vectors)."""
+    w0x, w0y, w0z = o1[0] - o2[0], o1[1] - o2[1], o1[2] - o2[2]
+    b = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
+    d = d1[0] * w0x + d1[1] * w0y + d1[2] * w0z
+    e = d2[0] * w0x + d2[1] * w0y + d2[2] * w0z
+    denom = 1.0 - b * b
+    if denom < 1e-12:
+        s, t = 0.0, e
+    else:
+        s = (b * e - d) / denom
+        t = (e - b * d) / denom
+    if s >= 0 and t >= 0:
+        rx = w0x + s * d1[0] - t * d2[0]
+        ry = w0y + s * d1[1] - t * d2[1]
+        rz = w0z + s * d1[2] - t * d2[2]
+        return np.sqrt(rx * rx + ry * ry + rz * rz)
+    t0 = e if e > 0 else 0.0
+    rx, ry, rz = w0x - t0 * d2[0], w0y - t0 * d2[1], w0z - t0 * d2[2]
+    a0 = rx * rx + ry * ry + rz * rz
+    s0 = -d if -d > 0 else 0.0
+    rx, ry, rz = w0x + s0 * d1[0], w0y + s0 * d1[1], w0z + s0 * d1[2]
+    a1 = rx * rx + ry * ry + rz * rz
+    return np.sqrt(a0 if a0 < a1 else a1)
+
+
+@njit(cache=True)
+def _solve_joint(M, b, out):
+    """Solve a symmetric 3x3 system by Cramer's rule; NaN when (nearly) singular."""
+    a00, a01, a02 = M[0, 0], M[0, 1], M[0, 2]
+    a11, a12, a22 = M[1, 1], M[1, 2], M[2, 2]
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    scale = max(abs(a00), abs(a11), abs(a22), abs(a01), abs(a02), abs(a12))
+    if not abs(det) > 1e-12 * scale * scale * scale:
+        out[0] = out[1] = out[2] = np.nan
+        return
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    inv = 1.0 / det
+    out[0] = (c00 * b[0] + c01 * b[1] + c02 * b[2]) * inv
+    out[1] = (c01 * b[0] + c11 * b[1] + c12 * b[2]) * inv
+    out[2] = (c02 * b[0] + c12 * b[1] + c22 * b[2]) * inv
+
+
+@njit(cache=True)
+def _rank(cost, shared, nu, J, tau, min_shared, alpha, beta):
+    """Eq. 6 as documented in skeletrack.association; inf for pairs that are no candidates."""
+    if not (cost < tau) or shared < min_shared:
+        return np.inf
+    return cost * (J / max(shared, 1)) ** alpha / (1.0 + nu) ** beta
+
+
+@njit(cache=True)
+def _solve_skeleton(M, b, nv, out):
+    for j in range(nv.shape[0]):
+        if nv[j] < 2:
+            out[j, 0] = out[j, 1] = out[j, 2] = np.nan
+        else:
+            _solve_joint(M[j], b[j], out[j])
+
+
+@njit(cache=True)
+def _confirmed(a, b, cam, centers, dirs, valid, M, B, nv, tau, cap, min_shared, tmp):
+    """Does a pose of a third camera agree with the skeleton of single poses a and b?"""
+    n, J = valid.shape
+    _solve_skeleton(M[a] + M[b], B[a] + B[b], nv[a] + nv[b], tmp)
+    any_other = False
+    for q in range(n):
+        if cam[q] == cam[a] or cam[q] == cam[b]:
+            continue
+        any_other = True
+        tot, cnt = 0.0, 0
+        for j in range(J):
+            if valid[q, j] and np.isfinite(tmp[j, 0]):
+                dd = _point_ray(tmp[j, 0], tmp[j, 1], tmp[j, 2], centers[q, 0], centers[q, 1], centers[q, 2],
+                                dirs[q, j, 0], dirs[q, j, 1], dirs[q, j, 2])
+                tot += dd if dd < cap else cap
+                cnt += 1
+        if cnt >= min_shared and tot / cnt < tau:
+            return True
+    return not any_other
+
+
+@njit(cache=True)
+def _agrees(group, pose, skel, lone_o, lone_d, centers, dirs, valid, flip, agreement_m, min_agreement):
+    """Share of a single pose's joints near the group's joints or their mirror images (fused poses)."""
+    J = valid.shape[1]
+    shared, agree = 0, 0
+    o = centers[pose]
+    for j in range(J):
+        if not valid[pose, j]:
+            continue
+        if np.isfinite(lone_d[group, j, 0]):
+            near = _ray_ray(lone_o[group, j], lone_d[group, j], o, dirs[pose, j])
+        else:
+            near = np.inf
+            for jj in (j, flip[j]):
+                p = skel[group, jj]
+                if np.isfinite(p[0]):
+                    dd = _point_ray(p[0], p[1], p[2], o[0], o[1], o[2], dirs[pose, j, 0], dirs[pose, j, 1],
+                                    dirs[pose, j, 2])
+                    near = min(near, dd)
+            if not np.isfinite(near):
+                continue
+        shared += 1
+        if near < agreement_m:
+            agree += 1
+    return shared == 0 or agree >= min_agreement * shared
+
+
+@njit(cache=True)
+def _split_compatible(pa, pb, pool_head, nxt, cam, uv, valid, d2, tau, eps_px):
+    """Paper 3.2: two poses of one image may be one person when they share no joint (beyond
+    near-identical coordinates) and both associate well with a third pose of another image."""
+    J = valid.shape[1]
+    for j in range(J):
+        if valid[pa, j] and valid[pb, j]:
+            gx, gy = uv[pa, j, 0] - uv[pb, j, 0], uv[pa, j, 1] - uv[pb, j, 1]
+            if np.sqrt(gx * gx + gy * gy) > eps_px:
+                return False
+    for head in pool_head:
+        r = head
+        while r >= 0:
+            if cam[r] != cam[pa] and d2[pa, r] < tau and d2[pb, r] < tau:
+                return True
+            r = nxt[r]
+    return False
+
+
+@njit(cache=True)
+def _valid(a, b, head, nxt, size, cam_in, cam, uv, valid, d2, skel, lone_o, lone_d, centers, dirs, flip,
+           tau, split_rule, eps_px, check_implied, min_agreement, agreement_m):
+    conflict = False
+    for c in range(cam_in.shape[1]):
+        if cam_in[a, c] and cam_in[b, c]:
+            conflict = True
+            break
+    if conflict:
+        if not split_rule:
+            return False
+        pool = np.array([head[a], head[b]])
+        pa = head[a]
+        while pa >= 0:
+            pb = head[b]
+            while pb >= 0:
+                if cam[pa] == cam[pb] and not _split_compatible(pa, pb, pool, nxt, cam, uv, valid, d2, tau, eps_px):
+                    return False
+                pb = nxt[pb]
+            pa = nxt[pa]
+    if check_implied and size[a] + size[b] > 2:
+        tot, cnt = 0.0, 0
+        pa = head[a]
+        while pa >= 0:
+            pb = head[b]
+            while pb >= 0:
+                if np.isfinite(d2[pa, pb]):
+                    tot += d2[pa, pb]
+                    cnt += 1
+                pb = nxt[pb]
+            pa = nxt[pa]
+        if cnt > 0 and tot / cnt >= tau:
+            return False
+    if min_agreement > 0 and (size[a] == 1) != (size[b] == 1):
+        group, pose = (b, a) if size[a] == 1 else (a, b)
+        if not _agrees(group, pose, skel, lone_o, lone_d, centers, dirs, valid, flip, agreement_m, min_agreement):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, dirs, valid, cost, shared, rank,
+             J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt):
+    """Recompute the costs of a changed group against the groups near it (Eq. 1, 2, 3, 5)."""
+    n = owner.shape[0]
+    for r in range(n):
+        if r == root or owner[r] != r or not near[r]:
+            continue
+        tot[:] = 0.0
+        cnt[:] = 0
+        if size[r] == 1:
+            # Eq. 2: the group's joint against the pose's ray; Eq. 1 where the group has a lone ray.
+            for j in range(J):
+                if not valid[r, j]:
+                    continue
+                p = skel[root, j]
+                if np.isfinite(p[0]):
+                    tot[j] = _point_ray(p[0], p[1], p[2], centers[r, 0], centers[r, 1], centers[r, 2],
+                                        dirs[r, j, 0], dirs[r, j, 1], dirs[r, j, 2])
+                    cnt[j] = 1
+                elif np.isfinite(lone_d[root, j, 0]):
+                    tot[j] = _ray_ray(lone_o[root, j], lone_d[root, j], centers[r], dirs[r, j])
+                    cnt[j] = 1
+        elif points_mode:
+            for j in range(J):  # Eq. 3
+                p, q = skel[root, j], skel[r, j]
+                if np.isfinite(p[0]) and np.isfinite(q[0]):
+                    dx, dy, dz = p[0] - q[0], p[1] - q[1], p[2] - q[2]
+                    tot[j] = np.sqrt(dx * dx + dy * dy + dz * dz)
+                    cnt[j] = 1
+        else:
+            # The larger group's skeleton against the other's rays (both ways for equal sizes).
+            for side in range(2):
+                if side == 0 and not size[r] <= size[root]:
+                    continue
+                if side == 1 and not size[r] >= size[root]:
+                    continue
+                sk, rays = (root, r) if side == 0 else (r, root)
+                m = head[rays]
+                while m >= 0:
+                    for j in range(J):
+                        p = skel[sk, j]
+                        if valid[m, j] and np.isfinite(p[0]):
+                            tot[j] += _point_ray(p[0], p[1], p[2], centers[m, 0], centers[m, 1], centers[m, 2],
+                                                 dirs[m, j, 0], dirs[m, j, 1], dirs[m, j, 2])
+                            cnt[j] += 1
+                    m = nxt[m]
+            for j in range(J):
+                if cnt[j] == 0 and np.isfinite(lone_d[root, j, 0]) and np.isfinite(lone_d[r, j, 0]):
+                    tot[j] = _ray_ray(lone_o[root, j], lone_d[root, j], lone_o[r, j], lone_d[r, j])
+                    cnt[j] = 1
+        # Eq. 4 with the per-joint cap.
+        total, k = 0.0, 0
+        for j in range(J):
+            if cnt[j] > 0:
+                c = tot[j] / cnt[j]
+                total += c if c < cap else cap
+                k += 1
+        c = total / k if k > 0 else np.inf
+        cost[root, r] = cost[r, root] = c
+        shared[root, r] = shared[r, root] = k
+        rk = _rank(c, k, size[root] - 1 + size[r] - 1, J, tau, min_shared, alpha, beta)
+        rank[root, r] = rank[r, root] = rk
+
+
+@njit(cache=True)
+def run(cam, num_cameras, centers, dirs, valid, conf, uv, flip, d2, w2,
+        tau, min_shared, alpha, beta, check_implied, split_rule, eps_px, cap, min_agreement, agreement_m,
+        confirm_seeds, points_mode):
+    """Algorithm 1: while a valid association exists, accept the best-ranked one.
+
+    Returns
+    -------
+    edges : (E, 2) int64, the accepted associations in order
+    stats : (3,) int64, accepted, rejected and deferred candidates
+    """
+    n, J = valid.shape
+    edges = np.zeros((max(n - 1, 1), 2), np.int64)
+    stats = np.zeros(3, np.int64)
+    if n < 2:
+        return edges[:0], stats
+    # Per-pose shares of the least-squares intersection, w (I - d d^T) and w (I - d d^T) o.
+    M = np.zeros((n, J, 3, 3))
+    B = np.zeros((n, J, 3))
+    nv = np.zeros((n, J), np.int64)
+    for p in range(n):
+        for j in range(J):
+            if not valid[p, j]:
+                continue
+            w = conf[p, j]
+            nv[p, j] = 1
+            for r in range(3):
+                for c in range(3):
+                    M[p, j, r, c] = w * ((1.0 if r == c else 0.0) - dirs[p, j, r] * dirs[p, j, c])
+            for r in range(3):
+                B[p, j, r] = M[p, j, r, 0] * centers[p, 0] + M[p, j, r, 1] * centers[p, 1] + M[p, j, r, 2] * centers[p, 2]
+    skel = np.full((n, J, 3), np.nan)
+    lone_o = np.full((n, J, 3), np.nan)
+    lone_d = np.full((n, J, 3), np.nan)
+    for p in range(n):
+        for j in range(J):
+            if valid[p, j]:
+                lone_o[p, j] = centers[p]
+                lone_d[p, j] = dirs[p, j]
+    owner = np.arange(n)
+    head = np.arange(n)
+    tail = np.arange(n)
+    nxt = np.full(n, -1)
+    size = np.ones(n, np.int64)
+    cam_in = np.zeros((n, num_cameras), np.bool_)
+    for p in range(n):
+        cam_in[p, cam[p]] = True
+    cost = d2.copy()
+    shared = w2.copy()
+    rank = np.full((n, n), np.inf)
+    for a in range(n):
+        for b in range(n):
+            if a != b:
+                rank[a, b] = _rank(cost[a, b], shared[a, b], 0, J, tau, min_shared, alpha, beta)
+    checked = np.zeros((n, n), np.bool_)
+    near = np.zeros(n, np.bool_)
+    tmp = np.empty((J, 3))
+    tot = np.zeros(J)
+    cnt = np.zeros(J, np.int64)
+    n_edges = 0
+    while True:
+        k = np.argmin(rank)
+        a, b = k // n, k % n
+        if not np.isfinite(rank[a, b]):
+            break
+        if not _valid(a, b, head, nxt, size, cam_in, cam, uv, valid, d2, skel, lone_o, lone_d, centers, dirs,
+                      flip, tau, split_rule, eps_px, check_implied, min_agreement, agreement_m):
+            rank[a, b] = rank[b, a] = np.inf
+            stats[1] += 1
+            continue
+        if confirm_seeds and size[a] == 1 and size[b] == 1 and not checked[a, b]:
+            checked[a, b] = checked[b, a] = True
+            if not _confirmed(a, b, cam, centers, dirs, valid, M, B, nv, tau, cap, min_shared, tmp):
+                rank[a, b] = rank[b, a] = rank[a, b] + DEFERRED
+                stats[2] += 1
+                continue
+        # Merge b's group into a's (the root stays the smaller index).
+        root, other = (a, b) if a < b else (b, a)
+        edges[n_edges, 0], edges[n_edges, 1] = a, b
+        n_edges += 1
+        m = head[other]
+        while m >= 0:
+            owner[m] = root
+            m = nxt[m]
+        nxt[tail[root]] = head[other]
+        tail[root] = tail[other]
+        size[root] += size[other]
+        for c in range(num_cameras):
+            cam_in[root, c] = cam_in[root, c] or cam_in[other, c]
+        M[root] += M[other]
+        B[root] += B[other]
+        for j in range(J):
+            nv[root, j] += nv[other, j]
+        _solve_skeleton(M[root], B[root], nv[root], skel[root])
+        for j in range(J):
+            if nv[root, j] == 1:
+                if not np.isfinite(lone_d[root, j, 0]):
+                    lone_o[root, j] = lone_o[other, j]
+                    lone_d[root, j] = lone_d[other, j]
+            else:
+                lone_o[root, j] = np.nan
+                lone_d[root, j] = np.nan
+        for r in range(n):
+            near[r] = min(cost[root, r], cost[other, r]) < REFRESH_REACH * tau
+        rank[other, :] = np.inf
+        rank[:, other] = np.inf
+        cost[other, :] = np.inf
+        cost[:, other] = np.inf
+        rank[root, :] = np.inf
+        rank[:, root] = np.inf
+        cost[root, :] = np.inf
+        cost[:, root] = np.inf
+        _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, dirs, valid, cost, shared, rank,
+                 J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt)
+        stats[0] += 1
+    return edges[:n_edges], stats
