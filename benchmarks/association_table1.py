@@ -17,6 +17,7 @@ import argparse
 import json
 import sys
 import time
+from collections import Counter
 
 import numpy as np
 
@@ -24,7 +25,7 @@ from _common import add_config_args, config_from_args, machine
 from skeletrack.association import associate_frame
 from skeletrack.config import Config
 from skeletrack.metrics import association_scores, pool
-from skeletrack.synthetic import TABLE1_GRID, make_scene
+from skeletrack.synthetic import TABLE1_GRID, ErrorFlag, make_scene
 
 # Paper Table 1 (rows = people, columns = 2, 4, 8 cameras), percent.
 PAPER = {
@@ -33,7 +34,22 @@ PAPER = {
 }
 
 
-def run_cell(people: int, cameras: int, baseline: str, seeds: int, frames: int, config: Config):
+def _pair_causes(pred, truth, lost: Counter, false: Counter) -> None:
+    """Count lost and false pairs of one frame by the detector errors of their two poses."""
+    lab = truth.flat_labels
+    errs = np.concatenate([c.errors for c in truth.cameras]) if truth.cameras else np.zeros(0, int)
+    i, k = np.triu_indices(len(lab), 1)
+    same = (lab[i] == lab[k]) & (lab[i] >= 0)
+    said = (pred[i] == pred[k]) & (pred[i] >= 0)
+    for counter, rows in ((lost, same & ~said), (false, said & ~same)):
+        for a, b in zip(i[rows], k[rows]):
+            bits = int(errs[a] | errs[b])
+            names = [f.name.lower() for f in ErrorFlag if f.value and bits & f.value]
+            counter["+".join(names) or "no detector error"] += 1
+
+
+def run_cell(people: int, cameras: int, baseline: str, seeds: int, frames: int, config: Config,
+             lost: Counter | None = None, false: Counter | None = None):
     scores, times = [], []
     for seed in range(seeds):
         scene = make_scene("table1", seed=seed, people=people, cameras=cameras, baseline=baseline, frames=frames)
@@ -44,6 +60,8 @@ def run_cell(people: int, cameras: int, baseline: str, seeds: int, frames: int, 
             times.append(time.perf_counter() - t0)
             pred = np.concatenate(result.labels) if result.labels else np.zeros(0, int)
             scores.append(association_scores(pred, truth.flat_labels))
+            if lost is not None:
+                _pair_causes(pred, truth, lost, false)
     return pool(scores), float(np.median(times))
 
 
@@ -53,6 +71,8 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=10)
     ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     ap.add_argument("--only", metavar="BASELINE", help="run one baseline (narrow or wide)")
+    ap.add_argument("--diagnose", action="store_true",
+                    help="after each cell, count lost and false pairs by the detector errors of their poses")
     add_config_args(ap)
     args = ap.parse_args(argv)
     config = config_from_args(args)
@@ -67,7 +87,8 @@ def main(argv=None) -> int:
     for baseline in ([args.only] if args.only else TABLE1_GRID["baseline"]):
         for people in TABLE1_GRID["people"]:
             for ci, cameras in enumerate(TABLE1_GRID["cameras"]):
-                s, ms = run_cell(people, cameras, baseline, args.seeds, args.frames, config)
+                lost, false = (Counter(), Counter()) if args.diagnose else (None, None)
+                s, ms = run_cell(people, cameras, baseline, args.seeds, args.frames, config, lost, false)
                 paper = PAPER[baseline][people][ci]
                 ours = 100 * s.accuracy
                 worst_gap = min(worst_gap, ours - paper)
@@ -78,6 +99,8 @@ def main(argv=None) -> int:
                              "ms_per_frame": ms * 1e3})
                 print(f"{baseline:8s} {people:6d} {cameras:4d} {paper:8.2f} {ours:8.2f} {s.f1:7.4f} "
                       f"{s.precision:7.4f} {s.recall:7.4f} {ms * 1e3:9.2f}", flush=True)
+                if args.diagnose and (lost or false):
+                    print(f"    lost pairs: {dict(lost.most_common())}; false pairs: {dict(false.most_common())}")
     print("-" * len(header))
     print(f"smallest (ours - paper) accuracy: {worst_gap:+.2f} points; smallest F1 with >= 4 cameras: {worst_f1:.4f}")
     if args.json:

@@ -126,8 +126,8 @@ def _run_reconstruct(seq, config, quiet: bool):
 def cmd_reconstruct(args) -> int:
     from .io.reconstruction import write_reconstruction
 
+    config = _config(args)  # before reading inputs: a typo in the config fails at once
     seq = _load_inputs(args)
-    config = _config(args)
     out = args.output
     if out is None:
         if not args.project:

@@ -1,0 +1,73 @@
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from skeletrack.association import AssociationParams
+from skeletrack.config import Config
+from skeletrack.evaluation import evaluate_scene
+from skeletrack.io import read_calibration, read_detections
+from skeletrack.io.reconstruction import read_reconstruction, write_reconstruction
+from skeletrack.pipeline import reconstruct
+from skeletrack.project import truth_reconstruction, write_scene
+from skeletrack.synthetic import make_scene
+
+
+def test_clean_scene_is_recovered_exactly():
+    """Issue 2, done-when 3: no detector errors, no noise -> MPJPE < 1 mm and F1 = 1."""
+    scene = make_scene("clean", seed=0)
+    rec = reconstruct(scene.detections)
+    report = evaluate_scene(rec, truth_reconstruction(scene))
+    assert report.mpjpe_m < 1e-3
+    assert report.association.f1 == 1.0
+    assert report.missed == 0 and report.false_positives == 0
+
+
+def test_demo_scene_accuracy_golden():
+    """Golden figures of the demo scene; they must not get worse."""
+    scene = make_scene("demo", seed=0)
+    report = evaluate_scene(reconstruct(scene.detections), truth_reconstruction(scene))
+    assert report.mpjpe_m < 0.045
+    assert report.association.f1 > 0.95
+    assert report.missed == 0  # every person-frame reconstructed
+
+
+def test_every_pose_appears_once_in_assignments():
+    scene = make_scene("demo", seed=1, frames=10)
+    rec = reconstruct(scene.detections)
+    rows = {tuple(r) for r in rec.assignments[:, :3].tolist()}
+    expected = {(f.frame, c, d) for f in scene.detections for c, p in enumerate(f.poses) for d in range(len(p))}
+    assert rows == expected and len(rec.assignments) == len(expected)
+    ids = {t.id for t in rec.tracks}
+    assert set(rec.assignments[rec.assignments[:, 3] >= 0, 3].tolist()) <= ids
+
+
+def test_round_trip_through_files(tmp_path):
+    scene = make_scene("demo", seed=2, frames=8)
+    paths = write_scene(scene, tmp_path / "project")
+    rig = read_calibration(paths["calibration"])
+    seq = read_detections(paths["detections"], rig)
+    assert seq.rig.names == scene.rig.names and seq.frames == scene.frames
+    for a, b in zip(seq, scene.detections):
+        for pa, pb in zip(a.poses, b.poses):
+            np.testing.assert_allclose(pa, pb, atol=1e-3, equal_nan=True)
+    rec = reconstruct(seq)
+    out = write_reconstruction(rec, tmp_path / "out.json")
+    doc = json.loads(out.read_text())
+    assert doc["schema"] == "skeletrack.reconstruction/1" and doc["units"] == "m"
+    assert set(doc) >= {"skeleton", "cameras", "frames", "tracks", "assignments"}
+    assert doc["skeleton"]["joints"][0] == "Nose" and doc["cameras"] == list(rig.names)
+    back = read_reconstruction(out)
+    assert back.frames == rec.frames and len(back.tracks) == len(rec.tracks)
+    for t0, t1 in zip(rec.tracks, back.tracks):
+        np.testing.assert_allclose(t0.points, t1.points, atol=1e-6, equal_nan=True)
+    np.testing.assert_array_equal(back.assignments, rec.assignments)
+
+
+def test_config_is_used():
+    scene = make_scene("demo", seed=0, frames=5)
+    strict = dataclasses.replace(Config(), association=AssociationParams(tau_m=1e-4))
+    rec = reconstruct(scene.detections, strict)
+    assert len(rec.tracks) == 0  # nothing is that consistent with detector noise
+    assert np.all(rec.assignments[:, 3] == -1)
