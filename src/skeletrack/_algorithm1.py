@@ -388,3 +388,16 @@ def run(cam, num_cameras, centers, dirs, valid, conf, uv, flip, d2, w2,
                  J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt)
         stats[0] += 1
     return edges[:n_edges], stats
+
+
+def warm_up() -> None:
+    """Compile :func:`run` for the argument types the pipeline passes (a no-op once cached).
+
+    numba compiles on the first call and caches the machine code next to this module; calling this
+    first keeps that one-time cost out of the first frame's timing.
+    """
+    n, J = 2, 2
+    f = np.zeros
+    run(np.array([0, 1], np.int64), 2, f((n, 3)), np.ones((n, J, 3)) / np.sqrt(3.0), np.ones((n, J), np.bool_),
+        np.ones((n, J)), f((n, J, 2)), np.array([1, 0], np.int64), np.full((n, n), np.inf), f((n, n), np.int64),
+        0.1, 3, 1.0, 1.0, True, True, 2.0, 0.15, 0.7, 0.3, True, False)

@@ -104,9 +104,13 @@ def _summary_lines(rec, seconds: float) -> list[str]:
         f"skeletons per frame: mean {per_frame.mean():.2f}, max {int(per_frame.max()) if len(per_frame) else 0}"
         f"   tracks: {len(rec.tracks)}",
     ]
-    if rec.timings:
-        stages = ", ".join(f"{k} {v * 1e3 / max(n_frames, 1):.2f}" for k, v in rec.timings.items())
+    timings = dict(rec.timings)
+    compile_s = timings.pop("compile", None)
+    if timings:
+        stages = ", ".join(f"{k} {v * 1e3 / max(n_frames, 1):.2f}" for k, v in timings.items())
         lines.append(f"time per frame (ms): {stages}")
+    if compile_s:
+        lines.append(f"one-time compilation of the association kernel: {compile_s:.1f} s (cached for later runs)")
     lines.append(f"total time: {seconds:.2f} s")
     return lines
 
@@ -114,6 +118,8 @@ def _summary_lines(rec, seconds: float) -> list[str]:
 def _run_reconstruct(seq, config, quiet: bool):
     from .pipeline import reconstruct
 
+    if not quiet and not _kernel_cached():
+        print("skeletrack: compiling the association kernel (first run only, a few seconds)", file=sys.stderr)
     bar = _progress(len(seq), "reconstruct", quiet)
     t0 = time.perf_counter()
     try:
@@ -121,6 +127,16 @@ def _run_reconstruct(seq, config, quiet: bool):
     finally:
         bar.close()
     return rec, time.perf_counter() - t0
+
+
+def _kernel_cached() -> bool:
+    """Has numba cached the compiled association kernel next to the package?"""
+    from pathlib import Path
+
+    from . import _algorithm1
+
+    cache = Path(_algorithm1.__file__).parent / "__pycache__"
+    return any(cache.glob("_algorithm1.run-*.nbi")) if cache.is_dir() else False
 
 
 def cmd_reconstruct(args) -> int:

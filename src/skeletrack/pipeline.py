@@ -8,6 +8,7 @@ from typing import Callable
 
 import numpy as np
 
+from . import _algorithm1
 from .association import associate_frame
 from .config import Config
 from .structures import DetectionSequence, FrameResult, Reconstruction, Track
@@ -29,10 +30,15 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
     on_frame : callable, optional
         Called with each frame's result (progress reporting).
     timings : dict, optional
-        Accumulates seconds spent in ``"read"`` and ``"associate"``.
+        Accumulates seconds spent in ``"read"`` and ``"associate"`` (and ``"compile"`` on the very
+        first run, when numba compiles the association kernel).
     """
     rig, skeleton = detections.rig, detections.skeleton
     clock = time.perf_counter
+    t0 = clock()
+    _algorithm1.warm_up()
+    if timings is not None and clock() - t0 > 0.5:
+        timings["compile"] = clock() - t0  # the first run compiles the association kernel, once
     it = iter(detections)
     while True:
         t0 = clock()
