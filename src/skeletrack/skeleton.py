@@ -379,24 +379,52 @@ def convert(points: np.ndarray, source: Skeleton | str, target: Skeleton | str) 
 class HeadModel:
     """How the Shelf/Campus head joints are built from a detector's face keypoints.
 
-    Shelf annotates a "bottom of head" (about the chin, where head meets neck) and a "top of head";
-    BODY_25 and COCO have neither. skeletrack's model, in metres:
+    Shelf annotates a "bottom of head" (about where head meets neck) and a "top of head"; BODY_25
+    and COCO have neither. The default is the literature's heuristic that the Shelf data's README
+    gives (``style="facing"``), in metres:
 
-    - head centre ``H`` = midpoint of the ears (else of the eyes, else the nose);
-    - shoulder centre ``S`` = midpoint of the shoulders (BODY_25's Neck);
-    - head axis ``u`` = unit vector from ``S`` to ``H`` (follows a tilted or bent-over head);
-    - bottom of head = ``S + bottom_fraction * (H - S)``;
-    - top of head = ``H + top_offset_m * u``.
+    - shoulder centre ``S`` = midpoint of the shoulders (else BODY_25's Neck); ear centre ``E`` =
+      midpoint of the ears (else of the eyes, else the nose);
+    - bottom of head = ``S + bottom_fraction * (E - S)`` (halfway);
+    - facing direction ``f`` = horizontal unit vector from ``E`` to the nose (else the normal of
+      the shoulder line, forwards by the nose or the eyes), ``up`` = world +z;
+    - top of head = bottom + ``top_forward_m * f`` + ``top_up_m * up`` (0.125 m and 0.145 m).
 
+    ``style="axis"`` instead puts the top ``top_up_m`` beyond ``E`` along the line from ``S`` through
+    ``E`` (a model that follows a bent-over head, for scenes whose z axis is not up).
     A layout that has ``HeadTop`` (BODY_25B, HALPE-26) uses it directly, and BODY_25B's
-    ``UpperNeck`` stands for the bottom of the head.
+    ``UpperNeck`` stands for the bottom of the head. The head is one of the ten PCP parts, so the
+    model moves the headline figure: BENCHMARKS.md compares the two.
     """
 
+    style: str = "facing"
     bottom_fraction: float = 0.5
-    top_offset_m: float = 0.12
+    top_forward_m: float = 0.125
+    top_up_m: float = 0.145
+
+    def __post_init__(self) -> None:
+        if self.style not in ("facing", "axis"):
+            raise ValueError(f"head model style must be 'facing' or 'axis'; got {self.style!r}")
 
 
 HEAD_MODEL = HeadModel()
+
+
+def _facing(points: np.ndarray, skel: Skeleton, centre: np.ndarray) -> np.ndarray:
+    """Horizontal unit facing direction (..., 3): ears to nose, else the shoulder line's normal."""
+    nose = _mean_of(points, skel, ("Nose",))
+    f = nose - centre
+    f[..., 2] = 0.0
+    left, right = _mean_of(points, skel, ("LShoulder",)), _mean_of(points, skel, ("RShoulder",))
+    across = left - right
+    # With z up, a body facing +x has its left shoulder at +y: (y, -x) of (L - R) faces forwards.
+    normal = np.stack([across[..., 1], -across[..., 0], np.zeros_like(across[..., 0])], axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n_f = np.linalg.norm(f, axis=-1, keepdims=True)
+        f = np.where(np.isfinite(n_f) & (n_f > 1e-6), f / n_f, np.nan)
+        n_n = np.linalg.norm(normal, axis=-1, keepdims=True)
+        normal = normal / n_n
+    return np.where(np.isfinite(f), f, normal)
 
 
 def to_shelf14(points: np.ndarray, source: Skeleton | str, head: HeadModel = HEAD_MODEL) -> np.ndarray:
@@ -419,15 +447,19 @@ def to_shelf14(points: np.ndarray, source: Skeleton | str, head: HeadModel = HEA
     if src.name == "shelf14":
         return points.copy()
     out = convert(points, src, "shelf14")
-    shoulders = _derived(points, src, "Neck")
+    left, right = _mean_of(points, src, ("LShoulder",)), _mean_of(points, src, ("RShoulder",))
+    shoulders = np.where(np.isfinite(left) & np.isfinite(right), (left + right) / 2, _mean_of(points, src, ("Neck",)))
     centre = _mean_of(points, src, ("LEar", "REar"))
     for fallback in (("LEye", "REye"), ("Nose",)):
         centre = np.where(np.isfinite(centre), centre, _mean_of(points, src, fallback))
-    axis = centre - shoulders
-    with np.errstate(invalid="ignore", divide="ignore"):
-        axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
     bottom = shoulders + head.bottom_fraction * (centre - shoulders)
-    top = centre + head.top_offset_m * axis
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if head.style == "axis":
+            axis = centre - shoulders
+            axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+            top = centre + head.top_up_m * axis
+        else:
+            top = bottom + head.top_forward_m * _facing(points, src, centre) + head.top_up_m * np.array([0.0, 0.0, 1.0])
     if src.has("UpperNeck"):
         upper = points[..., src.index("UpperNeck"), :]
         bottom = np.where(np.isfinite(upper), upper, bottom)
