@@ -94,3 +94,58 @@ def test_params_validation():
         CorrectionParams(tau_flip=0)
     with pytest.raises(ValueError, match="tau_m_match"):
         CorrectionParams(tau_m_match=-1)
+
+
+def _reference_consensus(views, members, pairs, gate, ratio):
+    """NumPy transcription of the compiled swap consensus (the specification it is tested against)."""
+    from skeletrack.costs import point_ray_distance
+    from skeletrack.triangulation import _closest_midpoints
+
+    M = len(members)
+    left, right = pairs[:, 0], pairs[:, 1]
+    o = views.centers[members]
+    dl, dr = views.dirs[members][:, left], views.dirs[members][:, right]
+    vl, vr = views.valid[members][:, left], views.valid[members][:, right]
+    rays = np.stack([np.stack([dl, dr], 1), np.stack([dr, dl], 1)], 1)
+    ok = np.stack([np.stack([vl, vr], 1), np.stack([vr, vl], 1)], 1)
+    a, b = np.triu_indices(M, 1)
+    ha, hb, hs = np.repeat(a, 2), np.repeat(b, 2), np.tile([0, 1], len(a))
+    X = _closest_midpoints(o[ha][:, None, None, :], rays[ha, 0], o[hb][:, None, None, :], rays[hb, hs])
+    X = np.where((ok[ha, 0] & ok[hb, hs])[..., None], X, np.nan)
+    with np.errstate(invalid="ignore"):
+        d = point_ray_distance(X[:, None, None], o[None, :, None, None, None, :], rays[None])
+    d = np.where(ok[None] & np.isfinite(d), d, np.nan)
+    cnt = np.isfinite(d).sum(axis=(-2, -1))
+    mean = np.divide(np.nansum(d, axis=(-2, -1)), cnt, out=np.full(cnt.shape, np.inf), where=cnt > 0)
+    best_s = np.argmin(mean, axis=2)
+    best = np.take_along_axis(mean, best_s[..., None], axis=2)[..., 0]
+    inlier = best < gate
+    score = inlier.sum(axis=1) - np.minimum(np.where(np.isfinite(best), best, gate), gate).sum(axis=1) / (gate * M + 1)
+    h = int(np.argmax(score))
+    if inlier[h].sum() < 3:
+        return np.zeros(M, dtype=bool)
+    other = np.take_along_axis(mean[h], (1 - best_s[h])[:, None], axis=1)[:, 0]
+    decisive = inlier[h] & np.all(cnt[h] >= 2, axis=1) & (best[h] < ratio * other) & (other >= gate)
+    exchanged, kept = decisive & (best_s[h] == 1), decisive & (best_s[h] == 0)
+    if exchanged.sum() > kept.sum():
+        return kept
+    return np.zeros(M, dtype=bool) if exchanged.sum() == kept.sum() else exchanged
+
+
+def test_compiled_consensus_matches_its_numpy_specification():
+    from skeletrack import _swap_consensus
+
+    scene = make_scene("lab", seed=4, frames=25)
+    checked = 0
+    for frame in scene.detections:
+        views = PoseViews.from_frame(scene.rig, frame.poses, 25)
+        for members in associate(scene.rig, SK, views).groups.values():
+            if len(set(views.cam[members].tolist())) < 3:
+                continue
+            for name, pairs in SK.limb_pairs.items():
+                want = _reference_consensus(views, members, pairs, 0.1, 0.5)
+                got = _swap_consensus.consensus(views.centers[members], views.dirs[members], views.valid[members],
+                                                pairs.astype(np.int64), 0.1, 0.5)
+                np.testing.assert_array_equal(got, want)
+                checked += 1
+    assert checked > 100

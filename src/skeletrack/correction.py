@@ -8,9 +8,10 @@ the poses of b (Eq. 9), phi(M) = 1 when M < tau_m_match (Eq. 10), and
     L(p) = sum_b phi(M(p, b)) M(p, b) / (sum_b phi(M(p, b)))^2             (Eq. 8)
 
 the average minimum cost, its squared denominator favouring poses that match in many views. A limb
-pair (arms, legs) of p is exchanged when L(p with the pair swapped) / L(p) < tau_flip (Eq. 7). A pose
-that matches no view as it is but does once flipped is flipped too (L(p) is then infinite).
-Arms and legs are tested independently against the other poses as detected.
+pair (arms, legs) of p is exchanged when L(p with the pair swapped) / L(p) < tau_flip (Eq. 7), both
+computed over the same views. Arms and legs are tested independently against the other poses as
+detected. After the association, every person's views are made to agree on each limb pair
+(:func:`swaps_against_skeletons`, beyond the paper).
 
 **Split people** are repaired inside the association (its split rule): two poses of one image that
 share no joint may join one person when both match a third pose of another view.
@@ -26,9 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .costs import PoseViews, point_ray_distance, ray_ray_distance
+from . import _swap_consensus
+from .costs import PoseViews, ray_ray_distance
 from .skeleton import Skeleton
-from .triangulation import solve3
 
 __all__ = ["CorrectionParams", "SwapResult", "swap_scores", "correct_swaps", "swaps_against_skeletons",
            "exchange_limbs"]
@@ -81,7 +82,8 @@ class SwapResult:
         Which limb group (``groups``, e.g. arms and legs) of each pose was exchanged.
     groups : tuple of str
     score : (N,) float64
-        L(p) of each pose before correction (Eq. 8; inf where no view matches).
+        The smallest L(p) of each pose's limb pairs before correction (Eq. 8, limb joints only;
+        inf where no view matches).
     """
 
     views: PoseViews
@@ -139,12 +141,13 @@ def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
         orig = np.where(views.valid[p_idx][:, limb] & valid_q, ray_ray_distance(cp, dp, cq, dq), np.nan)
         dps = views.dirs[p_idx][:, swap]
         flip = np.where(views.valid[p_idx][:, swap] & valid_q, ray_ray_distance(cp, dps, cq, dq), np.nan)
+        # Compare both orientations over the same views: those where both can be measured.
+        c_orig, c_flip = _mean(orig), _mean(flip)
+        usable = np.isfinite(c_orig) & np.isfinite(c_flip)
+        cnt = np.bincount(p_idx[usable], minlength=n).astype(float)
         results = []
-        for c in (_mean(orig), _mean(flip)):
-            # Views where the pair cannot be compared (no common limb joint) do not count.
-            usable = np.isfinite(c)
+        for c in (c_orig, c_flip):
             total = np.bincount(p_idx[usable], weights=c[usable], minlength=n)
-            cnt = np.bincount(p_idx[usable], minlength=n).astype(float)
             results.append(np.divide(total, cnt * cnt, out=np.full(n, np.inf), where=cnt > 0))  # Eq. 8
         out[g] = (results[0], results[1])
     return out
@@ -190,8 +193,8 @@ def correct_swaps(views: PoseViews, skeleton: Skeleton, num_cameras: int,
         original, swapped = scores[name]
         with np.errstate(invalid="ignore", divide="ignore"):
             ratio = swapped / original
-        # Eq. 7; a pair that only matches once swapped has L(p) = inf and ratio 0.
-        flipped[:, g] = np.isfinite(swapped) & ((ratio < params.tau_flip) | ~np.isfinite(original))
+        # Eq. 7, over the views where both orientations can be compared.
+        flipped[:, g] = np.isfinite(swapped) & np.isfinite(original) & (ratio < params.tau_flip)
         score = np.minimum(score, original) if g else original
     for g, name in enumerate(groups):
         rows = np.flatnonzero(flipped[:, g])
@@ -202,14 +205,20 @@ def correct_swaps(views: PoseViews, skeleton: Skeleton, num_cameras: int,
 
 def swaps_against_skeletons(views: PoseViews, groups: list[np.ndarray], skeleton: Skeleton, tau_m: float,
                             params: CorrectionParams = CorrectionParams()) -> np.ndarray:
-    """Find limb swaps by comparing each pose with its person triangulated from the other views.
+    """Find limb swaps by making each person's views agree (beyond the paper; after association).
 
-    For every pose p of a group seen by at least three cameras, the group's joints are intersected
-    by least squares without p (leave-one-out, so p cannot pull the skeleton towards itself), and
-    each limb pair of p is measured against it as detected and swapped: the mean distance of the
-    pair's joint rays to the skeleton's joints (Eq. 2). The pair is swapped when that lowers the
-    distance to below ``params.tau_flip_3d`` of its value and below ``tau_m``. Unlike the 2D test
-    (Eq. 7), this one stays sharp with close-together cameras, whose rays nearly meet anyway.
+    For every person (a group of poses from three or more cameras) and limb pair (arms, legs), each
+    pose may show the pair as labelled or exchanged. RANSAC over pose pairs: two poses, in one of
+    their two relative orientations, triangulate the left and right joints of the pair; every other
+    pose then takes the orientation that fits those joints (Eq. 2 distances) and counts as an
+    inlier when it fits within ``tau_m``. The hypothesis with most inliers (then least distance)
+    fixes the relative orientation of all poses. The left/right labelling itself is the one that
+    exchanges fewer poses (a tie changes nothing): the detector is usually right. A pose decides
+    only when both orientations can be measured (two joints or more), one fits (within ``tau_m``)
+    and the other does not and is at least 1 / ``params.tau_flip_3d`` times farther: legs together,
+    or a limb hidden behind the other one along the camera's rays, fit both ways and are left as
+    detected. Unlike the 2D test (Eq. 7) this stays sharp when several
+    views are swapped at once and with close-together cameras, whose rays nearly meet anyway.
 
     Parameters
     ----------
@@ -218,53 +227,25 @@ def swaps_against_skeletons(views: PoseViews, groups: list[np.ndarray], skeleton
         Pose indices of each person (from the association).
     skeleton : Skeleton
     tau_m : float
-        The association's validity threshold, metres.
+        Inlier distance, metres (the association's validity threshold).
     params : CorrectionParams
 
     Returns
     -------
-    (N, G) bool: limb group g (``skeleton.limb_pairs`` order) of pose n is swapped.
+    (N, G) bool: limb group g (``skeleton.limb_pairs`` order) of pose n is exchanged.
     """
     names = tuple(skeleton.limb_pairs)
     n = len(views)
     flipped = np.zeros((n, len(names)), dtype=bool)
     if not params.swaps_3d or n == 0:
         return flipped
-    M, b = views.normal_equations()
-    rows = []
-    owners = []
     for members in groups:
+        members = np.asarray(members)
         if len(set(views.cam[members].tolist())) < 3:
             continue
-        Mg, bg = M[members].sum(axis=0), b[members].sum(axis=0)
-        ng = views.valid[members].sum(axis=0)
-        for p in members:
-            rows.append((Mg - M[p], bg - b[p], ng - views.valid[p]))
-            owners.append(p)
-    if not rows:
-        return flipped
-    owners = np.asarray(owners)
-    Mo = np.stack([r[0] for r in rows])
-    bo = np.stack([r[1] for r in rows])
-    no = np.stack([r[2] for r in rows])
-    few = no < 2
-    pts = solve3(np.where(few[..., None, None], np.eye(3), Mo), bo)  # (P, J, 3)
-    pts[few] = np.nan
-    for g, name in enumerate(names):
-        pairs = skeleton.limb_pairs[name]
-        limb = pairs.ravel()
-        swap = pairs[:, ::-1].ravel()
-        target = pts[:, limb]
-        o = views.centers[owners][:, None, :]
-
-        def mean_dist(joints):
-            d = point_ray_distance(target, o, views.dirs[owners][:, joints])
-            d = np.where(views.valid[owners][:, joints] & np.isfinite(d), d, np.nan)
-            ok = np.isfinite(d)
-            cnt = ok.sum(axis=1)
-            return np.divide(np.where(ok, d, 0.0).sum(axis=1), cnt, out=np.full(len(d), np.inf), where=cnt > 0)
-
-        orig, sw = mean_dist(limb), mean_dist(swap)
-        flip = np.isfinite(sw) & (sw < tau_m) & (sw < params.tau_flip_3d * orig)
-        flipped[owners[flip], g] = True
+        for g, name in enumerate(names):
+            orient = _swap_consensus.consensus(views.centers[members], views.dirs[members], views.valid[members],
+                                               skeleton.limb_pairs[name].astype(np.int64), float(tau_m),
+                                               float(params.tau_flip_3d))
+            flipped[members[orient], g] = True
     return flipped
