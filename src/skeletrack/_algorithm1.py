@@ -273,10 +273,56 @@ def _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, 
 
 
 @njit(cache=True)
+def _merge(a, b, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank, near,
+           centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt):
+    """Merge the groups of a and b (the root stays the smaller index) and refresh its costs."""
+    n = owner.shape[0]
+    num_cameras = cam_in.shape[1]
+    root, other = (a, b) if a < b else (b, a)
+    m = head[other]
+    while m >= 0:
+        owner[m] = root
+        m = nxt[m]
+    nxt[tail[root]] = head[other]
+    tail[root] = tail[other]
+    size[root] += size[other]
+    for c in range(num_cameras):
+        cam_in[root, c] = cam_in[root, c] or cam_in[other, c]
+    M[root] += M[other]
+    B[root] += B[other]
+    for j in range(J):
+        nv[root, j] += nv[other, j]
+    _solve_skeleton(M[root], B[root], nv[root], skel[root])
+    for j in range(J):
+        if nv[root, j] == 1:
+            if not np.isfinite(lone_d[root, j, 0]):
+                lone_o[root, j] = lone_o[other, j]
+                lone_d[root, j] = lone_d[other, j]
+        else:
+            lone_o[root, j] = np.nan
+            lone_d[root, j] = np.nan
+    for r in range(n):
+        near[r] = min(cost[root, r], cost[other, r]) < REFRESH_REACH * tau
+    rank[other, :] = np.inf
+    rank[:, other] = np.inf
+    cost[other, :] = np.inf
+    cost[:, other] = np.inf
+    rank[root, :] = np.inf
+    rank[:, root] = np.inf
+    cost[root, :] = np.inf
+    cost[:, root] = np.inf
+    _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, dirs, valid, cost, shared, rank,
+             J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt)
+
+
+@njit(cache=True)
 def run(cam, num_cameras, centers, dirs, valid, conf, uv, flip, d2, w2,
         tau, min_shared, alpha, beta, check_implied, split_rule, eps_px, cap, min_agreement, agreement_m,
-        confirm_seeds, points_mode):
+        confirm_seeds, points_mode, seed_edges):
     """Algorithm 1: while a valid association exists, accept the best-ranked one.
+
+    ``seed_edges`` (S, 2) are associations made before the loop (poses matched to a tracked
+    person); they are merged as given, without the validity test.
 
     Returns
     -------
@@ -332,6 +378,14 @@ def run(cam, num_cameras, centers, dirs, valid, conf, uv, flip, d2, w2,
     tot = np.zeros(J)
     cnt = np.zeros(J, np.int64)
     n_edges = 0
+    for e in range(seed_edges.shape[0]):
+        a, b = seed_edges[e, 0], seed_edges[e, 1]
+        if owner[a] == owner[b]:
+            continue
+        _merge(owner[a], owner[b], owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank,
+               near, centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt)
+        edges[n_edges, 0], edges[n_edges, 1] = a, b
+        n_edges += 1
     while True:
         k = np.argmin(rank)
         a, b = k // n, k % n
@@ -348,44 +402,10 @@ def run(cam, num_cameras, centers, dirs, valid, conf, uv, flip, d2, w2,
                 rank[a, b] = rank[b, a] = rank[a, b] + DEFERRED
                 stats[2] += 1
                 continue
-        # Merge b's group into a's (the root stays the smaller index).
-        root, other = (a, b) if a < b else (b, a)
+        _merge(a, b, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank, near,
+               centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt)
         edges[n_edges, 0], edges[n_edges, 1] = a, b
         n_edges += 1
-        m = head[other]
-        while m >= 0:
-            owner[m] = root
-            m = nxt[m]
-        nxt[tail[root]] = head[other]
-        tail[root] = tail[other]
-        size[root] += size[other]
-        for c in range(num_cameras):
-            cam_in[root, c] = cam_in[root, c] or cam_in[other, c]
-        M[root] += M[other]
-        B[root] += B[other]
-        for j in range(J):
-            nv[root, j] += nv[other, j]
-        _solve_skeleton(M[root], B[root], nv[root], skel[root])
-        for j in range(J):
-            if nv[root, j] == 1:
-                if not np.isfinite(lone_d[root, j, 0]):
-                    lone_o[root, j] = lone_o[other, j]
-                    lone_d[root, j] = lone_d[other, j]
-            else:
-                lone_o[root, j] = np.nan
-                lone_d[root, j] = np.nan
-        for r in range(n):
-            near[r] = min(cost[root, r], cost[other, r]) < REFRESH_REACH * tau
-        rank[other, :] = np.inf
-        rank[:, other] = np.inf
-        cost[other, :] = np.inf
-        cost[:, other] = np.inf
-        rank[root, :] = np.inf
-        rank[:, root] = np.inf
-        cost[root, :] = np.inf
-        cost[:, root] = np.inf
-        _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, dirs, valid, cost, shared, rank,
-                 J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt)
         stats[0] += 1
     return edges[:n_edges], stats
 
@@ -400,4 +420,4 @@ def warm_up() -> None:
     f = np.zeros
     run(np.array([0, 1], np.int64), 2, f((n, 3)), np.ones((n, J, 3)) / np.sqrt(3.0), np.ones((n, J), np.bool_),
         np.ones((n, J)), f((n, J, 2)), np.array([1, 0], np.int64), np.full((n, n), np.inf), f((n, n), np.int64),
-        0.1, 3, 1.0, 1.0, True, True, 2.0, 0.15, 0.7, 0.3, True, False)
+        0.1, 3, 1.0, 1.0, True, True, 2.0, 0.15, 0.7, 0.3, True, False, np.zeros((0, 2), np.int64))

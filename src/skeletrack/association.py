@@ -33,10 +33,10 @@ import numpy as np
 
 from . import _algorithm1
 from .camera import Rig
-from .costs import PoseViews, pairwise_2d2d
+from .costs import PoseViews, pairwise_2d2d, point_ray_distance, pose_cost
 from .correction import CorrectionParams, correct_swaps, exchange_limbs, swaps_against_skeletons
 from .skeleton import Skeleton
-from .structures import FrameDetections, FrameResult, JointStatus
+from .structures import SWAP_BITS, FrameDetections, FrameResult, JointStatus
 from .triangulation import (
     GroupTriangulation,
     TriangulationParams,
@@ -46,7 +46,7 @@ from .triangulation import (
 )
 
 __all__ = ["AssociationParams", "FrameAssociation", "associate", "associate_frame", "group_observations",
-           "run_algorithm1", "triangulate_groups"]
+           "guide_seeds", "run_algorithm1", "triangulate_groups"]
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +86,9 @@ class AssociationParams:
         A joint farther than this from its counterpart belongs to someone else, metres.
     min_skeleton_joints : int
         Skeletons with fewer triangulated joints are not reported (their poses stay unassigned).
+    adopt_orphans : bool
+        After the association, offer every pose left alone to the skeletons in all its left/right
+        orientations (:func:`adopt_orphans`; beyond the paper).
     confirm_seeds : bool
         Before two single poses start a group, look for a third view that agrees with their
         skeleton (a pose of another camera within ``tau_m``, Eq. 2). A seed that other cameras could
@@ -114,6 +117,7 @@ class AssociationParams:
     min_skeleton_joints: int = 3
     group_cost: str = "rays"
     confirm_seeds: bool = True
+    adopt_orphans: bool = True
 
     def __post_init__(self) -> None:
         if self.group_cost not in ("rays", "points"):
@@ -168,6 +172,7 @@ class FrameAssociation:
     iterations: int = 0
     rejected: int = 0
     flipped: np.ndarray | None = None
+    swap_groups: tuple[str, ...] = ()
 
     @property
     def split_groups(self) -> list[int]:
@@ -201,12 +206,18 @@ def group_observations(views: PoseViews, members, num_cameras: int) -> tuple[np.
 
 
 def run_algorithm1(views: PoseViews, num_cameras: int, skeleton: Skeleton,
-                   params: AssociationParams = AssociationParams()) -> tuple[nx.Graph, dict[str, int]]:
+                   params: AssociationParams = AssociationParams(),
+                   seeds: np.ndarray | None = None) -> tuple[nx.Graph, dict[str, int]]:
     """Algorithm 1 on one frame's poses: the accepted associations as a networkx graph.
 
     The greedy loop runs compiled (:mod:`skeletrack._algorithm1`); inside it a group's skeleton is
     the least-squares intersection of its rays, kept as summed normal equations so that a merge is
     one addition and one 3x3 solve per joint. Labels are the graph's connected components.
+
+    Parameters
+    ----------
+    seeds : (S, 2) int, optional
+        Associations made before the loop, as pose index pairs (see :func:`guide_seeds`).
 
     Returns
     -------
@@ -224,11 +235,61 @@ def run_algorithm1(views: PoseViews, num_cameras: int, skeleton: Skeleton,
         float(params.tau_m), int(params.min_shared_joints), float(params.rank_joint_exponent),
         float(params.rank_group_exponent), bool(params.check_implied), bool(params.split_rule),
         float(params.split_identical_px), cap, float(params.min_agreement), float(params.agreement_m),
-        bool(params.confirm_seeds), params.group_cost == "points")
+        bool(params.confirm_seeds), params.group_cost == "points",
+        np.zeros((0, 2), np.int64) if seeds is None else np.asarray(seeds, dtype=np.int64).reshape(-1, 2))
     graph = nx.Graph()
     graph.add_nodes_from(range(n))
     graph.add_edges_from(edges.tolist())
     return graph, {"accepted": int(stats[0]), "rejected": int(stats[1]), "deferred": int(stats[2])}
+
+
+def guide_seeds(views: PoseViews, predicted: np.ndarray, gate_m: float, min_shared: int = 3,
+                cap_m: float | None = 0.15) -> tuple[np.ndarray, np.ndarray]:
+    """Give tracked people their poses before the pairwise search (after Chen et al. 2020).
+
+    Each camera's poses are matched one-to-one to the predicted skeletons by the mean Eq. 2
+    distance of their joint rays to the skeleton's joints (Hungarian, per camera); a pose joins a
+    skeleton when that distance is below ``gate_m`` over at least ``min_shared`` joints.
+
+    Parameters
+    ----------
+    views : PoseViews
+    predicted : (K, J, 3) float64, metres
+        Tracked skeletons extrapolated to this frame.
+    gate_m : float
+    min_shared : int
+    cap_m : float or None
+        Per-joint cost cap (as in the association).
+
+    Returns
+    -------
+    seeds : (S, 2) int, pose index pairs to associate (the poses of one skeleton, chained)
+    matched : (N,) int, the predicted skeleton each pose was given, -1 if none
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    n = len(views)
+    matched = np.full(n, -1, dtype=np.intp)
+    if n == 0 or len(predicted) == 0:
+        return np.zeros((0, 2), np.int64), matched
+    d = point_ray_distance(predicted[None], views.centers[:, None, None, :], views.dirs[:, None])  # (N, K, J)
+    d[~np.broadcast_to(views.valid[:, None, :], d.shape)] = np.nan
+    cost, shared, _ = pose_cost(d, cap_m)
+    cost = np.where((shared >= min_shared) & (cost < gate_m), cost, np.inf)
+    for c in np.unique(views.cam):
+        rows = np.flatnonzero(views.cam == c)
+        sub = cost[rows]
+        if not np.isfinite(sub).any():
+            continue
+        big = 1e6
+        r, k = linear_sum_assignment(np.where(np.isfinite(sub), sub, big))
+        ok = np.isfinite(sub[r, k])
+        matched[rows[r[ok]]] = k[ok]
+    seeds = []
+    for k in np.unique(matched[matched >= 0]):
+        poses = np.flatnonzero(matched == k)
+        seeds += [(int(poses[0]), int(p)) for p in poses[1:]]
+    return np.array(seeds, dtype=np.int64).reshape(-1, 2), matched
 
 
 def triangulate_groups(views: PoseViews, groups: list[np.ndarray], rig: Rig, skeleton: Skeleton,
@@ -255,7 +316,8 @@ def triangulate_groups(views: PoseViews, groups: list[np.ndarray], rig: Rig, ske
 def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
               params: AssociationParams = AssociationParams(),
               tri_params: TriangulationParams = TriangulationParams(),
-              correction: CorrectionParams = CorrectionParams()) -> FrameAssociation:
+              correction: CorrectionParams = CorrectionParams(),
+              predicted: np.ndarray | None = None, guide_gate_m: float = 0.1) -> FrameAssociation:
     """Correct swaps, run Algorithm 1 and triangulate the groups of one frame.
 
     Parameters
@@ -268,6 +330,11 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
     tri_params : TriangulationParams
     correction : CorrectionParams
         Swap correction before (Eq. 7-10) and after (against the skeletons) the association.
+    predicted : (K, J, 3) float64, optional
+        Tracked skeletons extrapolated to this frame: each takes its matching poses first
+        (:func:`guide_seeds`), then Algorithm 1 runs as usual.
+    guide_gate_m : float
+        Gate of that matching, metres.
 
     Returns
     -------
@@ -276,7 +343,10 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
     """
     swap = correct_swaps(views, skeleton, len(rig), correction)
     views, flipped = swap.views, swap.flipped
-    graph, stats = run_algorithm1(views, len(rig), skeleton, params)
+    seeds = None
+    if predicted is not None and len(predicted):
+        seeds, _ = guide_seeds(views, predicted, guide_gate_m, params.min_shared_joints, params.joint_cost_cap_m)
+    graph, stats = run_algorithm1(views, len(rig), skeleton, params, seeds)
     labels = np.arange(len(views), dtype=np.intp)
     groups = {}
     for comp in nx.connected_components(graph):
@@ -292,13 +362,93 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
                 exchange_limbs(views, np.flatnonzero(again[:, g]), skeleton.limb_pairs[name])
             flipped = flipped ^ again
     tris = dict(zip(multi, triangulate_groups(views, [groups[r] for r in multi], rig, skeleton, tri_params)))
-    return FrameAssociation(views, labels, groups, tris, graph, stats["accepted"], stats["rejected"], flipped)
+    if params.adopt_orphans and tris:
+        adopted, turn = adopt_orphans(views, groups, tris, skeleton, params, swap.groups if correction.swaps else ())
+        if adopted:
+            if np.any(turn):
+                views = views.copy()
+                for g, name in enumerate(swap.groups):
+                    exchange_limbs(views, np.flatnonzero(turn[:, g]), skeleton.limb_pairs[name])
+                flipped = flipped ^ turn
+            changed = sorted({root for _, root in adopted})
+            for pose, root in adopted:
+                graph.add_edge(int(groups[root][0]), int(pose))
+                del groups[int(pose)]
+                groups[root] = np.sort(np.append(groups[root], pose))
+                labels[pose] = root
+            tris.update(zip(changed, triangulate_groups(views, [groups[r] for r in changed], rig, skeleton, tri_params)))
+    return FrameAssociation(views, labels, groups, tris, graph, stats["accepted"], stats["rejected"], flipped,
+                            swap.groups)
+
+
+def adopt_orphans(views: PoseViews, groups: dict[int, np.ndarray], tris: dict[int, GroupTriangulation],
+                  skeleton: Skeleton, params: AssociationParams, swap_groups: tuple[str, ...] = ()
+                  ) -> tuple[list[tuple[int, int]], np.ndarray]:
+    """Offer the poses left alone by Algorithm 1 to the skeletons, in every left/right orientation.
+
+    A pose whose limbs are all swapped (a mirror image: arms and legs) costs just above ``tau_m``
+    against its own person and never joins it, so no swap check can see it. Here every single
+    pose is measured against every skeleton whose group lacks its camera (Eq. 2, capped mean over
+    at least ``min_shared_joints`` joints), as detected and with each combination of its limb
+    pairs exchanged, and joins the best skeleton below ``tau_m`` (one pose per camera and
+    skeleton, best pairs first). Beyond the paper.
+
+    Returns
+    -------
+    adopted : list of (pose, group root)
+    turn : (N, G) bool, limb groups to exchange in the adopted poses (``swap_groups`` order)
+    """
+    n = len(views)
+    turn = np.zeros((n, len(swap_groups)), dtype=bool)
+    single = [int(m[0]) for m in groups.values() if len(m) == 1]
+    roots = [r for r in tris if np.isfinite(tris[r].points[:, 0]).sum() >= params.min_skeleton_joints]
+    if not single or not roots:
+        return [], turn
+    J = skeleton.num_joints
+    # Orientations: as detected, then every combination of exchanged limb groups.
+    combos = [np.zeros(len(swap_groups), dtype=bool)]
+    for mask in range(1, 2 ** len(swap_groups)):
+        combos.append(np.array([(mask >> g) & 1 for g in range(len(swap_groups))], dtype=bool))
+    perms = []
+    for c in combos:
+        perm = np.arange(J)
+        for g, name in enumerate(swap_groups):
+            if c[g]:
+                pairs = skeleton.limb_pairs[name]
+                perm[pairs[:, 0]], perm[pairs[:, 1]] = pairs[:, 1], pairs[:, 0]
+        perms.append(perm)
+    S = np.stack([tris[r].points for r in roots])  # (R, J, 3)
+    sp = np.asarray(single)
+    cand = []
+    for o, perm in enumerate(perms):
+        # Joint j of the skeleton faces the pose's joint perm[j].
+        d = point_ray_distance(S[None], views.centers[sp][:, None, None, :], views.dirs[sp][:, perm][:, None])
+        d[~np.broadcast_to(views.valid[sp][:, perm][:, None], d.shape)] = np.nan
+        cost, shared, _ = pose_cost(d, params.joint_cost_cap_m)  # (S, R)
+        for i, k in zip(*np.nonzero((cost < params.tau_m) & (shared >= params.min_shared_joints))):
+            cand.append((float(cost[i, k]), o, int(sp[i]), roots[k]))
+    cand.sort()
+    taken: set[tuple[int, int]] = set()
+    done: set[int] = set()
+    adopted = []
+    cams = {r: set(views.cam[groups[r]].tolist()) for r in roots}
+    for cost, o, pose, root in cand:
+        c = int(views.cam[pose])
+        if pose in done or c in cams[root] or (root, c) in taken:
+            continue
+        done.add(pose)
+        taken.add((root, c))
+        adopted.append((pose, root))
+        turn[pose] = combos[o]
+    return adopted, turn
+
 
 
 def associate_frame(rig: Rig, skeleton: Skeleton, frame: FrameDetections,
                     params: AssociationParams = AssociationParams(),
                     tri_params: TriangulationParams = TriangulationParams(),
-                    correction: CorrectionParams = CorrectionParams()) -> FrameResult:
+                    correction: CorrectionParams = CorrectionParams(),
+                    predicted: np.ndarray | None = None, guide_gate_m: float = 0.1) -> FrameResult:
     """Associate and triangulate one frame: the per-frame pipeline (stages 3 and 4).
 
     Parameters
@@ -309,6 +459,7 @@ def associate_frame(rig: Rig, skeleton: Skeleton, frame: FrameDetections,
         Layout of the keypoints.
     frame : FrameDetections
     params, tri_params, correction : stage parameters
+    predicted, guide_gate_m : optional track guidance (see :func:`associate`)
 
     Returns
     -------
@@ -325,7 +476,7 @@ def associate_frame(rig: Rig, skeleton: Skeleton, frame: FrameDetections,
     if len(frame.poses) != len(rig):
         raise ValueError(f"frame {frame.frame} has poses for {len(frame.poses)} cameras; the rig has {len(rig)}")
     views = PoseViews.from_frame(rig, frame.poses, skeleton.num_joints, params.min_confidence)
-    assoc = associate(rig, skeleton, views, params, tri_params, correction)
+    assoc = associate(rig, skeleton, views, params, tri_params, correction, predicted, guide_gate_m)
     return frame_result(rig, frame.frame, frame.poses, assoc, skeleton.num_joints, params.min_skeleton_joints)
 
 
@@ -333,6 +484,13 @@ def frame_result(rig: Rig, frame: int, poses, assoc: FrameAssociation, num_joint
                  min_skeleton_joints: int) -> FrameResult:
     """Turn an association into the per-frame record (skeletons and per-camera labels)."""
     labels = tuple(np.full(len(p), -1, dtype=np.intp) for p in poses)
+    swapped = tuple(np.zeros(len(p), dtype=np.uint8) for p in poses)
+    v = assoc.views
+    if assoc.flipped is not None and assoc.flipped.size:
+        bits = np.array([SWAP_BITS.get(g, 0) for g in assoc.swap_groups], dtype=np.uint8)
+        masks = (assoc.flipped.astype(np.uint8) * bits).sum(axis=1).astype(np.uint8)
+        for n in np.flatnonzero(masks):
+            swapped[int(v.cam[n])][int(v.det[n])] = masks[n]
     pts, status, reproj, views = [], [], [], []
     for root in sorted(assoc.triangulations):
         tri = assoc.triangulations[root]
@@ -340,15 +498,15 @@ def frame_result(rig: Rig, frame: int, poses, assoc: FrameAssociation, num_joint
             continue
         k = len(pts)
         for m in assoc.groups[root]:
-            labels[int(assoc.views.cam[m])][int(assoc.views.det[m])] = k
+            labels[int(v.cam[m])][int(v.det[m])] = k
         pts.append(tri.points)
         status.append(tri.status)
         reproj.append(reprojection_errors(rig, tri.points, tri.inliers,
-                                          group_observations(assoc.views, assoc.groups[root], len(rig))[2]))
+                                          group_observations(v, assoc.groups[root], len(rig))[2]))
         views.append(tri.views)
     J = num_joints
     if pts:
         return FrameResult(frame, np.stack(pts), np.stack(status).astype(np.int8), labels,
-                           np.stack(reproj), np.stack(views).astype(np.int16))
+                           np.stack(reproj), np.stack(views).astype(np.int16), swapped)
     return FrameResult(frame, np.zeros((0, J, 3)), np.zeros((0, J), np.int8), labels,
-                       np.zeros((0, J)), np.zeros((0, J), np.int16))
+                       np.zeros((0, J)), np.zeros((0, J), np.int16), swapped)

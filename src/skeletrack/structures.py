@@ -24,7 +24,11 @@ __all__ = [
     "Track",
     "Reconstruction",
     "check_keypoints",
+    "SWAP_BITS",
 ]
+
+#: Bits of a swap mask: which left/right limb pairs swap correction exchanged in a 2D pose.
+SWAP_BITS = {"arms": 1, "legs": 2}
 
 
 def check_keypoints(keypoints: np.ndarray, num_joints: int, what: str = "keypoints") -> np.ndarray:
@@ -170,6 +174,8 @@ class FrameResult:
     labels : tuple of (D_c,) intp, per camera: the skeleton index k of each detection, -1 if none.
     reproj_px : (K, J) float64, mean reprojection error over the views used, NaN if none.
     views : (K, J) int16, number of views used for each joint.
+    swapped : tuple of (D_c,) uint8, per camera: the limb pairs swap correction exchanged in each
+        detection, as bits (1 arms, 2 legs; :data:`SWAP_BITS`). Empty tuple when not recorded.
     """
 
     frame: int
@@ -178,6 +184,7 @@ class FrameResult:
     labels: tuple[np.ndarray, ...]
     reproj_px: np.ndarray
     views: np.ndarray
+    swapped: tuple[np.ndarray, ...] = ()
 
     @property
     def num_skeletons(self) -> int:
@@ -218,6 +225,8 @@ class Reconstruction:
         One row per input 2D pose: frame, camera index, detection index, track id (-1 = none).
     fps : float or None
     timings : dict stage -> seconds
+    swapped : (A,) uint8
+        Per assignment row, the limb pairs swap correction exchanged (:data:`SWAP_BITS`).
     """
 
     skeleton: Skeleton
@@ -227,6 +236,11 @@ class Reconstruction:
     assignments: np.ndarray
     fps: float | None = None
     timings: dict[str, float] = field(default_factory=dict)
+    swapped: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.swapped is None:
+            self.swapped = np.zeros(len(self.assignments), dtype=np.uint8)
 
     def track(self, track_id: int) -> Track:
         for t in self.tracks:

@@ -10,7 +10,8 @@
       "assignments": [ {"frame": f, "camera": "cam_01", "detection": d, "track": 7 or null} ] }
 
 ``detection`` is the index of the pose in that camera's input for that frame; every input pose
-appears once in ``assignments``. Later versions add fields, never change these. Ground truth of
+appears once in ``assignments``. An assignment may also carry ``"swapped": ["arms", "legs"]``: the
+left/right limb pairs that swap correction exchanged in that pose (absent when none). Later versions add fields, never change these. Ground truth of
 synthetic scenes is written in the same schema (tracks = people, ``track`` = the true person, null
 for false positives), so that :func:`skeletrack.metrics` can compare two such files.
 """
@@ -25,7 +26,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..skeleton import Skeleton, get_skeleton
-from ..structures import Reconstruction, Track
+from ..structures import SWAP_BITS, Reconstruction, Track
 from ._util import atomic_write_text, load_json
 
 __all__ = ["SCHEMA", "reconstruction_to_dict", "write_reconstruction", "read_reconstruction"]
@@ -52,6 +53,9 @@ def reconstruction_to_dict(rec: Reconstruction, extra: dict | None = None) -> di
         {"frame": int(f), "camera": cams[int(c)], "detection": int(d), "track": (int(t) if t >= 0 else None)}
         for f, c, d, t in a.tolist()
     ]
+    names = {bit: name for name, bit in SWAP_BITS.items()}
+    for i in np.flatnonzero(rec.swapped):
+        assignments[i]["swapped"] = [names[b] for b in sorted(names) if int(rec.swapped[i]) & b]
     doc = {
         "schema": SCHEMA,
         "skeleton": {"name": sk.name, "joints": list(sk.joints), "bones": [list(b) for b in sk.bones]},
@@ -138,7 +142,7 @@ def read_reconstruction(path: str | os.PathLike) -> Reconstruction:
                 pts[k, j] = p
         tracks.append(Track(int(tid), tf, pts))
     cam_index = {c: i for i, c in enumerate(cameras)}
-    rows = []
+    rows, swapped = [], []
     for i, a in enumerate(_need(doc, "assignments", list, path)):
         if not isinstance(a, dict):
             raise InputError(f"assignments[{i}] must be an object", path)
@@ -150,7 +154,12 @@ def read_reconstruction(path: str | os.PathLike) -> Reconstruction:
             rows.append((int(a["frame"]), cam_index[cam], int(a["detection"]), -1 if track is None else int(track)))
         except (KeyError, TypeError, ValueError):
             raise InputError(f"assignments[{i}] needs integer 'frame', 'detection' and 'track' (or null)", path) from None
+        sw = a.get("swapped", [])
+        if not isinstance(sw, list) or any(g not in SWAP_BITS for g in sw):
+            raise InputError(f"assignments[{i}].swapped must list some of {sorted(SWAP_BITS)}; got {sw!r}", path)
+        swapped.append(sum(SWAP_BITS[g] for g in set(sw)))
     assignments = np.array(rows, dtype=np.int64).reshape(-1, 4)
     fps = doc.get("fps")
     return Reconstruction(skeleton, cameras, frames, tracks, assignments,
-                          float(fps) if isinstance(fps, (int, float)) else None)
+                          float(fps) if isinstance(fps, (int, float)) else None,
+                          swapped=np.array(swapped, dtype=np.uint8))
