@@ -12,12 +12,14 @@ from skeletrack.io.reconstruction import read_reconstruction, write_reconstructi
 from skeletrack.pipeline import reconstruct
 from skeletrack.project import truth_reconstruction, write_scene
 from skeletrack.synthetic import make_scene
+from skeletrack.tracking import TrackingParams
 
 
 def test_clean_scene_is_recovered_exactly():
     """Issue 2, done-when 3: no detector errors, no noise -> MPJPE < 1 mm and F1 = 1."""
     scene = make_scene("clean", seed=0)
-    rec = reconstruct(scene.detections)
+    per_frame_only = dataclasses.replace(Config(), tracking=TrackingParams(enabled=False))
+    rec = reconstruct(scene.detections, per_frame_only)
     report = evaluate_scene(rec, truth_reconstruction(scene))
     assert report.mpjpe_m < 1e-3
     assert report.association.f1 == 1.0

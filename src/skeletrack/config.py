@@ -17,6 +17,7 @@ from dataclasses import dataclass, field, fields, is_dataclass
 from .association import AssociationParams
 from .correction import CorrectionParams
 from .errors import InputError
+from .tracking import TrackingParams
 from .triangulation import TriangulationParams
 
 __all__ = ["Config", "load_config", "config_from_dict", "config_to_toml", "update_config"]
@@ -29,6 +30,7 @@ class Config:
     correction: CorrectionParams = field(default_factory=CorrectionParams)
     association: AssociationParams = field(default_factory=AssociationParams)
     triangulation: TriangulationParams = field(default_factory=TriangulationParams)
+    tracking: TrackingParams = field(default_factory=TrackingParams)
 
 
 def _suggest(name: str, options) -> str:

@@ -12,6 +12,7 @@ from . import _algorithm1
 from .association import associate_frame
 from .config import Config
 from .structures import DetectionSequence, FrameResult, Reconstruction, Track
+from .tracking import IncrementalTracker
 
 __all__ = ["reconstruct", "per_frame"]
 
@@ -20,8 +21,9 @@ log = logging.getLogger(__name__)
 
 def per_frame(detections: DetectionSequence, config: Config = Config(),
               on_frame: Callable[[FrameResult], None] | None = None,
-              timings: dict[str, float] | None = None):
-    """Associate and triangulate every frame (stages 3 and 4), yielding :class:`FrameResult`.
+              timings: dict[str, float] | None = None,
+              predict: Callable[[int], np.ndarray] | None = None):
+    """Correct, associate and triangulate every frame (stages 1-3), yielding :class:`FrameResult`.
 
     Parameters
     ----------
@@ -32,6 +34,8 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
     timings : dict, optional
         Accumulates seconds spent in ``"read"`` and ``"associate"`` (and ``"compile"`` on the very
         first run, when numba compiles the association kernel).
+    predict : callable(frame) -> (K, J, 3), optional
+        Tracked skeletons extrapolated to a frame, to guide its association.
     """
     rig, skeleton = detections.rig, detections.skeleton
     clock = time.perf_counter
@@ -47,8 +51,9 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
         except StopIteration:
             break
         t1 = clock()
+        predicted = predict(frame.frame) if predict is not None else None
         result = associate_frame(rig, skeleton, frame, config.association, config.triangulation,
-                                 config.correction)
+                                 config.correction, predicted, config.tracking.guide_gate_m)
         t2 = clock()
         if timings is not None:
             timings["read"] = timings.get("read", 0.0) + (t1 - t0)
@@ -60,7 +65,10 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
 
 def reconstruct(detections: DetectionSequence, config: Config = Config(),
                 on_frame: Callable[[FrameResult], None] | None = None) -> Reconstruction:
-    """Reconstruct 3D skeletons from multi-view 2D detections.
+    """Reconstruct tracked 3D skeletons from multi-view 2D detections.
+
+    Stages: 2D error correction, cross-view association and triangulation per frame, then
+    tracking with gap filling and filtering (see ``config``).
 
     Parameters
     ----------
@@ -74,32 +82,58 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     Returns
     -------
     Reconstruction
-        Until tracking links them, each frame's skeletons are tracks of one frame.
+        With tracking off, each frame's skeletons are tracks of one frame.
 
     Example
     -------
     >>> from skeletrack.synthetic import make_scene
     >>> scene = make_scene("demo", seed=0)
     >>> rec = reconstruct(scene.detections)
-    >>> len(rec.frames)
-    60
+    >>> len(rec.tracks)
+    3
     """
     timings: dict[str, float] = {}
-    tracks: list[Track] = []
-    rows: list[np.ndarray] = []
+    fps = detections.fps or config.tracking.fps
+    tracking = config.tracking.enabled
+    tracker = IncrementalTracker(config.tracking, fps, release=False) if tracking else None
+    guided = tracking and config.tracking.guide_association
+    predict = (lambda f: tracker.predict(f)[1]) if guided else None
     frames: list[int] = []
-    for result in per_frame(detections, config, on_frame, timings):
+    labels: list[tuple[int, tuple[np.ndarray, ...]]] = []
+    per_frame_tracks: list[Track] = []
+    t_track = 0.0
+    for result in per_frame(detections, config, on_frame, timings, predict):
         frames.append(result.frame)
-        first = len(tracks)
-        for k in range(result.num_skeletons):
-            tracks.append(Track(first + k, np.array([result.frame]), result.points[k:k + 1].copy()))
-        for c, labels in enumerate(result.labels):
-            if len(labels) == 0:
+        if tracker is not None:
+            t0 = time.perf_counter()
+            tracker.push(result)
+            t_track += time.perf_counter() - t0
+            labels.append((result.frame, result.labels, result.swapped))
+        else:
+            first = len(per_frame_tracks)
+            for k in range(result.num_skeletons):
+                per_frame_tracks.append(Track(first + k, np.array([result.frame]), result.points[k:k + 1].copy()))
+            labels.append((result.frame, tuple(np.where(lab >= 0, lab + first, -1) for lab in result.labels),
+                           result.swapped))
+    if tracker is not None:
+        t0 = time.perf_counter()
+        tracks, membership = tracker.finish()
+        timings["track"] = t_track + time.perf_counter() - t0
+    else:
+        tracks, membership = per_frame_tracks, None
+    rows, swaps = [], []
+    for frame, per_cam, swapped in labels:
+        for c, lab in enumerate(per_cam):
+            if len(lab) == 0:
                 continue
-            ids = np.where(labels >= 0, labels + first, -1)
-            rows.append(np.stack([np.full(len(labels), result.frame), np.full(len(labels), c),
-                                  np.arange(len(labels)), ids], axis=1))
+            swaps.append(swapped[c] if swapped else np.zeros(len(lab), np.uint8))
+            if membership is not None:
+                ids = np.array([membership.get((frame, int(k)), -1) if k >= 0 else -1 for k in lab])
+            else:
+                ids = lab
+            rows.append(np.stack([np.full(len(lab), frame), np.full(len(lab), c), np.arange(len(lab)), ids], axis=1))
     assignments = np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 4), np.int64)
-    log.info("reconstructed %d frames: %d skeletons", len(frames), len(tracks))
-    return Reconstruction(detections.skeleton, detections.rig.names, frames, tracks, assignments,
-                          detections.fps, timings)
+    swapped = np.concatenate(swaps).astype(np.uint8) if swaps else np.zeros(0, np.uint8)
+    log.info("reconstructed %d frames: %d tracks", len(frames), len(tracks))
+    return Reconstruction(detections.skeleton, detections.rig.names, frames, tracks, assignments, fps, timings,
+                          swapped)
