@@ -12,6 +12,7 @@ Two kinds of truth:
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +25,9 @@ from .metrics.pcp import PCPReport
 from .skeleton import to_shelf14
 from .structures import Reconstruction
 
-__all__ = ["SceneReport", "evaluate_scene", "evaluate_shelf", "evaluate_files"]
+__all__ = ["SceneReport", "ShelfReport", "evaluate_scene", "evaluate_shelf", "evaluate_files", "shelf_identity"]
+
+log = logging.getLogger(__name__)
 
 MATCH_GATE_M = 0.5
 
@@ -43,6 +46,8 @@ class SceneReport:
         Pairs of 2D poses per frame, pooled (the paper's Table 1 matrix).
     matched, missed, false_positives : int
         Person-frames reconstructed, true person-frames without a skeleton, skeletons matching nobody.
+    identity : IdentityScores or None
+        ID switches, IDF1, MOTA... of the tracks (None without py-motmetrics).
     """
 
     frames: int
@@ -51,6 +56,7 @@ class SceneReport:
     matched: int
     missed: int
     false_positives: int
+    identity: object | None = None
     extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -61,6 +67,7 @@ class SceneReport:
             "matched": self.matched,
             "missed": self.missed,
             "false_positives": self.false_positives,
+            "identity": self.identity.to_dict() if self.identity is not None else None,
             **self.extra,
         }
 
@@ -74,7 +81,8 @@ class SceneReport:
             f"recall {a.recall:.4f}, accuracy {a.accuracy * 100:.2f} %",
             f"people reconstructed: {self.matched} of {total} person-frames "
             f"({100 * self.matched / max(total, 1):.1f} %), false-positive skeletons: {self.false_positives}",
-        ])
+        ] + (["identity of the tracks:"] + ["  " + line for line in self.identity.format().splitlines()]
+             if self.identity is not None else []))
 
 
 def _labels_by_frame(rec: Reconstruction) -> dict[int, dict[tuple[int, int], int]]:
@@ -118,6 +126,15 @@ def evaluate_scene(rec: Reconstruction, truth: Reconstruction) -> SceneReport:
             scores.append(association_scores(p_arr, t_arr))
     err = pool(errors) if errors else None
     assoc = pool(scores) if scores else AssociationScores()
+    identity = None
+    if len(frames) > 1:
+        try:
+            from .metrics import identity_scores
+
+            identity = identity_scores({f: pred_frames[f] for f in frames if f in pred_frames},
+                                       {f: true_frames[f] for f in frames if f in true_frames}, gate_m=MATCH_GATE_M)
+        except ImportError:
+            log.info("identity metrics skipped: py-motmetrics is not installed")
     return SceneReport(
         frames=len(frames),
         mpjpe_m=float(err.mpjpe_m) if err is not None else float("nan"),
@@ -125,11 +142,69 @@ def evaluate_scene(rec: Reconstruction, truth: Reconstruction) -> SceneReport:
         matched=int(err.num_matched) if err is not None else 0,
         missed=int(err.num_misses) if err is not None else 0,
         false_positives=int(err.num_false_positives) if err is not None else 0,
+        identity=identity,
     )
 
 
+@dataclass
+class ShelfReport:
+    """PCP with the field's protocol, and identity metrics against the actor ids when available."""
+
+    pcp: PCPReport
+    identity_all: object | None = None
+    identity_annotated: object | None = None
+    note: str = ""
+
+    def format_table(self) -> str:
+        parts = [self.pcp.format_table()]
+        if self.identity_annotated is not None:
+            parts.append("\nIdentity against the actor ids, on annotated person-frames (skeletons within 0.5 m of "
+                         "no annotated person are left out: the ground truth does not annotate everyone):")
+            parts.append(self.identity_annotated.format())
+            parts.append("\nIdentity counting every track (unannotated people become false positives):")
+            parts.append(self.identity_all.format())
+        elif self.note:
+            parts.append("\n" + self.note)
+        return "\n".join(parts)
+
+    def to_dict(self) -> dict:
+        out = {"pcp": self.pcp.to_dict()}
+        if self.identity_annotated is not None:
+            out["identity_annotated"] = self.identity_annotated.to_dict()
+            out["identity_all"] = self.identity_all.to_dict()
+        return out
+
+
+def shelf_identity(rec: Reconstruction, truth, gate_m: float = MATCH_GATE_M, frame_offset: int = 0):
+    """Identity metrics of tracks against Shelf/Campus actor ids, on the 14 Shelf joints.
+
+    Returns ``(annotated, every)``. The ground truth does not annotate every visible person (nor
+    every frame of an actor), so the first leaves out, frame by frame, the skeletons within
+    ``gate_m`` of no annotated person (as the PCP protocol ignores them); ID switches and skeletons
+    given the wrong identity still count. The second counts every skeleton.
+
+    Raises
+    ------
+    ImportError
+        Without py-motmetrics (``pip install "skeletrack[eval]"``).
+    """
+    from .metrics import identity_scores
+    from .metrics.matching import pose_distance_matrix
+
+    by_frame = rec.by_frame()
+    pred = {f: (ids, to_shelf14(pts, rec.skeleton)) for f, (ids, pts) in by_frame.items()}
+    true = {int(f) - frame_offset: (truth.person_ids[i], truth.joints[i]) for i, f in enumerate(truth.frames)}
+    annotated = {}
+    for f, (ids, pts) in pred.items():
+        keep = np.zeros(len(ids), dtype=bool)
+        if f in true and len(ids) and len(true[f][0]):
+            keep = np.any(pose_distance_matrix(pts, true[f][1]) <= gate_m, axis=1)
+        annotated[f] = (ids[keep], pts[keep])
+    return identity_scores(annotated, true, gate_m=gate_m), identity_scores(pred, true, gate_m=gate_m)
+
+
 def evaluate_shelf(rec: Reconstruction, gt_path: str | os.PathLike, frame_offset: int = 0,
-                   actors=(0, 1, 2)) -> PCPReport:
+                   actors=(0, 1, 2)) -> ShelfReport:
     """PCP of a reconstruction on Shelf/Campus with the field's protocol.
 
     Parameters
@@ -160,7 +235,12 @@ def evaluate_shelf(rec: Reconstruction, gt_path: str | os.PathLike, frame_offset
         gts.append((truth.person_ids[i], truth.joints[i]))
     if not preds:
         raise InputError("no frame of the reconstruction is in the ground truth (check --frame-offset)", gt_path)
-    return evaluate_pcp(preds, gts, actors=actors)
+    report = ShelfReport(evaluate_pcp(preds, gts, actors=actors))
+    try:
+        report.identity_annotated, report.identity_all = shelf_identity(rec, truth, frame_offset=frame_offset)
+    except ImportError as exc:
+        report.note = f"identity metrics skipped: {exc}"
+    return report
 
 
 def _is_shelf_truth(path: Path) -> bool:

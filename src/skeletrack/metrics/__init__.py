@@ -10,8 +10,8 @@
 Per-frame records add up: ``pool(records)`` (or ``sum(records)``) gives sequence rates from summed
 counts.
 
-Identity metrics over tracks (MOTA, IDF1, ID switches as in the paper's Table 4, via py-motmetrics)
-belong in a future ``skeletrack.metrics.identity`` module; they are not implemented yet.
+- :mod:`~skeletrack.metrics.identity`: identity metrics of 3D tracks (ID switches as in the paper's
+  Table 4, IDF1, MOTA, fragmentations) computed by py-motmetrics (``pip install "skeletrack[eval]"``).
 """
 
 from ._util import pool
@@ -39,3 +39,15 @@ __all__ = [
     "PCPReport",
     "evaluate_pcp",
 ]
+
+# Identity metrics (MOTA, IDF1, ID switches); py-motmetrics is imported only when they are called.
+from .identity import (
+    DISTANCES,
+    IdentityScores,
+    hip_indices,
+    identity_scores,
+    identity_scores_from_reconstructions,
+)
+
+__all__ += ["DISTANCES", "IdentityScores", "hip_indices", "identity_scores",
+            "identity_scores_from_reconstructions"]
