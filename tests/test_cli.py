@@ -73,3 +73,30 @@ def test_misspelt_config_key_suggests_the_right_one(tmp_path):
 def test_help_shows_input_layout():
     r = run("reconstruct", "--help")
     assert r.returncode == 0 and "input layout" in r.stdout and "Pose2Sim" in r.stdout
+
+
+def test_export_openpose_writes_track_ids(tmp_path):
+    from skeletrack.io import read_calibration, read_detections
+
+    assert main(["synth", "--preset", "demo", "--seed", "1", "--frames", "40", "--out", str(tmp_path / "p")]) == 0
+    out = tmp_path / "out.json"
+    assert main(["reconstruct", "-q", str(tmp_path / "p"), "-o", str(out)]) == 0
+    assert main(["export", str(out), str(tmp_path / "p"), "--openpose", str(tmp_path / "tracked")]) == 0
+    doc = json.loads(out.read_text())
+    by_pose = {(a["frame"], a["camera"], a["detection"]): a["track"] for a in doc["assignments"]}
+    rig = read_calibration(tmp_path / "p" / "calibration" / "Calib_scene.toml")
+    files = sorted((tmp_path / "tracked").glob("*_json/*.json"))
+    assert len(files) == 40 * len(rig)
+    seen_ids = set()
+    for path in files[:60]:
+        cam = path.parent.name[: -len("_json")]
+        frame = int(path.stem.split(".")[-1])
+        people = json.loads(path.read_text())["people"]
+        for d, person in enumerate(people):
+            want = by_pose[(frame, cam, d)]
+            assert person["person_id"] == [-1 if want is None else want]
+            seen_ids.add(person["person_id"][0])
+    assert seen_ids & {t["id"] for t in doc["tracks"]}
+    # Read back as detections: the same number of poses per camera and frame.
+    seq = read_detections(tmp_path / "tracked", rig)
+    assert seq.frames == doc["frames"]

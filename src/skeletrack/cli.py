@@ -237,6 +237,18 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from .io.reconstruction import read_reconstruction
+    from .project import export_openpose
+
+    rec = read_reconstruction(args.reconstruction)
+    seq = _load_inputs(args)
+    folders = export_openpose(rec, seq, args.openpose)
+    print(f"wrote the 2D poses of {len(rec.tracks)} tracks (person_id = track id) for {len(folders)} cameras "
+          f"into {args.openpose}")
+    return 0
+
+
 def cmd_config(args) -> int:
     from .config import config_to_toml
 
@@ -299,6 +311,23 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--config", metavar="FILE")
     d.set_defaults(func=cmd_demo)
+
+    x = sub.add_parser("export", parents=[common], help="write each track's 2D poses as OpenPose JSON (person_id = track id)",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Write the corresponding 2D poses of every track, as corrected, as OpenPose JSON "
+                       "per camera with person_id set to the track id.",
+                       epilog="example:\n  skeletrack export out.json --openpose pose-tracked/ "
+                       "--calibration calib.toml --detections pose/\n")
+    x.add_argument("reconstruction", metavar="OUT.json")
+    x.add_argument("project", nargs="?", metavar="PROJECT_DIR", help="a Pose2Sim-layout project folder")
+    x.add_argument("--openpose", required=True, metavar="DIR", help="output folder (one <camera>_json folder per camera)")
+    x.add_argument("--calibration", metavar="PATH")
+    x.add_argument("--calibration-format", metavar="F")
+    x.add_argument("--detections", metavar="PATH")
+    x.add_argument("--format", metavar="F")
+    x.add_argument("--skeleton", metavar="NAME")
+    x.add_argument("--frames", metavar="A:B")
+    x.set_defaults(func=cmd_export)
 
     c = sub.add_parser("config", parents=[common], help="print the configuration (defaults, or --config FILE merged)")
     c.add_argument("--config", metavar="FILE")

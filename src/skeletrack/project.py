@@ -17,7 +17,7 @@ import numpy as np
 from .errors import InputError
 from .structures import Reconstruction, Track
 
-__all__ = ["find_project_inputs", "truth_reconstruction", "write_scene"]
+__all__ = ["find_project_inputs", "truth_reconstruction", "write_scene", "export_openpose"]
 
 
 def find_project_inputs(project: str | os.PathLike) -> tuple[Path, Path]:
@@ -80,3 +80,62 @@ def write_scene(scene, out_dir: str | os.PathLike) -> dict[str, Path]:
     truth = write_reconstruction(truth_reconstruction(scene), out / "truth.json",
                                  extra={"truth": {"preset": scene.preset, "seed": int(scene.seed)}})
     return {"calibration": calib, "detections": pose, "truth": truth}
+
+
+def export_openpose(rec: Reconstruction, detections, folder: str | os.PathLike) -> dict[str, Path]:
+    """Write the 2D poses of every track as OpenPose JSON, ``person_id`` = track id.
+
+    The paper's second output: temporally and spatially corresponding 2D poses. Every input pose is
+    written, as corrected (limb pairs that swap correction exchanged are exchanged here too), with
+    the id of the track it joined, or -1; one folder per camera, one file per frame.
+
+    Parameters
+    ----------
+    rec : Reconstruction
+        The reconstruction (``OUT.json``) of these detections.
+    detections : DetectionSequence
+        The 2D detections it was made from (same cameras and frames).
+    folder : path-like
+
+    Raises
+    ------
+    InputError
+        If the detections do not match the reconstruction (cameras, frames or pose counts).
+    """
+    from .io import write_openpose
+    from .structures import SWAP_BITS, FrameDetections
+
+    rig = detections.rig
+    if tuple(rig.names) != tuple(rec.cameras):
+        raise InputError(f"the detections' cameras {list(rig.names)} are not the reconstruction's {list(rec.cameras)}")
+    a = rec.assignments
+    ids: dict[tuple[int, int], list[int]] = {}
+    swaps: dict[tuple[int, int, int], int] = {}
+    for (f, c, d, t), sw in zip(a.tolist(), rec.swapped.tolist()):
+        ids.setdefault((f, c), []).append((d, t))
+        if sw:
+            swaps[(f, c, d)] = sw
+    person_ids = {key: [t for _, t in sorted(v)] for key, v in ids.items()}
+    skeleton = detections.skeleton
+
+    def corrected():
+        for frame in detections:
+            if frame.frame not in rec.frames:
+                continue
+            poses = []
+            for c, kp in enumerate(frame.poses):
+                n = len(person_ids.get((frame.frame, c), []))
+                if n != len(kp):
+                    raise InputError(f"frame {frame.frame}, camera {rig[c].name}: {len(kp)} poses in the detections, "
+                                     f"{n} in the reconstruction")
+                kp = kp.copy()
+                for d in range(len(kp)):
+                    mask = swaps.get((frame.frame, c, d), 0)
+                    for name, bit in SWAP_BITS.items():
+                        if mask & bit and name in skeleton.limb_pairs:
+                            pairs = skeleton.limb_pairs[name]
+                            kp[d, pairs[:, 0]], kp[d, pairs[:, 1]] = kp[d, pairs[:, 1]].copy(), kp[d, pairs[:, 0]].copy()
+                poses.append(kp)
+            yield FrameDetections(frame.frame, tuple(poses))
+
+    return write_openpose(corrected(), rig, folder, person_ids=person_ids)
