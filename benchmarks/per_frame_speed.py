@@ -20,7 +20,7 @@ import networkx as nx
 import numpy as np
 
 from _common import add_config_args, config_from_args, machine
-from skeletrack.association import associate_frame, run_algorithm1, triangulate_groups
+from skeletrack.association import adopt_orphans, associate_frame, run_algorithm1, triangulate_groups
 from skeletrack.correction import correct_swaps, swaps_against_skeletons
 from skeletrack.costs import PoseViews
 from skeletrack.synthetic import make_scene
@@ -43,9 +43,13 @@ def stage_times(scene, config):
                   if len(set(swapped.views.cam[list(c)].tolist())) >= 2]
         swaps_against_skeletons(swapped.views, groups, sk, config.association.tau_m, config.correction)
         t4 = clock()
-        triangulate_groups(swapped.views, groups, rig, sk, config.triangulation)
+        tris = triangulate_groups(swapped.views, groups, rig, sk, config.triangulation)
         t5 = clock()
-        rows.append((t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4))
+        by_root = {int(g[0]): g for g in (np.array(sorted(c)) for c in nx.connected_components(graph))}
+        adopt_orphans(swapped.views, by_root, {int(g[0]): t for g, t in zip(groups, tris)}, sk, config.association,
+                      swapped.groups)
+        t6 = clock()
+        rows.append((t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5))
     return np.array(rows)
 
 
@@ -72,7 +76,8 @@ def main(argv=None) -> int:
         totals.append(time.perf_counter() - t0)
     totals = np.array(totals) * 1e3
     stages = stage_times(scene, config) * 1e3
-    names = ("poses to rays", "swap correction (Eq. 7-10)", "Algorithm 1", "swap check in 3D", "robust triangulation")
+    names = ("poses to rays", "swap correction (Eq. 7-10)", "Algorithm 1", "swap consensus in 3D",
+             "robust triangulation", "offer lone poses to skeletons")
     print(f"# {machine()}")
     print(f"# preset {args.preset!r} seed {args.seed}: {len(scene.rig)} cameras, {len(scene.person_ids)} people, "
           f"{len(totals)} frames, {poses:.1f} poses per frame")

@@ -56,6 +56,28 @@ def run_per_frame(rig, seq, config):
     return results, {"read + group": t_read, "correct + associate + triangulate": t_assoc}
 
 
+def run_tracking(rig, seq, config, guided=False):
+    """The pipeline with tracking: per frame, the tracked skeletons as a FrameResult-like record."""
+    import dataclasses
+
+    from skeletrack.pipeline import reconstruct
+    from skeletrack.structures import FrameResult
+
+    config = dataclasses.replace(config, tracking=dataclasses.replace(config.tracking, enabled=True,
+                                                                       guide_association=guided))
+    rec = reconstruct(seq, config)
+    by_frame = rec.by_frame()
+    J = seq.skeleton.num_joints
+    results = []
+    for f in rec.frames:
+        ids, pts = by_frame.get(f, (np.zeros(0, np.int64), np.zeros((0, J, 3))))
+        K = len(pts)
+        results.append((None, FrameResult(f, pts, np.zeros((K, J), np.int8), (), np.zeros((K, J)),
+                                          np.zeros((K, J), np.int16))))
+    timings = {k: v for k, v in rec.timings.items() if k != "compile"}
+    return results, timings, rec
+
+
 def analyse(rig, seq, results, gt, head, actors=(0, 1, 2)):
     """Why parts fail: one cause per failed (person-frame, part)."""
     sk = seq.skeleton
@@ -115,6 +137,20 @@ def analyse(rig, seq, results, gt, head, actors=(0, 1, 2)):
     return causes, per_part
 
 
+def _identity(rec, gt):
+    """Identity metrics against the actor ids (annotated people only, then every track)."""
+    from skeletrack.evaluation import shelf_identity
+
+    try:
+        annotated, every = shelf_identity(rec, gt)
+    except ImportError as exc:
+        return f"(identity metrics skipped: {exc})", None
+    text = ("identity, skeletons near an annotated person (the ground truth does not annotate everyone):\n"
+            + annotated.format()
+            + "\nidentity, every track:\n" + every.format())
+    return text, {"annotated": annotated.to_dict(), "all": every.to_dict()}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("data_dir", metavar="DATA_DIR")
@@ -139,9 +175,13 @@ def main(argv=None) -> int:
     print(f"# Shelf, 4D Association's OpenPose detections: {len(seq)} frames, {len(rig)} cameras; "
           f"opening the files (parse all, group lazily) {t_open:.2f} s; head model {args.head!r}")
     out = {}
-    variants = {"per-frame (association + triangulation)": run_per_frame}
+    variants = {
+        "per-frame (association + triangulation)": lambda: run_per_frame(rig, seq, config) + (None,),
+        "with tracking (Algorithm 2, gap filling, filtering)": lambda: run_tracking(rig, seq, config),
+        "with tracking, track-guided association": lambda: run_tracking(rig, seq, config, guided=True),
+    }
     for name, run in variants.items():
-        results, times = run(rig, seq, config)
+        results, times, rec = run()
         head = HeadModel() if args.head == "facing" else HeadModel(style="axis", top_up_m=0.12)
         preds = [to_shelf14(r.points, seq.skeleton, head) for _, r in results]
         report = evaluate_pcp(preds, gt_frames)
@@ -153,7 +193,13 @@ def main(argv=None) -> int:
               + f"; whole run with reading {total:.2f} s")
         out[name] = {"pcp": report.to_dict(), "ms_per_frame": {k: v * 1e3 / n for k, v in times.items()},
                      "total_s": total}
-        if args.analyse:
+        if rec is not None:
+            out[name]["tracks"] = len(rec.tracks)
+            print(f"tracks: {len(rec.tracks)}")
+            text, identity = _identity(rec, gt)
+            print(text)
+            out[name]["identity"] = identity
+        if args.analyse and rec is None:
             causes, per_part = analyse(rig, seq, results, gt, head)
             print("\nfailed parts of actors 1-3 by cause (average PCP):")
             for cause, count in causes.most_common():
