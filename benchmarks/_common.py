@@ -16,25 +16,36 @@ def add_config_args(parser) -> None:
 
 
 def config_from_args(args) -> Config:
-    """The configuration of --config with every --set applied."""
+    """The configuration of --config with every --set applied (``stage.key=value`` or
+    ``stage.table.key=value`` for nested parameters such as ``refinement.noise.kernel``)."""
     base = load_config(args.config) if args.config else Config()
     data: dict = {}
     for item in args.set:
         key, _, value = item.partition("=")
-        stage, _, name = key.partition(".")
         try:
             parsed = ast.literal_eval(value)
         except (ValueError, SyntaxError):
             parsed = value
-        data.setdefault(stage, {})[name] = parsed
+        *path, name = key.split(".")
+        node = data
+        for part in path:
+            node = node.setdefault(part, {})
+        node[name] = parsed
     if not data:
         return base
+    config_from_dict(data)  # validates names, types and values, with suggestions for typos
+    return _merge(base, data)
+
+
+def _merge(obj, changes: dict):
+    """A copy of the dataclass ``obj`` with nested ``changes`` applied (validated by config_from_dict)."""
     import dataclasses
 
-    override = config_from_dict(data)
-    changes = {stage: dataclasses.replace(getattr(base, stage), **{k: getattr(getattr(override, stage), k) for k in keys})
-               for stage, keys in data.items()}
-    return dataclasses.replace(base, **changes)
+    kwargs = {}
+    for name, value in changes.items():
+        current = getattr(obj, name)
+        kwargs[name] = _merge(current, value) if isinstance(value, dict) and dataclasses.is_dataclass(current) else value
+    return dataclasses.replace(obj, **kwargs)
 
 
 def machine() -> str:

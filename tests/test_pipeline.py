@@ -30,7 +30,7 @@ def test_demo_scene_accuracy_golden():
     """Golden figures of the demo scene; they must not get worse."""
     scene = make_scene("demo", seed=0)
     report = evaluate_scene(reconstruct(scene.detections), truth_reconstruction(scene))
-    assert report.mpjpe_m < 0.045
+    assert report.mpjpe_m < 0.020  # 15.4 mm with refinement (21.8 without)
     assert report.association.f1 > 0.95
     assert report.missed == 0  # every person-frame reconstructed
 

@@ -491,7 +491,8 @@ def frame_result(rig: Rig, frame: int, poses, assoc: FrameAssociation, num_joint
         masks = (assoc.flipped.astype(np.uint8) * bits).sum(axis=1).astype(np.uint8)
         for n in np.flatnonzero(masks):
             swapped[int(v.cam[n])][int(v.det[n])] = masks[n]
-    pts, status, reproj, views = [], [], [], []
+    pts, status, reproj, views, obs_px, obs_conf = [], [], [], [], [], []
+    K2, c2 = np.stack([c.K[:2, :2] for c in rig]), np.stack([c.K[:2, 2] for c in rig])
     for root in sorted(assoc.triangulations):
         tri = assoc.triangulations[root]
         if int((tri.status == JointStatus.OK).sum()) < min_skeleton_joints:
@@ -499,14 +500,18 @@ def frame_result(rig: Rig, frame: int, poses, assoc: FrameAssociation, num_joint
         k = len(pts)
         for m in assoc.groups[root]:
             labels[int(v.cam[m])][int(v.det[m])] = k
+        _, w, xy = group_observations(v, assoc.groups[root], len(rig))
         pts.append(tri.points)
         status.append(tri.status)
-        reproj.append(reprojection_errors(rig, tri.points, tri.inliers,
-                                          group_observations(v, assoc.groups[root], len(rig))[2]))
+        reproj.append(reprojection_errors(rig, tri.points, tri.inliers, xy))
         views.append(tri.views)
-    J = num_joints
+        obs_px.append(np.einsum("cik,jck->jci", K2, xy) + c2)  # undistorted pixels
+        obs_conf.append(w)
+    J, C = num_joints, len(rig)
     if pts:
         return FrameResult(frame, np.stack(pts), np.stack(status).astype(np.int8), labels,
-                           np.stack(reproj), np.stack(views).astype(np.int16), swapped)
+                           np.stack(reproj), np.stack(views).astype(np.int16), swapped,
+                           np.stack(obs_px).astype(np.float32), np.stack(obs_conf).astype(np.float32))
     return FrameResult(frame, np.zeros((0, J, 3)), np.zeros((0, J), np.int8), labels,
-                       np.zeros((0, J)), np.zeros((0, J), np.int16), swapped)
+                       np.zeros((0, J)), np.zeros((0, J), np.int16), swapped,
+                       np.zeros((0, J, C, 2), np.float32), np.zeros((0, J, C), np.float32))

@@ -88,9 +88,16 @@ def _frame_range(text: str, available: list[int]) -> list[int]:
 
 
 def _config(args):
+    import dataclasses
+
     from .config import Config, load_config
 
-    return load_config(args.config) if args.config else Config()
+    config = load_config(args.config) if getattr(args, "config", None) else Config()
+    if getattr(args, "no_refine", False):
+        config = dataclasses.replace(config, refinement=dataclasses.replace(config.refinement, enabled=False))
+    if getattr(args, "workers", None) is not None:
+        config = dataclasses.replace(config, refinement=dataclasses.replace(config.refinement, workers=args.workers))
+    return config
 
 
 def _summary_lines(rec, seconds: float) -> list[str]:
@@ -249,6 +256,66 @@ def cmd_export(args) -> int:
     return 0
 
 
+def _track_stats(rec) -> dict:
+    """Bone-length spread within tracks (mm) and jitter (m/s^2) of a reconstruction."""
+    b = rec.skeleton.bone_array
+    spread, acc = [], []
+    fps = rec.fps or 30.0
+    for t in rec.tracks:
+        L = np.linalg.norm(t.points[:, b[:, 0]] - t.points[:, b[:, 1]], axis=-1)
+        if len(t) >= 3:
+            spread.append(np.nanmean(np.nanstd(L, axis=0)))
+            d = np.linalg.norm(t.points[:-2] - 2 * t.points[1:-1] + t.points[2:], axis=-1) * fps * fps
+            acc.append(d[np.isfinite(d)])
+    return {"bone_sd_mm": float(np.nanmean(spread)) * 1e3 if spread else float("nan"),
+            "jitter": float(np.concatenate(acc).mean()) if acc else float("nan")}
+
+
+def cmd_compare(args) -> int:
+    import dataclasses
+
+    from .evaluation import evaluate_scene, evaluate_shelf
+    from .io.reconstruction import read_reconstruction, write_reconstruction
+
+    config = _config(args)
+    seq = _load_inputs(args)
+    runs = {}
+    for name, enabled in (("plain triangulation", False), ("refined", True)):
+        cfg = dataclasses.replace(config, refinement=dataclasses.replace(config.refinement, enabled=enabled))
+        rec, seconds = _run_reconstruct(seq, cfg, args.quiet)
+        runs[name] = (rec, seconds)
+        if args.output_dir:
+            out = Path(args.output_dir) / f"{name.split()[0]}.json"
+            write_reconstruction(rec, out)
+    (plain, t_plain), (refined, t_ref) = runs["plain triangulation"], runs["refined"]
+    moved = []
+    by_id = {t.id: t for t in plain.tracks}
+    for t in refined.tracks:
+        p = by_id.get(t.id)
+        if p is not None and len(p.frames) == len(t.frames):
+            moved.append(np.nanmean(np.linalg.norm(p.points - t.points, axis=-1)))
+    print(f"{'':22s} {'plain triangulation':>20s} {'refined':>10s}")
+    a, b = _track_stats(plain), _track_stats(refined)
+    print(f"{'tracks':22s} {len(plain.tracks):20d} {len(refined.tracks):10d}")
+    print(f"{'bone length sd (mm)':22s} {a['bone_sd_mm']:20.2f} {b['bone_sd_mm']:10.2f}")
+    print(f"{'jitter (m/s^2)':22s} {a['jitter']:20.1f} {b['jitter']:10.1f}")
+    print(f"{'time (s)':22s} {t_plain:20.2f} {t_ref:10.2f}")
+    if moved:
+        print(f"refinement moved the joints by {np.mean(moved) * 1e3:.1f} mm on average")
+    if args.truth:
+        truth = Path(args.truth)
+        from .evaluation import _is_shelf_truth
+
+        for name, (rec, _) in runs.items():
+            if _is_shelf_truth(truth):
+                rep = evaluate_shelf(rec, truth, args.frame_offset).pcp
+                print(f"{name}: PCP {rep.headline_average_total_pct:.2f} average, {rep.headline_strict_total_pct:.2f} strict")
+            else:
+                rep = evaluate_scene(rec, read_reconstruction(truth))
+                print(f"{name}: MPJPE {rep.mpjpe_m * 1e3:.1f} mm, association F1 {rep.association.f1:.4f}")
+    return 0
+
+
 def cmd_config(args) -> int:
     from .config import config_to_toml
 
@@ -282,8 +349,29 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--skeleton", metavar="NAME", help="keypoint layout (body25, body25b, coco17, halpe26, coco133); guessed when unambiguous")
     r.add_argument("--config", metavar="FILE", help="TOML configuration (see `skeletrack config`)")
     r.add_argument("--frames", metavar="A:B", help="process frames A..B-1 only")
+    r.add_argument("--no-refine", action="store_true", help="skip the factor-graph refinement: plain triangulation")
+    r.add_argument("--workers", type=int, metavar="N", help="processes refining tracks in parallel (0: one per core)")
     r.add_argument("-o", "--output", metavar="OUT.json", help="output file")
     r.set_defaults(func=cmd_reconstruct)
+
+    m = sub.add_parser("compare", parents=[common], help="plain triangulation against refinement on one input",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Reconstruct the input twice, without and with the factor-graph refinement, "
+                       "and print how they differ (bone-length spread, jitter, time; accuracy with --truth).",
+                       epilog=_LAYOUT + "\nexample:\n  skeletrack compare my_project/ --truth my_project/truth.json\n")
+    m.add_argument("project", nargs="?", metavar="PROJECT_DIR")
+    m.add_argument("--calibration", metavar="PATH")
+    m.add_argument("--calibration-format", metavar="F")
+    m.add_argument("--detections", metavar="PATH")
+    m.add_argument("--format", metavar="F")
+    m.add_argument("--skeleton", metavar="NAME")
+    m.add_argument("--config", metavar="FILE")
+    m.add_argument("--frames", metavar="A:B")
+    m.add_argument("--workers", type=int, metavar="N")
+    m.add_argument("--truth", metavar="TRUTH", help="also score both (truth.json, gt.txt or actorsGT.mat)")
+    m.add_argument("--frame-offset", type=int, default=0, metavar="N")
+    m.add_argument("--output-dir", metavar="DIR", help="also write plain.json and refined.json here")
+    m.set_defaults(func=cmd_compare)
 
     e = sub.add_parser("evaluate", parents=[common], help="score a reconstruction against ground truth",
                        description="Score OUT.json against ground truth: a skeletrack truth file (from "

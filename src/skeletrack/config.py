@@ -17,6 +17,7 @@ from dataclasses import dataclass, field, fields, is_dataclass
 from .association import AssociationParams
 from .correction import CorrectionParams
 from .errors import InputError
+from .refinement import RefinementParams
 from .tracking import TrackingParams
 from .triangulation import TriangulationParams
 
@@ -31,6 +32,7 @@ class Config:
     association: AssociationParams = field(default_factory=AssociationParams)
     triangulation: TriangulationParams = field(default_factory=TriangulationParams)
     tracking: TrackingParams = field(default_factory=TrackingParams)
+    refinement: RefinementParams = field(default_factory=RefinementParams)
 
 
 def _suggest(name: str, options) -> str:
@@ -179,19 +181,31 @@ def _field_docs(cls) -> dict[str, str]:
     return out
 
 
+def _table_lines(name: str, params) -> list[str]:
+    """One TOML table of parameters (and sub-tables for nested parameter groups), commented."""
+    docs = _field_docs(type(params))
+    summary = (type(params).__doc__ or "").strip().splitlines()[0]
+    lines = [f"[{name}]  # {summary}"]
+    nested = []
+    for pf in fields(params):
+        value = getattr(params, pf.name)
+        if is_dataclass(value):
+            nested.append((f"{name}.{pf.name}", value))
+            continue
+        doc = docs.get(pf.name, "")
+        if doc:
+            lines.append(f"# {doc}")
+        lines.append(f"{pf.name} = {_toml_value(value)}")
+    lines.append("")
+    for sub_name, sub in nested:
+        lines += _table_lines(sub_name, sub)
+    return lines
+
+
 def config_to_toml(config: Config = Config()) -> str:
     """The configuration as a TOML document, every parameter commented with its meaning."""
     parts = ["# skeletrack configuration: one table per pipeline stage.",
              "# `skeletrack config` prints the defaults; pass a file with --config FILE.", ""]
     for f in fields(config):
-        params = getattr(config, f.name)
-        docs = _field_docs(type(params))
-        summary = (type(params).__doc__ or "").strip().splitlines()[0]
-        parts.append(f"[{f.name}]  # {summary}")
-        for pf in fields(params):
-            doc = docs.get(pf.name, "")
-            if doc:
-                parts.append(f"# {doc}")
-            parts.append(f"{pf.name} = {_toml_value(getattr(params, pf.name))}")
-        parts.append("")
+        parts += _table_lines(f.name, getattr(config, f.name))
     return "\n".join(parts)

@@ -11,6 +11,7 @@ import numpy as np
 from . import _algorithm1
 from .association import associate_frame
 from .config import Config
+from .refinement import TrackProblem, refine_tracks
 from .structures import DetectionSequence, FrameResult, Reconstruction, Track
 from .tracking import IncrementalTracker
 
@@ -68,7 +69,8 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     """Reconstruct tracked 3D skeletons from multi-view 2D detections.
 
     Stages: 2D error correction, cross-view association and triangulation per frame, then
-    tracking with gap filling and filtering (see ``config``).
+    tracking with gap filling and filtering, then the refinement of every track in a factor
+    graph (see ``config``; ``config.refinement.enabled = False`` gives the plain triangulation).
 
     Parameters
     ----------
@@ -100,10 +102,15 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     predict = (lambda f: tracker.predict(f)[1]) if guided else None
     frames: list[int] = []
     labels: list[tuple[int, tuple[np.ndarray, ...]]] = []
+    refine = tracking and config.refinement.enabled
+    measured: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
     per_frame_tracks: list[Track] = []
     t_track = 0.0
     for result in per_frame(detections, config, on_frame, timings, predict):
         frames.append(result.frame)
+        if refine:
+            for k in range(result.num_skeletons):
+                measured[(result.frame, k)] = (result.points[k], result.obs_px[k], result.obs_conf[k])
         if tracker is not None:
             t0 = time.perf_counter()
             tracker.push(result)
@@ -121,6 +128,11 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
         timings["track"] = t_track + time.perf_counter() - t0
     else:
         tracks, membership = per_frame_tracks, None
+    refined = []
+    if refine and tracks:
+        t0 = time.perf_counter()
+        tracks, refined = _refine(tracks, membership, measured, detections, config, fps)
+        timings["refine"] = time.perf_counter() - t0
     rows, swaps = [], []
     for frame, per_cam, swapped in labels:
         for c, lab in enumerate(per_cam):
@@ -135,5 +147,42 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     assignments = np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 4), np.int64)
     swapped = np.concatenate(swaps).astype(np.uint8) if swaps else np.zeros(0, np.uint8)
     log.info("reconstructed %d frames: %d tracks", len(frames), len(tracks))
-    return Reconstruction(detections.skeleton, detections.rig.names, frames, tracks, assignments, fps, timings,
-                          swapped)
+    rec = Reconstruction(detections.skeleton, detections.rig.names, frames, tracks, assignments, fps, timings,
+                         swapped)
+    rec.refinement = refined
+    return rec
+
+
+def _refine(tracks, membership, measured, detections, config, fps):
+    """Refine every track; returns the refined tracks and their RefinementResults."""
+    rig, skeleton = detections.rig, detections.skeleton
+    J, C = skeleton.num_joints, len(rig)
+    K = np.stack([c.K for c in rig])
+    R, t = rig.rotations, rig.translations
+    by_track: dict[int, dict[int, int]] = {}
+    for (f, k), tid in membership.items():
+        by_track.setdefault(tid, {})[f] = k
+    problems = []
+    for tr in tracks:
+        T = len(tr.frames)
+        init = tr.points.copy()
+        obs_px = np.full((T, J, C, 2), np.nan, dtype=np.float32)
+        obs_conf = np.zeros((T, J, C), dtype=np.float32)
+        for i, f in enumerate(tr.frames.tolist()):
+            k = by_track.get(tr.id, {}).get(f)
+            if k is None:
+                continue
+            raw, px, conf = measured[(f, k)]
+            # The robust per-frame triangulation is the starting point; the tracker's values stand
+            # in where it had no joint (interpolated joints and frames).
+            init[i] = np.where(np.isfinite(raw), raw, init[i])
+            obs_px[i], obs_conf[i] = px, conf
+        problems.append(TrackProblem(tr.id, tr.frames, init, obs_px, obs_conf, K, R, t, skeleton.bone_array,
+                                     skeleton.flip_index, float(fps)))
+    out = refine_tracks(problems, config.refinement)
+    refined_tracks = [Track(tr.id, tr.frames, pts) for tr, (pts, _, _) in zip(tracks, out)]
+    results = [r for _, r, _ in out]
+    failed = sum(r.status == "failed" for r in results)
+    if failed:
+        log.warning("refinement failed for %d of %d tracks (kept their plain triangulation)", failed, len(results))
+    return refined_tracks, results

@@ -176,6 +176,11 @@ class FrameResult:
     views : (K, J) int16, number of views used for each joint.
     swapped : tuple of (D_c,) uint8, per camera: the limb pairs swap correction exchanged in each
         detection, as bits (1 arms, 2 legs; :data:`SWAP_BITS`). Empty tuple when not recorded.
+    obs_px : (K, J, C, 2) float32, optional
+        Per skeleton, the undistorted pixel coordinates of every 2D joint of the poses it came
+        from, as corrected (NaN where a camera did not see the joint): what refinement fits.
+    obs_conf : (K, J, C) float32, optional
+        Their detector confidences (0 where unseen).
     """
 
     frame: int
@@ -185,6 +190,8 @@ class FrameResult:
     reproj_px: np.ndarray
     views: np.ndarray
     swapped: tuple[np.ndarray, ...] = ()
+    obs_px: np.ndarray | None = None
+    obs_conf: np.ndarray | None = None
 
     @property
     def num_skeletons(self) -> int:
@@ -227,6 +234,8 @@ class Reconstruction:
     timings : dict stage -> seconds
     swapped : (A,) uint8
         Per assignment row, the limb pairs swap correction exchanged (:data:`SWAP_BITS`).
+    refinement : list
+        One :class:`skeletrack.refinement.RefinementResult` per refined track (empty otherwise).
     """
 
     skeleton: Skeleton
@@ -237,6 +246,7 @@ class Reconstruction:
     fps: float | None = None
     timings: dict[str, float] = field(default_factory=dict)
     swapped: np.ndarray | None = None
+    refinement: list = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.swapped is None:

@@ -1,0 +1,380 @@
+"""Refinement of every track as one nonlinear least-squares problem in GTSAM (beyond the paper).
+
+The plain triangulation decides per joint and frame, with RANSAC's hard inlier test. Here a
+track's joints over all its frames are solved together:
+
+- every 2D joint of the poses the track came from reprojects to its fixed camera (undistorted
+  pixels), under a Huber kernel (others selectable) whose noise follows the detector's confidence;
+- every joint moves with nearly constant velocity (second differences, noise scaled with the frame
+  interval), a chain that stops at gaps;
+- every bone keeps one length over the track: lengths are the median of the initial per-frame
+  lengths (optionally left/right symmetric), re-estimated after a first solve.
+
+Initial values are the robust per-frame triangulation (and the tracker's interpolation where a
+frame or joint was missing). Long tracks are solved in overlapping windows, so the graph's size,
+and the memory, do not grow with the track; tracks are refined in parallel processes (the GTSAM
+wheel holds the GIL). Factor details and defaults: ``factors/`` and :mod:`skeletrack.factors`.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from .factors import (
+    FactorNoise,
+    add_bone_factors,
+    add_reprojection_factors,
+    add_smoothness_factors,
+    joint_key,
+    make_cameras,
+)
+from .skeleton import Skeleton
+
+__all__ = ["RefinementParams", "RefinementResult", "TrackProblem", "bone_lengths", "refine_track", "refine_tracks"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RefinementParams:
+    """Parameters of the factor-graph refinement.
+
+    Attributes
+    ----------
+    enabled : bool
+        Refine every track (off: the plain triangulation, filtered by the tracker).
+    noise : FactorNoise
+        Noise and robust kernel of every factor family (:class:`skeletrack.factors.FactorNoise`).
+    smoothness : bool
+        Add the constant-velocity factors.
+    bones : bool
+        Add the constant-bone-length factors.
+    symmetric_bones : bool
+        Give a left bone and its right twin one length (their mean).
+    reestimate_bones : bool
+        After a first solve, measure the bones again on the refined joints and solve once more.
+    max_iterations : int
+        Levenberg-Marquardt iterations per solve.
+    first_pass_iterations : int
+        Iterations of the first solve when bones are re-estimated: it only has to bring the
+        joints close enough to measure the bones again.
+    relative_error_tol, absolute_error_tol : float
+        LM stops when an iteration lowers the error by less than this fraction of it, or by less
+        than this absolute amount (GTSAM's relative and absolute decrease tolerances).
+    window_frames : int
+        Longest window solved at once, frames; longer tracks are cut into overlapping windows.
+    overlap_frames : int
+        Frames two consecutive windows share; the result switches window in the middle.
+    workers : int
+        Processes refining tracks in parallel; 1: in this process; 0 (default): one per CPU core
+        when the tracks hold at least ``parallel_min_person_frames`` person-frames (starting the
+        processes costs about a second), else in this process.
+    parallel_min_person_frames : int
+        Work below which ``workers = 0`` stays in this process.
+    covariance : bool
+        Also compute each joint's 3x3 marginal covariance (costly: several times the solve).
+    """
+
+    enabled: bool = True
+    noise: FactorNoise = field(default_factory=FactorNoise)
+    smoothness: bool = True
+    bones: bool = True
+    symmetric_bones: bool = False
+    reestimate_bones: bool = True
+    max_iterations: int = 30
+    first_pass_iterations: int = 2
+    relative_error_tol: float = 1e-3
+    absolute_error_tol: float = 1e-6
+    window_frames: int = 300
+    overlap_frames: int = 30
+    workers: int = 0
+    parallel_min_person_frames: int = 2000
+    covariance: bool = False
+
+    def __post_init__(self) -> None:
+        if self.max_iterations < 1 or self.first_pass_iterations < 1:
+            raise ValueError("max_iterations and first_pass_iterations must be >= 1")
+        if self.window_frames < 3:
+            raise ValueError(f"window_frames must be >= 3; got {self.window_frames}")
+        if not 0 <= self.overlap_frames < self.window_frames // 2:
+            raise ValueError(f"overlap_frames must be in [0, window_frames / 2); got {self.overlap_frames}")
+        if self.workers < 0:
+            raise ValueError(f"workers must be >= 0 (0: automatic); got {self.workers}")
+
+
+@dataclass
+class RefinementResult:
+    """What happened to one track.
+
+    Attributes
+    ----------
+    track_id : int
+    status : str
+        ``"converged"``, ``"max_iterations"`` (some window stopped at the limit) or ``"failed"``
+        (the solver raised; the track keeps its initial joints).
+    initial_error, final_error : float
+        Sum over windows of the graph's error (half the sum of squared whitened residuals).
+    iterations : int
+        LM iterations, summed over windows and passes.
+    seconds : float
+    windows : int
+    factors : int
+    variables : int
+    message : str
+    """
+
+    track_id: int
+    status: str
+    initial_error: float = float("nan")
+    final_error: float = float("nan")
+    iterations: int = 0
+    seconds: float = 0.0
+    windows: int = 0
+    factors: int = 0
+    variables: int = 0
+    message: str = ""
+
+
+@dataclass
+class TrackProblem:
+    """One track's data, as plain arrays (picklable for worker processes).
+
+    Attributes
+    ----------
+    track_id : int
+    frames : (T,) int, contiguous frame numbers
+    initial : (T, J, 3) float64, metres, NaN where a joint has no value
+    obs_px : (T, J, C, 2) float32, undistorted pixels, NaN where unseen
+    obs_conf : (T, J, C) float32
+    K, R, t : (C, 3, 3), (C, 3, 3), (C, 3), the cameras
+    bones : (B, 2) int; flip : (J,) int, each joint's mirror (symmetric bones)
+    fps : float
+    """
+
+    track_id: int
+    frames: np.ndarray
+    initial: np.ndarray
+    obs_px: np.ndarray
+    obs_conf: np.ndarray
+    K: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    bones: np.ndarray
+    flip: np.ndarray
+    fps: float
+
+
+def bone_lengths(points: np.ndarray, bones: np.ndarray, flip: np.ndarray | None = None) -> np.ndarray:
+    """Each bone's length over a track: the median of its per-frame lengths, metres.
+
+    Parameters
+    ----------
+    points : (T, J, 3), bones : (B, 2)
+    flip : (J,) int, optional: with it, a bone and its mirror image share the mean of their medians
+
+    Returns
+    -------
+    (B,) float64, NaN for a bone never seen whole.
+    """
+    L = np.linalg.norm(points[:, bones[:, 0]] - points[:, bones[:, 1]], axis=-1)  # (T, B)
+    with np.errstate(all="ignore"):
+        med = np.where(np.isfinite(L).any(axis=0), np.nanmedian(np.where(np.isfinite(L), L, np.nan), axis=0), np.nan)
+    if flip is None:
+        return med
+    index = {tuple(sorted(map(int, b))): i for i, b in enumerate(bones)}
+    out = med.copy()
+    for i, (a, b) in enumerate(bones):
+        twin = index.get(tuple(sorted((int(flip[a]), int(flip[b])))))
+        if twin is not None and twin != i and np.isfinite(med[i]) and np.isfinite(med[twin]):
+            out[i] = 0.5 * (med[i] + med[twin])
+    return out
+
+
+def _separate_coincident(points: np.ndarray, bones: np.ndarray, gap_m: float = 1e-3) -> np.ndarray:
+    """Move apart a bone's two joints that start at one point: the bone factor's Jacobian is NaN
+    there, and LM would then reject every step of the window."""
+    d = np.linalg.norm(points[:, bones[:, 0]] - points[:, bones[:, 1]], axis=-1)  # (T, B)
+    bad = d < gap_m
+    if not np.any(bad):
+        return points
+    out = points.copy()
+    for t, b in zip(*np.nonzero(bad)):
+        out[t, bones[b, 1]] = out[t, bones[b, 0]] + np.array([gap_m, 0.0, 0.0])
+    return out
+
+
+def _windows(T: int, params: RefinementParams) -> list[tuple[int, int, int, int]]:
+    """(start, stop, keep_from, keep_to): windows over [0, T) and the part each contributes.
+
+    As few windows of at most ``window_frames`` as cover the track with ``overlap_frames`` shared
+    between neighbours, spread evenly; each contributes up to the middle of its overlaps.
+    """
+    W, O = params.window_frames, params.overlap_frames
+    if T <= W:
+        return [(0, T, 0, T)]
+    n = int(np.ceil((T - O) / (W - O)))
+    length = int(np.ceil((T + (n - 1) * O) / n))
+    starts = [int(round(i * (T - length) / (n - 1))) for i in range(n)]
+    out = []
+    for i, s in enumerate(starts):
+        keep_from = 0 if i == 0 else (s + starts[i - 1] + length) // 2
+        keep_to = T if i == n - 1 else (starts[i + 1] + s + length) // 2
+        out.append((s, s + length, keep_from, keep_to))
+    return out
+
+
+def _lm_params(params: RefinementParams, max_iterations: int):
+    p = gtsam.LevenbergMarquardtParams()
+    p.setMaxIterations(max_iterations)
+    p.setRelativeErrorTol(params.relative_error_tol)
+    p.setAbsoluteErrorTol(params.absolute_error_tol)
+    p.setOrderingType("COLAMD")  # measured fastest on these chains (METIS +20 %, time-major x3)
+    return p
+
+
+def _base_graph(cameras, init, obs_px, obs_conf, dt, params):
+    """The reprojection and smoothness factors of a window (the bones change between passes)."""
+    present = np.all(np.isfinite(init), axis=-1)
+    graph = gtsam.NonlinearFactorGraph()
+    n = add_reprojection_factors(graph, cameras, obs_px, obs_conf, present, params.noise, init)
+    if params.smoothness:
+        n += add_smoothness_factors(graph, present, dt, params.noise)
+    return graph, n
+
+
+def _solve_window(base, n_base, init, bones, lengths, params, max_iterations, with_cov=False):
+    """Solve a window's graph (base factors plus bones) from ``init``."""
+    T, J, _ = init.shape
+    present = np.all(np.isfinite(init), axis=-1)
+    graph = base.clone()
+    n = n_base
+    if params.bones and lengths is not None:
+        n += add_bone_factors(graph, present, bones, lengths, params.noise)
+    values = gtsam.Values()
+    for t, j in zip(*np.nonzero(present)):
+        values.insertPoint3(joint_key(t, j, J), init[t, j])
+    if values.size() == 0:
+        return init.copy(), 0.0, 0.0, 0, 0, None
+    e0 = graph.error(values)
+    opt = gtsam.LevenbergMarquardtOptimizer(graph, values, _lm_params(params, max_iterations))
+    result = opt.optimize()
+    out = np.full_like(init, np.nan)
+    # Values iterate in key order, t * J + j: the row-major order of ``present``.
+    out[present] = np.asarray(gtsam.utilities.extractPoint3(result))
+    cov = None
+    if with_cov:
+        cov = np.full(init.shape + (3,), np.nan)
+        marg = gtsam.Marginals(graph, result)
+        for t, j in zip(*np.nonzero(present)):
+            cov[t, j] = marg.marginalCovariance(joint_key(t, j, J))
+    return out, e0, graph.error(result), opt.iterations(), n, cov
+
+
+def refine_track(problem: TrackProblem, params: RefinementParams = RefinementParams()):
+    """Refine one track (see the module docstring).
+
+    Parameters
+    ----------
+    problem : TrackProblem
+    params : RefinementParams
+
+    Returns
+    -------
+    points : (T, J, 3) float64, metres
+    result : RefinementResult
+    covariance : (T, J, 3, 3) float64 or None (with ``params.covariance``)
+    """
+    t0 = time.perf_counter()
+    init = _separate_coincident(problem.initial, problem.bones)
+    T = len(problem.frames)
+    res = RefinementResult(problem.track_id, "converged", variables=int(np.all(np.isfinite(init), axis=-1).sum()))
+    if T == 0 or res.variables == 0:
+        res.status = "converged"
+        return init.copy(), res, None
+    cameras = make_cameras(problem.K, problem.R, problem.t)
+    dt = 1.0 / problem.fps
+    flip = problem.flip if params.symmetric_bones else None
+    lengths = bone_lengths(init, problem.bones, flip) if params.bones else None
+    windows = _windows(T, params)
+    res.windows = len(windows)
+    passes = 2 if (params.bones and params.reestimate_bones) else 1
+    current = init
+    cov_all = None
+    # One window at a time, so that memory stays bounded; a track of one window keeps its factors
+    # between the passes.
+    kept = None
+    try:
+        for p in range(passes):
+            last = p == passes - 1
+            iterations = params.max_iterations if last else params.first_pass_iterations
+            out = np.full_like(init, np.nan)
+            if last and params.covariance:
+                cov_all = np.full(init.shape + (3,), np.nan)
+            e0_sum = e1_sum = 0.0
+            for start, stop, keep_from, keep_to in windows:
+                sl = slice(start, stop)
+                if kept is None:
+                    base, n_base = _base_graph(cameras, init[sl], problem.obs_px[sl], problem.obs_conf[sl], dt, params)
+                    if len(windows) == 1:
+                        kept = (base, n_base)
+                else:
+                    base, n_base = kept
+                pts, e0, e1, iters, n, cov = _solve_window(base, n_base, current[sl], problem.bones, lengths, params,
+                                                           iterations, with_cov=last and params.covariance)
+                keep = slice(keep_from - start, keep_to - start)
+                out[keep_from:keep_to] = pts[keep]
+                if cov is not None:
+                    cov_all[keep_from:keep_to] = cov[keep]
+                e0_sum += e0
+                e1_sum += e1
+                res.iterations += iters
+                if last and iters >= params.max_iterations:
+                    res.status = "max_iterations"
+                if last:
+                    res.factors += n
+            if p == 0:
+                res.initial_error = e0_sum
+            res.final_error = e1_sum
+            current = out
+            if not last:
+                lengths = bone_lengths(current, problem.bones, flip)
+    except RuntimeError as exc:  # GTSAM raises on indeterminant systems
+        res.status = "failed"
+        res.message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        log.warning("refinement of track %d failed (%s); keeping its plain triangulation", problem.track_id, res.message)
+        current, cov_all = init.copy(), None
+    res.seconds = time.perf_counter() - t0
+    return current, res, cov_all
+
+
+def _refine_job(args):
+    problem, params = args
+    return refine_track(problem, params)
+
+
+def refine_tracks(problems: list[TrackProblem], params: RefinementParams = RefinementParams()):
+    """Refine several tracks, in parallel processes when ``params.workers`` says so.
+
+    Returns
+    -------
+    list of (points, RefinementResult, covariance) in the order of ``problems``.
+    """
+    workers = params.workers
+    if workers == 0:
+        work = sum(len(p.frames) for p in problems)
+        workers = (os.cpu_count() or 1) if work >= params.parallel_min_person_frames else 1
+    workers = min(workers, len(problems))
+    if workers <= 1:
+        return [refine_track(p, params) for p in problems]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        # Longest tracks first keeps the processes busy until the end.
+        order = sorted(range(len(problems)), key=lambda i: -len(problems[i].frames))
+        done = dict(zip(order, pool.map(_refine_job, [(problems[i], params) for i in order])))
+    return [done[i] for i in range(len(problems))]
