@@ -38,7 +38,7 @@ _KERNELS = {
     "geman_mcclure": gtsam.noiseModel.mEstimator.GemanMcClure,
 }
 #: Each kernel's threshold for 95 % asymptotic efficiency on Gaussian residuals (in sigmas).
-KERNEL_DEFAULT_K = {"huber": 1.345, "cauchy": 2.3849, "tukey": 4.6851, "geman_mcclure": 2.9846}
+KERNEL_DEFAULT_K = {"huber": 1.345, "cauchy": 2.3849, "tukey": 4.6851, "geman_mcclure": 3.7874}
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ class FactorNoise:
         Robust kernel of the reprojection factors.
     kernel_k : float or None
         Its threshold, in sigmas of the whitened 2D residual; None: the kernel's 95 %-efficiency
-        constant (:data:`KERNEL_DEFAULT_K`: Huber 1.345, Cauchy 2.385, Tukey 4.685, Geman-McClure 2.985).
+        constant (:data:`KERNEL_DEFAULT_K`: Huber 1.345, Cauchy 2.385, Tukey 4.685, Geman-McClure 3.787).
     acceleration_sigma_mps2 : float
         Joint acceleration allowed by the constant-velocity factor, m/s^2; the factor's sigma on
         the second difference is this times ``dt^2`` (so it scales with 1 / fps^2).
@@ -240,7 +240,8 @@ def add_bone_factors(graph, present: np.ndarray, bones: np.ndarray, lengths_m: n
 
 
 def add_prior_factors(graph, points: np.ndarray, where: np.ndarray, noise: FactorNoise) -> int:
-    """Hold joints near given positions (the values another window settled at a seam).
+    """Hold joints near given positions: a user constraint (a marker-based reference, a known
+    standing pose) for graphs built with these builders; :func:`refine_track` does not add any.
 
     Residual: ``x - position`` (metres, 3D), sigma ``prior_sigma_m``.
 
