@@ -51,3 +51,34 @@ def test_groups_never_hold_one_camera_twice_without_the_split_rule():
         for comp in nx.connected_components(graph):
             cams = views.cam[list(comp)]
             assert len(set(cams.tolist())) == len(cams)
+
+
+def test_pair_joint_distances_match_numpy():
+    rng = np.random.default_rng(5)
+    n, J = 30, 17
+    centers = rng.normal(size=(n, 3)) * 5
+    dirs = unit(rng.normal(size=(n, J, 3)))
+    valid = rng.random((n, J)) > 0.2
+    i, kk = np.triu_indices(n, 1)
+    every = np.arange(J, dtype=np.intp)
+    got = k.joint_distances(centers, dirs, valid, i, kk, every, every)
+    want = ray_ray_distance(centers[i][:, None], dirs[i], centers[kk][:, None], dirs[kk])
+    want[~(valid[i] & valid[kk])] = np.nan
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    np.testing.assert_allclose(got[~np.isnan(got)], want[~np.isnan(want)], atol=1e-12)
+
+
+def test_pair_summary_matches_pose_cost():
+    from skeletrack.costs import pose_cost
+
+    rng = np.random.default_rng(6)
+    d = rng.random((500, 17)) * 0.3
+    d[rng.random(d.shape) < 0.3] = np.nan
+    d[7] = np.nan  # a pair without shared joints
+    mean, capped, shared, agree = k.pair_summary(d, 0.15, 0.1)
+    want_c, want_s, want_a = pose_cost(d, 0.15, 0.1)
+    np.testing.assert_allclose(capped, want_c, rtol=1e-12)
+    np.testing.assert_array_equal(shared, want_s)
+    np.testing.assert_array_equal(agree, want_a)
+    np.testing.assert_allclose(mean, pose_cost(d)[0], rtol=1e-12)
+    assert np.isinf(mean[7]) and np.isinf(capped[7]) and shared[7] == 0

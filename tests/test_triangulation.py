@@ -130,3 +130,47 @@ def test_params_are_validated():
         TriangulationParams(inlier_m=0)
     with pytest.raises(ValueError, match="bone_ratio"):
         TriangulationParams(bone_ratio=(2.0, 1.0))
+
+
+def _msac_reference(dirs, seen, centers, pairs, gate):
+    """The NumPy form of the MSAC scoring that ``_ransac.best_inliers`` compiles."""
+    from skeletrack.triangulation import _closest_midpoints
+
+    d1, d2 = dirs[:, pairs[:, 0]], dirs[:, pairs[:, 1]]
+    Xh = _closest_midpoints(centers[pairs[:, 0]], d1, centers[pairs[:, 1]], d2)
+    valid_h = seen[:, pairs[:, 0]] & seen[:, pairs[:, 1]] & np.all(np.isfinite(Xh), axis=-1)
+    v = Xh[:, :, None, :] - centers[None, None]                   # (M, H, C, 3)
+    along = np.einsum("mhci,mci->mhc", v, np.nan_to_num(dirs))
+    front = along > 0
+    dist = np.sqrt(np.maximum(np.sum(v * v, -1) - np.where(front, along ** 2, 0.0), 0.0))
+    seen_m = seen[:, None, :]
+    trunc = np.where(front & (dist < gate), dist ** 2, gate ** 2)
+    score = np.where(valid_h, np.where(seen_m, trunc, 0.0).sum(-1), np.inf)
+    best = np.argmin(score, axis=1)
+    rows = np.arange(len(dirs))
+    inl = (seen_m & front & (dist < gate))[rows, best]
+    failed = ~np.isfinite(score[rows, best]) | (inl.sum(1) < 2)
+    return inl & ~failed[:, None], failed
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_compiled_msac_matches_its_numpy_form(seed):
+    from skeletrack import _ransac
+    from skeletrack.triangulation import _view_pairs
+
+    rng = np.random.default_rng(seed)
+    C, M = 9, 300
+    centers = rng.normal(size=(C, 3)) * 6
+    X = rng.normal(size=(M, 3))
+    dirs = X[:, None, :] - centers[None]
+    dirs += rng.normal(size=dirs.shape) * 0.05 * (rng.random((M, C, 1)) < 0.7)  # noise on most
+    dirs[rng.random((M, C)) < 0.2] *= -1                                         # some point away
+    dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
+    seen = rng.random((M, C)) < 0.75
+    dirs[1, 2] = dirs[1, 3]                                                      # parallel pair
+    pairs = _view_pairs(C, 20)
+    got = _ransac.best_inliers(dirs, seen, centers, pairs, 0.1)
+    want = _msac_reference(dirs, seen, centers, pairs, 0.1)
+    np.testing.assert_array_equal(got[1], want[1])
+    np.testing.assert_array_equal(got[0], want[0])
+    assert 0 < want[1].sum() < M and want[0].any()

@@ -33,13 +33,13 @@ def _point_ray(px, py, pz, ox, oy, oz, dx, dy, dz):
     return np.sqrt(sq) if sq > 0 else 0.0
 
 
-@njit(cache=True)
-def _ray_ray(o1, d1, o2, d2):
-    """Eq. 1: distance between two half-line rays (3-vectors)."""
-    w0x, w0y, w0z = o1[0] - o2[0], o1[1] - o2[1], o1[2] - o2[2]
-    b = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
-    d = d1[0] * w0x + d1[1] * w0y + d1[2] * w0z
-    e = d2[0] * w0x + d2[1] * w0y + d2[2] * w0z
+@njit(cache=True, inline="always")
+def _ray_ray3(ox, oy, oz, dx, dy, dz, px, py, pz, ex, ey, ez):
+    """Eq. 1: distance between the half-line rays o + s d and p + t e (s, t >= 0), on scalars."""
+    w0x, w0y, w0z = ox - px, oy - py, oz - pz
+    b = dx * ex + dy * ey + dz * ez
+    d = dx * w0x + dy * w0y + dz * w0z
+    e = ex * w0x + ey * w0y + ez * w0z
     denom = 1.0 - b * b
     if denom < 1e-12:
         s, t = 0.0, e
@@ -47,17 +47,83 @@ def _ray_ray(o1, d1, o2, d2):
         s = (b * e - d) / denom
         t = (e - b * d) / denom
     if s >= 0 and t >= 0:
-        rx = w0x + s * d1[0] - t * d2[0]
-        ry = w0y + s * d1[1] - t * d2[1]
-        rz = w0z + s * d1[2] - t * d2[2]
+        rx = w0x + s * dx - t * ex
+        ry = w0y + s * dy - t * ey
+        rz = w0z + s * dz - t * ez
         return np.sqrt(rx * rx + ry * ry + rz * rz)
     t0 = e if e > 0 else 0.0
-    rx, ry, rz = w0x - t0 * d2[0], w0y - t0 * d2[1], w0z - t0 * d2[2]
+    rx, ry, rz = w0x - t0 * ex, w0y - t0 * ey, w0z - t0 * ez
     a0 = rx * rx + ry * ry + rz * rz
     s0 = -d if -d > 0 else 0.0
-    rx, ry, rz = w0x + s0 * d1[0], w0y + s0 * d1[1], w0z + s0 * d1[2]
+    rx, ry, rz = w0x + s0 * dx, w0y + s0 * dy, w0z + s0 * dz
     a1 = rx * rx + ry * ry + rz * rz
     return np.sqrt(a0 if a0 < a1 else a1)
+
+
+@njit(cache=True)
+def _ray_ray(o1, d1, o2, d2):
+    """Eq. 1: distance between two half-line rays (3-vectors)."""
+    return _ray_ray3(o1[0], o1[1], o1[2], d1[0], d1[1], d1[2], o2[0], o2[1], o2[2], d2[0], d2[1], d2[2])
+
+
+@njit(cache=True)
+def joint_distances(centers, dirs, valid, i, k, ja, jb):
+    """Eq. 1 between joint ja[l] of pose i[p] and joint jb[l] of pose k[p]: (P, L) metres, NaN
+    where either lacks its joint.
+
+    The compiled form of ``costs.ray_ray_distance`` over pose pairs, without its temporaries: the
+    pairs of a frame are the largest array of the per-frame pipeline (12 cameras and 24 people
+    make 12,000 of them). ``ja = jb = arange(J)`` gives every joint; other index lists compare a
+    pose's left joints with another's right ones (swap scores).
+    """
+    P, L = i.shape[0], ja.shape[0]
+    out = np.empty((P, L))
+    for p in range(P):
+        a, b = i[p], k[p]
+        ox, oy, oz = centers[a, 0], centers[a, 1], centers[a, 2]
+        px, py, pz = centers[b, 0], centers[b, 1], centers[b, 2]
+        for l in range(L):
+            u, v = ja[l], jb[l]
+            if valid[a, u] and valid[b, v]:
+                out[p, l] = _ray_ray3(ox, oy, oz, dirs[a, u, 0], dirs[a, u, 1], dirs[a, u, 2],
+                                      px, py, pz, dirs[b, v, 0], dirs[b, v, 1], dirs[b, v, 2])
+            else:
+                out[p, l] = np.nan
+    return out
+
+
+@njit(cache=True)
+def pair_summary(d, cap, agree_m):
+    """Eq. 4 over the rows of (P, J) joint costs (NaN = not shared), in one pass.
+
+    Returns
+    -------
+    mean : (P,) plain mean over shared joints (inf where none)
+    capped : (P,) mean of the costs clipped at ``cap`` (inf where none)
+    shared : (P,) int64, shared joints
+    agree : (P,) int64, shared joints whose cost is below ``agree_m``
+    """
+    P, J = d.shape
+    mean = np.full(P, np.inf)
+    capped = np.full(P, np.inf)
+    shared = np.zeros(P, np.int64)
+    agree = np.zeros(P, np.int64)
+    for p in range(P):
+        tot, tot_c, k, a = 0.0, 0.0, 0, 0
+        for j in range(J):
+            x = d[p, j]
+            if np.isfinite(x):
+                tot += x
+                tot_c += x if x < cap else cap
+                k += 1
+                if x < agree_m:
+                    a += 1
+        if k > 0:
+            mean[p] = tot / k
+            capped[p] = tot_c / k
+        shared[p] = k
+        agree[p] = a
+    return mean, capped, shared, agree
 
 
 @njit(cache=True)
@@ -208,13 +274,169 @@ def _valid(a, b, head, nxt, size, cam_in, cam, uv, valid, d2, skel, lone_o, lone
 
 
 @njit(cache=True)
+def pose_cones(centers, dirs, valid):
+    """(N, 4): the axis (unit) and half-angle (radians) of a cone from each pose's camera centre
+    holding all its joint rays."""
+    n, J = valid.shape
+    out = np.full((n, 4), np.nan)
+    for p in range(n):
+        ax = ay = az = 0.0
+        for j in range(J):
+            if valid[p, j]:
+                ax += dirs[p, j, 0]
+                ay += dirs[p, j, 1]
+                az += dirs[p, j, 2]
+        norm = np.sqrt(ax * ax + ay * ay + az * az)
+        if not norm > 1e-9:
+            continue
+        ax, ay, az = ax / norm, ay / norm, az / norm
+        half = 0.0
+        for j in range(J):
+            if valid[p, j]:
+                c = ax * dirs[p, j, 0] + ay * dirs[p, j, 1] + az * dirs[p, j, 2]
+                half = max(half, np.arccos(min(1.0, max(-1.0, c))))
+        out[p, 0], out[p, 1], out[p, 2], out[p, 3] = ax, ay, az, half + 1e-9
+    return out
+
+
+@njit(cache=True, inline="always")
+def _cone_distance(px, py, pz, o, cone):
+    """Distance of a point to a solid cone (apex o, ``cone`` = axis and half-angle): a lower bound
+    on its distance to every ray inside the cone."""
+    vx, vy, vz = px - o[0], py - o[1], pz - o[2]
+    norm = np.sqrt(vx * vx + vy * vy + vz * vz)
+    along = vx * cone[0] + vy * cone[1] + vz * cone[2]
+    perp = np.sqrt(max(norm * norm - along * along, 0.0))
+    excess = np.arctan2(perp, along) - cone[3]
+    if excess <= 0:
+        return 0.0
+    if excess >= 0.5 * np.pi:
+        return norm
+    return norm * np.sin(excess)
+
+
+# Margin, metres, on the cone bound before a pose is taken to be beyond the cost cap everywhere.
+CONE_MARGIN = 1e-6
+
+
+@njit(cache=True, inline="always")
+def _popcount(x):
+    """Number of set bits of a non-negative int64."""
+    c = 0
+    while x:
+        x &= x - 1
+        c += 1
+    return c
+
+
+@njit(cache=True)
+def valid_masks(valid):
+    """(N,) int64: bit j set where pose n has joint j (0 for every pose when J > 63)."""
+    n, J = valid.shape
+    out = np.zeros(n, np.int64)
+    if J > 63:
+        return out
+    for p in range(n):
+        for j in range(J):
+            if valid[p, j]:
+                out[p] |= np.int64(1) << j
+    return out
+
+
+@njit(cache=True)
+def _sphere(skel, g):
+    """Bounding sphere (centre x, y, z, radius) of group g's finite joints; radius inf if none."""
+    J = skel.shape[1]
+    cx = cy = cz = 0.0
+    k = 0
+    for j in range(J):
+        if np.isfinite(skel[g, j, 0]):
+            cx += skel[g, j, 0]
+            cy += skel[g, j, 1]
+            cz += skel[g, j, 2]
+            k += 1
+    if k == 0:
+        return 0.0, 0.0, 0.0, np.inf
+    cx, cy, cz = cx / k, cy / k, cz / k
+    radius = 0.0
+    for j in range(J):
+        if np.isfinite(skel[g, j, 0]):
+            dx, dy, dz = skel[g, j, 0] - cx, skel[g, j, 1] - cy, skel[g, j, 2] - cz
+            radius = max(radius, np.sqrt(dx * dx + dy * dy + dz * dz))
+    return cx, cy, cz, radius
+
+
+@njit(cache=True)
+def _joint_masks(skel, lone_d, g):
+    """Bit masks of group g's joints: triangulated (finite), and known by a lone ray only."""
+    fin, lone = np.int64(0), np.int64(0)
+    for j in range(skel.shape[1]):
+        if np.isfinite(skel[g, j, 0]):
+            fin |= np.int64(1) << j
+        elif np.isfinite(lone_d[g, j, 0]):
+            lone |= np.int64(1) << j
+    return fin, lone
+
+
+@njit(cache=True)
+def _rays_beyond(cx, cy, cz, radius, g, head, nxt, centers, cones, cap):
+    """Do all poses of group g have their rays farther than ``cap`` from the sphere?"""
+    if not np.isfinite(radius):
+        return False
+    m = head[g]
+    while m >= 0:
+        if not (np.isfinite(cones[m, 3])
+                and _cone_distance(cx, cy, cz, centers[m], cones[m]) - radius >= cap + CONE_MARGIN):
+            return False
+        m = nxt[m]
+    return True
+
+
+@njit(cache=True)
 def _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, dirs, valid, cost, shared, rank,
-             J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt):
-    """Recompute the costs of a changed group against the groups near it (Eq. 1, 2, 3, 5)."""
+             J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask):
+    """Recompute the costs of a changed group against the groups near it (Eq. 1, 2, 3, 5).
+
+    Where every ray involved lies farther than ``cap`` from the skeleton it is measured against
+    (a cone around each pose's rays against a sphere around the skeleton), every joint cost is at
+    the cap: the cost is set from the count of shared joints, without measuring them.
+    """
     n = owner.shape[0]
+    use_cones = J <= 63 and np.isfinite(cap)
+    cx, cy, cz, radius = _sphere(skel, root)
+    fin_root, lone_root = _joint_masks(skel, lone_d, root)
+    # The capped Eq. 4 total of k joints all at the cap, summed as the loops below sum it.
+    capsum = np.zeros(J + 1)
+    for k in range(1, J + 1):
+        capsum[k] = capsum[k - 1] + cap
     for r in range(n):
         if r == root or owner[r] != r or not near[r]:
             continue
+        if use_cones:
+            k_mask = np.int64(-1)
+            if size[r] == 1:
+                if (gmask[r] & lone_root) == 0 and _rays_beyond(cx, cy, cz, radius, r, head, nxt, centers, cones, cap):
+                    k_mask = gmask[r] & fin_root
+            elif not points_mode:
+                fin_r, lone_r = _joint_masks(skel, lone_d, r)
+                ok, k_mask = True, np.int64(0)
+                if size[r] <= size[root]:  # the root's skeleton against r's rays
+                    ok = _rays_beyond(cx, cy, cz, radius, r, head, nxt, centers, cones, cap)
+                    k_mask |= gmask[r] & fin_root
+                if ok and size[r] >= size[root]:  # r's skeleton against the root's rays
+                    rx, ry, rz, rr = _sphere(skel, r)
+                    ok = _rays_beyond(rx, ry, rz, rr, root, head, nxt, centers, cones, cap)
+                    k_mask |= gmask[root] & fin_r
+                if not ok or (lone_root & lone_r & ~k_mask) != 0:
+                    k_mask = np.int64(-1)  # not bounded, or lone rays of both: measure
+            if k_mask >= 0:
+                k = _popcount(k_mask)
+                c = capsum[k] / k if k > 0 else np.inf
+                cost[root, r] = cost[r, root] = c
+                shared[root, r] = shared[r, root] = k
+                rank[root, r] = rank[r, root] = _rank(c, k, size[root] - 1 + size[r] - 1, J, tau, min_shared,
+                                                      alpha, beta)
+                continue
         tot[:] = 0.0
         cnt[:] = 0
         if size[r] == 1:
@@ -274,7 +496,7 @@ def _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, 
 
 @njit(cache=True)
 def _merge(a, b, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank, near,
-           centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt):
+           centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask):
     """Merge the groups of a and b (the root stays the smaller index) and refresh its costs."""
     n = owner.shape[0]
     num_cameras = cam_in.shape[1]
@@ -288,6 +510,7 @@ def _merge(a, b, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, l
     size[root] += size[other]
     for c in range(num_cameras):
         cam_in[root, c] = cam_in[root, c] or cam_in[other, c]
+    gmask[root] |= gmask[other]
     M[root] += M[other]
     B[root] += B[other]
     for j in range(J):
@@ -312,7 +535,50 @@ def _merge(a, b, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, l
     cost[root, :] = np.inf
     cost[:, root] = np.inf
     _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, dirs, valid, cost, shared, rank,
-             J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt)
+             J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask)
+
+
+@njit(cache=True)
+def _row_min(rank, r, rowmin, rowarg):
+    """Least entry of row r of ``rank`` and its first column."""
+    best, arg = np.inf, -1
+    for c in range(rank.shape[1]):
+        if rank[r, c] < best:
+            best, arg = rank[r, c], c
+    rowmin[r], rowarg[r] = best, arg
+
+
+@njit(cache=True)
+def _rows_changed(rank, a, b, rowmin, rowarg):
+    """Keep the row minima right after rows and columns a and b of ``rank`` changed.
+
+    With them, the greedy loop finds the best candidate in O(n) instead of a scan of all n^2
+    entries, and picks the same one: the first least entry in row-major order (as ``np.argmin``).
+    """
+    _row_min(rank, a, rowmin, rowarg)
+    _row_min(rank, b, rowmin, rowarg)
+    for r in range(rank.shape[0]):
+        if r == a or r == b:
+            continue
+        if rowarg[r] == a or rowarg[r] == b:
+            _row_min(rank, r, rowmin, rowarg)
+            continue
+        for c in (a, b):
+            v = rank[r, c]
+            if v < rowmin[r] or (v == rowmin[r] and v < np.inf and c < rowarg[r]):
+                rowmin[r], rowarg[r] = v, c
+
+
+@njit(cache=True)
+def _best(rowmin, rowarg):
+    """The best candidate (a, b), or (-1, -1) when none is left."""
+    best, a = np.inf, -1
+    for r in range(rowmin.shape[0]):
+        if rowmin[r] < best:
+            best, a = rowmin[r], r
+    if a < 0:
+        return -1, -1
+    return a, rowarg[a]
 
 
 @njit(cache=True)
@@ -377,33 +643,43 @@ def run(cam, num_cameras, centers, dirs, valid, conf, uv, flip, d2, w2,
     tmp = np.empty((J, 3))
     tot = np.zeros(J)
     cnt = np.zeros(J, np.int64)
+    cones = pose_cones(centers, dirs, valid)
+    gmask = valid_masks(valid)
+    rowmin = np.full(n, np.inf)
+    rowarg = np.full(n, -1)
+    for r in range(n):
+        _row_min(rank, r, rowmin, rowarg)
     n_edges = 0
     for e in range(seed_edges.shape[0]):
         a, b = seed_edges[e, 0], seed_edges[e, 1]
         if owner[a] == owner[b]:
             continue
-        _merge(owner[a], owner[b], owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank,
-               near, centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt)
+        ra, rb = owner[a], owner[b]
+        _merge(ra, rb, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank,
+               near, centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask)
+        _rows_changed(rank, ra, rb, rowmin, rowarg)
         edges[n_edges, 0], edges[n_edges, 1] = a, b
         n_edges += 1
     while True:
-        k = np.argmin(rank)
-        a, b = k // n, k % n
-        if not np.isfinite(rank[a, b]):
+        a, b = _best(rowmin, rowarg)
+        if a < 0:
             break
         if not _valid(a, b, head, nxt, size, cam_in, cam, uv, valid, d2, skel, lone_o, lone_d, centers, dirs,
                       flip, tau, split_rule, eps_px, check_implied, min_agreement, agreement_m):
             rank[a, b] = rank[b, a] = np.inf
+            _rows_changed(rank, a, b, rowmin, rowarg)
             stats[1] += 1
             continue
         if confirm_seeds and size[a] == 1 and size[b] == 1 and not checked[a, b]:
             checked[a, b] = checked[b, a] = True
             if not _confirmed(a, b, cam, centers, dirs, valid, M, B, nv, tau, cap, min_shared, tmp):
                 rank[a, b] = rank[b, a] = rank[a, b] + DEFERRED
+                _rows_changed(rank, a, b, rowmin, rowarg)
                 stats[2] += 1
                 continue
         _merge(a, b, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank, near,
-               centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt)
+               centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask)
+        _rows_changed(rank, a, b, rowmin, rowarg)
         edges[n_edges, 0], edges[n_edges, 1] = a, b
         n_edges += 1
         stats[0] += 1
@@ -421,3 +697,7 @@ def warm_up() -> None:
     run(np.array([0, 1], np.int64), 2, f((n, 3)), np.ones((n, J, 3)) / np.sqrt(3.0), np.ones((n, J), np.bool_),
         np.ones((n, J)), f((n, J, 2)), np.array([1, 0], np.int64), np.full((n, n), np.inf), f((n, n), np.int64),
         0.1, 3, 1.0, 1.0, True, True, 2.0, 0.15, 0.7, 0.3, True, False, np.zeros((0, 2), np.int64))
+    idx = np.arange(J, dtype=np.intp)
+    joint_distances(f((n, 3)), np.ones((n, J, 3)) / np.sqrt(3.0), np.ones((n, J), np.bool_),
+                    np.array([0], np.intp), np.array([1], np.intp), idx, idx)
+    pair_summary(np.ones((1, J)), 0.15, 0.3)

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _swap_consensus
-from .costs import PoseViews, ray_ray_distance
+from . import _algorithm1, _swap_consensus
+from .costs import PoseViews
 from .skeleton import Skeleton
 
 __all__ = ["CorrectionParams", "SwapResult", "swap_scores", "correct_swaps", "swaps_against_skeletons",
@@ -116,11 +116,11 @@ def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
     n, J = views.conf.shape
     groups = skeleton.limb_pairs
     out = {g: (np.full(n, np.inf), np.full(n, np.inf)) for g in groups}
-    i, k, d = views.pair_distances()
+    i, k, mean, _, _, _ = views.pair_summary()
     if len(i) == 0:
         return out
     full = np.full((n, n), np.inf)
-    full[i, k] = full[k, i] = _mean(d)  # Eq. 4 with Eq. 1 joint costs, as detected
+    full[i, k] = full[k, i] = mean  # Eq. 4 with Eq. 1 joint costs, as detected
     # Eq. 9: the best pose of each other camera, Eq. 10: only views that match well count.
     best = np.full((n, num_cameras), -1, dtype=np.intp)
     for b in range(num_cameras):
@@ -131,16 +131,11 @@ def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
             best[:, b] = np.where(ok, cols[j], -1)
     p_idx, b_idx = np.nonzero(best >= 0)
     q_idx = best[p_idx, b_idx]
-    cp, cq = views.centers[p_idx][:, None, :], views.centers[q_idx][:, None, :]
     for g, pairs in groups.items():
-        limb = pairs.ravel()
-        swap = pairs[:, ::-1].ravel()  # each left joint faces the right one and vice versa
-        dp = views.dirs[p_idx][:, limb]
-        dq = views.dirs[q_idx][:, limb]
-        valid_q = views.valid[q_idx][:, limb]
-        orig = np.where(views.valid[p_idx][:, limb] & valid_q, ray_ray_distance(cp, dp, cq, dq), np.nan)
-        dps = views.dirs[p_idx][:, swap]
-        flip = np.where(views.valid[p_idx][:, swap] & valid_q, ray_ray_distance(cp, dps, cq, dq), np.nan)
+        limb = pairs.ravel().astype(np.intp)
+        swap = pairs[:, ::-1].ravel().astype(np.intp)  # each left joint faces the right one and vice versa
+        orig = _algorithm1.joint_distances(views.centers, views.dirs, views.valid, p_idx, q_idx, limb, limb)
+        flip = _algorithm1.joint_distances(views.centers, views.dirs, views.valid, p_idx, q_idx, swap, limb)
         # Compare both orientations over the same views: those where both can be measured.
         c_orig, c_flip = _mean(orig), _mean(flip)
         usable = np.isfinite(c_orig) & np.isfinite(c_flip)

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from skeletrack import _algorithm1
+
 __all__ = [
     "ray_ray_distance",
     "point_ray_distance",
@@ -138,7 +140,7 @@ class PoseViews:
     centers : (N, 3) float64, metres, the centre of each pose's camera
     """
 
-    __slots__ = ("cam", "det", "uv", "conf", "xy", "dirs", "centers", "valid", "_normal", "_pairs")
+    __slots__ = ("cam", "det", "uv", "conf", "xy", "dirs", "centers", "valid", "_normal", "_pairs", "_summary")
 
     def __init__(self, cam, det, uv, conf, xy, dirs, centers):
         self.cam = cam
@@ -151,17 +153,20 @@ class PoseViews:
         self.valid = conf > 0
         self._normal = None
         self._pairs = None
+        self._summary = {}
 
     def copy(self) -> "PoseViews":
         """An independent copy (arrays copied; cached pair distances shared until edited)."""
         out = PoseViews(self.cam.copy(), self.det.copy(), self.uv.copy(), self.conf.copy(), self.xy.copy(),
                         self.dirs.copy(), self.centers.copy())
         out._pairs = self._pairs
+        out._summary = dict(self._summary)
         return out
 
     def reset_cache(self, rows: np.ndarray | None = None) -> None:
         """Update derived arrays after the poses ``rows`` (default: all) were edited in place."""
         self._normal = None
+        self._summary = {}
         if self._pairs is None:
             return
         if rows is None:
@@ -176,9 +181,9 @@ class PoseViews:
 
     def _joint_distances(self, i: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Eq. 1 for every joint of the pose pairs (i, k): (P, J), NaN where either lacks it."""
-        d = ray_ray_distance(self.centers[i][:, None, :], self.dirs[i], self.centers[k][:, None, :], self.dirs[k])
-        d[~(self.valid[i] & self.valid[k])] = np.nan
-        return d
+        every = np.arange(self.valid.shape[1], dtype=np.intp)
+        return _algorithm1.joint_distances(self.centers, self.dirs, self.valid, np.asarray(i, np.intp),
+                                           np.asarray(k, np.intp), every, every)
 
     def pair_distances(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Eq. 1 for every joint of every pair of poses seen by different cameras.
@@ -195,6 +200,29 @@ class PoseViews:
             i, k = i[keep], k[keep]
             self._pairs = (i, k, self._joint_distances(i, k))
         return self._pairs
+
+    def pair_summary(self, cap_m: float | None = None, agree_m: float | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Eq. 4 for every pair of :meth:`pair_distances`, cached per ``(cap_m, agree_m)``.
+
+        Returns
+        -------
+        i, k : (P,) int, the pairs
+        mean : (P,) float64, metres, the plain mean over shared joints (inf where none)
+        cost : (P,) float64, metres, the mean with each joint clipped at ``cap_m``
+        shared : (P,) int, shared joints
+        agree : (P,) int, shared joints below ``agree_m`` (all of them without it)
+        """
+        key = (cap_m, agree_m)
+        if key not in self._summary:
+            i, k, d = self.pair_distances()
+            cap = np.inf if cap_m is None else float(cap_m)
+            gate = np.inf if agree_m is None else float(agree_m)
+            mean, cost, shared, agree = _algorithm1.pair_summary(np.ascontiguousarray(d), cap, gate)
+            if agree_m is None:
+                agree = shared
+            self._summary[key] = (i, k, mean, cost, shared, agree)
+        return self._summary[key]
 
     def normal_equations(self) -> tuple[np.ndarray, np.ndarray]:
         """Each joint ray's share of a least-squares ray intersection.
@@ -273,10 +301,9 @@ def pairwise_2d2d(views: PoseViews, cap_m: float | None = None,
     agree = np.zeros((n, n), dtype=np.intp)
     if n < 2:
         return cost, shared, agree
-    i, k, d = views.pair_distances()
+    i, k, _, c, s, a = views.pair_summary(cap_m, agree_m)
     if len(i) == 0:
         return cost, shared, agree
-    c, s, a = pose_cost(d, cap_m, agree_m)
     cost[i, k] = cost[k, i] = c
     shared[i, k] = shared[k, i] = s
     agree[i, k] = agree[k, i] = a

@@ -8,7 +8,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import _algorithm1
+from . import _algorithm1, _ransac
 from .association import associate_frame
 from .config import Config
 from .refinement import TrackProblem, refine_tracks
@@ -42,6 +42,7 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
     clock = time.perf_counter
     t0 = clock()
     _algorithm1.warm_up()
+    _ransac.warm_up()
     if timings is not None and clock() - t0 > 0.5:
         timings["compile"] = clock() - t0  # the first run compiles the association kernel, once
     it = iter(detections)

@@ -17,6 +17,7 @@ from itertools import combinations
 
 import numpy as np
 
+from . import _ransac
 from .camera import Rig
 from .skeleton import Skeleton
 from .structures import JointStatus
@@ -254,26 +255,9 @@ def triangulate_views(dirs: np.ndarray, w: np.ndarray, centers: np.ndarray, foca
         # by MSAC (truncated squared ray distances of every view that saw the joint).
         pairs = _view_pairs(C, params.max_hypotheses)
         jm = np.flatnonzero(multi)
-        d1, d2 = dirs[jm][:, pairs[:, 0]], dirs[jm][:, pairs[:, 1]]
-        Xh = _closest_midpoints(centers[pairs[:, 0]], d1, centers[pairs[:, 1]], d2)  # (M, H, 3)
-        valid_h = seen[jm][:, pairs[:, 0]] & seen[jm][:, pairs[:, 1]] & np.all(np.isfinite(Xh), axis=-1)
-        # Distance of each hypothesis to each ray, from dot products: |v|^2 - (v.d)^2, v = X - o.
-        dm = dirs[jm]  # (M, C, 3)
-        xd = Xh @ np.swapaxes(np.nan_to_num(dm), 1, 2)  # (M, H, C)
-        od = np.einsum("ci,mci->mc", centers, np.nan_to_num(dm))
-        along = xd - od[:, None, :]
-        vv = (np.sum(Xh * Xh, axis=-1)[..., None] - 2.0 * (Xh @ centers.T)
-              + np.sum(centers * centers, axis=-1))
-        front = along > 0
-        dist = np.sqrt(np.maximum(vv - np.where(front, along * along, 0.0), 0.0))
-        seen_m = seen[jm][:, None, :]
-        d2_trunc = np.where(front & (dist < gate), dist * dist, gate * gate)
-        score = np.where(valid_h, np.where(seen_m, d2_trunc, 0.0).sum(-1), np.inf)
-        best = np.argmin(score, axis=1)
-        rows = np.arange(len(jm))
-        best_inl = (seen_m & front & (dist < gate))[rows, best]
-        failed = ~np.isfinite(score[rows, best]) | (best_inl.sum(axis=1) < 2)
-        inliers[jm] = best_inl & ~failed[:, None]
+        best_inl, failed = _ransac.best_inliers(np.ascontiguousarray(dirs[jm]), np.ascontiguousarray(seen[jm]),
+                                                np.ascontiguousarray(centers, dtype=float), pairs, float(gate))
+        inliers[jm] = best_inl
         status[jm[failed]] = JointStatus.NO_CONSENSUS
 
     X = triangulate_rays(centers, dirs, np.where(inliers, w, 0.0), focal_px, params.refine_iterations)

@@ -1,0 +1,103 @@
+"""Compiled hypothesis scoring of the robust triangulation (see :mod:`skeletrack.triangulation`).
+
+Scoring every view pair's hypothesis against every view of every joint is the largest step of a
+frame on big rigs (24 people x 17 joints x 64 pairs x 12 cameras = 313,000 point-ray distances);
+in NumPy its temporaries cost more than the arithmetic. This kernel runs it in one pass per joint
+with the same definitions as the NumPy code it replaces (a test checks the two agree).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def best_inliers(dirs, seen, centers, pairs, gate):
+    """MSAC over view pairs for each joint.
+
+    Parameters
+    ----------
+    dirs : (M, C, 3) float64, unit ray directions (anything where not ``seen``)
+    seen : (M, C) bool
+    centers : (C, 3) float64, metres
+    pairs : (H, 2) int, the view pairs that make hypotheses
+    gate : float, metres
+
+    Returns
+    -------
+    inliers : (M, C) bool, inliers of the best hypothesis (all False where it failed)
+    failed : (M,) bool, no valid hypothesis or fewer than two inliers
+
+    A hypothesis is the midpoint of the common perpendicular of its two views' lines (invalid when
+    nearly parallel or either view is unseen); its score sums, over the seen views, the squared
+    distance to the half-line ray when the point lies in front of the camera and within ``gate``,
+    else ``gate**2``. The first hypothesis of least score wins.
+    """
+    M, C = seen.shape
+    H = pairs.shape[0]
+    g2 = gate * gate
+    inliers = np.zeros((M, C), dtype=np.bool_)
+    failed = np.zeros(M, dtype=np.bool_)
+    X = np.empty(3)
+    for m in range(M):
+        best, best_h = np.inf, -1
+        bx = by = bz = 0.0
+        for h in range(H):
+            a, b = pairs[h, 0], pairs[h, 1]
+            if not (seen[m, a] and seen[m, b]):
+                continue
+            d1, d2 = dirs[m, a], dirs[m, b]
+            w0x, w0y, w0z = centers[a, 0] - centers[b, 0], centers[a, 1] - centers[b, 1], centers[a, 2] - centers[b, 2]
+            bb = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
+            dd = d1[0] * w0x + d1[1] * w0y + d1[2] * w0z
+            ee = d2[0] * w0x + d2[1] * w0y + d2[2] * w0z
+            denom = 1.0 - bb * bb
+            if not denom > 1e-12:
+                continue
+            s = (bb * ee - dd) / denom
+            t = (ee - bb * dd) / denom
+            for i in range(3):
+                X[i] = 0.5 * (centers[a, i] + s * d1[i] + centers[b, i] + t * d2[i])
+            if not (np.isfinite(X[0]) and np.isfinite(X[1]) and np.isfinite(X[2])):
+                continue
+            score = 0.0
+            for c in range(C):
+                if not seen[m, c]:
+                    continue
+                vx, vy, vz = X[0] - centers[c, 0], X[1] - centers[c, 1], X[2] - centers[c, 2]
+                along = vx * dirs[m, c, 0] + vy * dirs[m, c, 1] + vz * dirs[m, c, 2]
+                if along > 0:
+                    sq = vx * vx + vy * vy + vz * vz - along * along
+                    sq = sq if sq > 0 else 0.0
+                    score += sq if sq < g2 else g2
+                else:
+                    score += g2
+            if score < best:
+                best, best_h = score, h
+                bx, by, bz = X[0], X[1], X[2]
+        if best_h < 0:
+            failed[m] = True
+            continue
+        count = 0
+        for c in range(C):
+            if not seen[m, c]:
+                continue
+            vx, vy, vz = bx - centers[c, 0], by - centers[c, 1], bz - centers[c, 2]
+            along = vx * dirs[m, c, 0] + vy * dirs[m, c, 1] + vz * dirs[m, c, 2]
+            if along > 0:
+                sq = vx * vx + vy * vy + vz * vz - along * along
+                if np.sqrt(sq if sq > 0 else 0.0) < gate:
+                    inliers[m, c] = True
+                    count += 1
+        if count < 2:
+            failed[m] = True
+            for c in range(C):
+                inliers[m, c] = False
+    return inliers, failed
+
+
+def warm_up() -> None:
+    """Compile :func:`best_inliers` for the argument types the pipeline passes (cached on disk)."""
+    best_inliers(np.ones((1, 2, 3)) / np.sqrt(3.0), np.ones((1, 2), np.bool_), np.zeros((2, 3)),
+                 np.array([[0, 1]], np.intp), 0.1)
