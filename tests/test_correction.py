@@ -96,7 +96,7 @@ def test_params_validation():
         CorrectionParams(tau_m_match=-1)
 
 
-def _reference_consensus(views, members, pairs, gate, ratio):
+def _reference_consensus(views, members, pairs, gate, ratio, max_poses=8):
     """NumPy transcription of the compiled swap consensus (the specification it is tested against)."""
     from skeletrack.costs import point_ray_distance
     from skeletrack.triangulation import _closest_midpoints
@@ -108,7 +108,10 @@ def _reference_consensus(views, members, pairs, gate, ratio):
     vl, vr = views.valid[members][:, left], views.valid[members][:, right]
     rays = np.stack([np.stack([dl, dr], 1), np.stack([dr, dl], 1)], 1)
     ok = np.stack([np.stack([vl, vr], 1), np.stack([vr, vl], 1)], 1)
-    a, b = np.triu_indices(M, 1)
+    seen = (vl.astype(int) + vr.astype(int)).sum(axis=1)
+    pick = np.sort(np.argsort(-seen, kind="stable")[:max_poses])
+    a, b = np.triu_indices(len(pick), 1)
+    a, b = pick[a], pick[b]
     ha, hb, hs = np.repeat(a, 2), np.repeat(b, 2), np.tile([0, 1], len(a))
     X = _closest_midpoints(o[ha][:, None, None, :], rays[ha, 0], o[hb][:, None, None, :], rays[hb, hs])
     X = np.where((ok[ha, 0] & ok[hb, hs])[..., None], X, np.nan)
@@ -132,10 +135,11 @@ def _reference_consensus(views, members, pairs, gate, ratio):
     return np.zeros(M, dtype=bool) if exchanged.sum() == kept.sum() else exchanged
 
 
-def test_compiled_consensus_matches_its_numpy_specification():
+@pytest.mark.parametrize("preset, frames, max_poses", [("lab", 25, 8), ("pitch", 3, 8), ("pitch", 3, 5)])
+def test_compiled_consensus_matches_its_numpy_specification(preset, frames, max_poses):
     from skeletrack import _swap_consensus
 
-    scene = make_scene("lab", seed=4, frames=25)
+    scene = make_scene(preset, seed=4, frames=frames)
     checked = 0
     for frame in scene.detections:
         views = PoseViews.from_frame(scene.rig, frame.poses, 25)
@@ -143,9 +147,9 @@ def test_compiled_consensus_matches_its_numpy_specification():
             if len(set(views.cam[members].tolist())) < 3:
                 continue
             for name, pairs in SK.limb_pairs.items():
-                want = _reference_consensus(views, members, pairs, 0.1, 0.5)
+                want = _reference_consensus(views, members, pairs, 0.1, 0.5, max_poses)
                 got = _swap_consensus.consensus(views.centers[members], views.dirs[members], views.valid[members],
-                                                pairs.astype(np.int64), 0.1, 0.5)
+                                                pairs.astype(np.int64), 0.1, 0.5, max_poses)
                 np.testing.assert_array_equal(got, want)
                 checked += 1
     assert checked > 100

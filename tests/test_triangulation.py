@@ -174,3 +174,25 @@ def test_compiled_msac_matches_its_numpy_form(seed):
     np.testing.assert_array_equal(got[1], want[1])
     np.testing.assert_array_equal(got[0], want[0])
     assert 0 < want[1].sum() < M and want[0].any()
+
+
+def test_compiled_ray_intersection_matches_triangulate_rays():
+    from skeletrack import _ransac
+    from skeletrack.triangulation import triangulate_rays
+
+    rng = np.random.default_rng(11)
+    C, M = 7, 400
+    centers = rng.normal(size=(C, 3)) * 5
+    X = rng.normal(size=(M, 3))
+    dirs = X[:, None, :] - centers[None] + rng.normal(size=(M, C, 3)) * 0.02
+    dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
+    w = rng.random((M, C)) * (rng.random((M, C)) < 0.6)
+    w[0] = 0.0
+    w[1, 1:] = 0.0                       # one view: no point
+    f = rng.uniform(800, 2000, C)
+    for iterations in (0, 2):
+        got = _ransac.triangulate_rays(centers, dirs, w, f ** 2, iterations)
+        want = triangulate_rays(centers, dirs, w, f, iterations)
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+        np.testing.assert_allclose(got[np.isfinite(got)], want[np.isfinite(want)], atol=1e-9)
+        assert np.isnan(got[:2]).all() and np.isfinite(got).sum() > 500

@@ -93,6 +93,72 @@ def joint_distances(centers, dirs, valid, i, k, ja, jb):
 
 
 @njit(cache=True)
+def skeleton_costs(centers, dirs, valid, points, cap):
+    """Eq. 2 and 4 of every pose against every skeleton: the mean over joints of the distance of
+    the skeleton's joint to the pose's ray, each clipped at ``cap``.
+
+    Parameters
+    ----------
+    centers : (N, 3), dirs : (N, J, 3), valid : (N, J) bool, the poses
+    points : (K, J, 3) float64, metres, skeletons (NaN where a joint is unknown)
+    cap : float, metres (inf: no clipping)
+
+    Returns
+    -------
+    cost : (N, K) float64, metres, inf where no joint is shared
+    shared : (N, K) int64
+    """
+    N, J = valid.shape
+    K = points.shape[0]
+    cost = np.full((N, K), np.inf)
+    shared = np.zeros((N, K), np.int64)
+    for n in range(N):
+        ox, oy, oz = centers[n, 0], centers[n, 1], centers[n, 2]
+        for q in range(K):
+            tot, k = 0.0, 0
+            for j in range(J):
+                if valid[n, j] and np.isfinite(points[q, j, 0]):
+                    d = _point_ray(points[q, j, 0], points[q, j, 1], points[q, j, 2], ox, oy, oz,
+                                   dirs[n, j, 0], dirs[n, j, 1], dirs[n, j, 2])
+                    tot += d if d < cap else cap
+                    k += 1
+            if k > 0:
+                cost[n, q] = tot / k
+            shared[n, q] = k
+    return cost, shared
+
+
+@njit(cache=True)
+def gather_groups(cam, conf, dirs, xy, members, offsets, num_cameras):
+    """Observations of groups of poses, camera by camera (see ``association.group_observations``).
+
+    ``members[offsets[g]:offsets[g + 1]]`` are group g's poses; where two of them share a camera
+    (a split person), each joint keeps the more confident detection (the first on ties).
+
+    Returns
+    -------
+    gdirs : (G, J, C, 3), gw : (G, J, C), gxy : (G, J, C, 2); NaN / 0 where unseen
+    """
+    G = offsets.shape[0] - 1
+    J = conf.shape[1]
+    gdirs = np.full((G, J, num_cameras, 3), np.nan)
+    gxy = np.full((G, J, num_cameras, 2), np.nan)
+    gw = np.zeros((G, J, num_cameras))
+    for g in range(G):
+        for e in range(offsets[g], offsets[g + 1]):
+            m = members[e]
+            c = cam[m]
+            for j in range(J):
+                if conf[m, j] > gw[g, j, c]:
+                    gw[g, j, c] = conf[m, j]
+                    for i in range(3):
+                        gdirs[g, j, c, i] = dirs[m, j, i]
+                    gxy[g, j, c, 0] = xy[m, j, 0]
+                    gxy[g, j, c, 1] = xy[m, j, 1]
+    return gdirs, gw, gxy
+
+
+@njit(cache=True)
 def pair_summary(d, cap, agree_m):
     """Eq. 4 over the rows of (P, J) joint costs (NaN = not shared), in one pass.
 
@@ -701,3 +767,6 @@ def warm_up() -> None:
     joint_distances(f((n, 3)), np.ones((n, J, 3)) / np.sqrt(3.0), np.ones((n, J), np.bool_),
                     np.array([0], np.intp), np.array([1], np.intp), idx, idx)
     pair_summary(np.ones((1, J)), 0.15, 0.3)
+    skeleton_costs(f((n, 3)), np.ones((n, J, 3)) / np.sqrt(3.0), np.ones((n, J), np.bool_), f((1, J, 3)), 0.15)
+    gather_groups(np.array([0, 1], np.intp), np.ones((n, J)), np.ones((n, J, 3)), f((n, J, 2)),
+                  np.array([0, 1], np.intp), np.array([0, 2], np.intp), 2)

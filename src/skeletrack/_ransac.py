@@ -101,3 +101,84 @@ def warm_up() -> None:
     """Compile :func:`best_inliers` for the argument types the pipeline passes (cached on disk)."""
     best_inliers(np.ones((1, 2, 3)) / np.sqrt(3.0), np.ones((1, 2), np.bool_), np.zeros((2, 3)),
                  np.array([[0, 1]], np.intp), 0.1)
+    triangulate_rays(np.zeros((2, 3)), np.ones((1, 2, 3)) / np.sqrt(3.0), np.ones((1, 2)), np.ones(2), 2)
+
+
+@njit(cache=True)
+def triangulate_rays(centers, dirs, w, f2, iterations):
+    """Compiled :func:`skeletrack.triangulation.triangulate_rays` for (M, C) observations.
+
+    Parameters
+    ----------
+    centers : (C, 3) float64, metres
+    dirs : (M, C, 3) float64, unit rays (ignored where ``w`` is 0)
+    w : (M, C) float64, weights (0: not observed)
+    f2 : (C,) float64, squared focal lengths, px^2
+    iterations : int, reweighting passes by depth
+
+    Returns
+    -------
+    (M, 3) float64, metres; NaN with fewer than two observations or (nearly) singular systems.
+    """
+    M, C = w.shape
+    out = np.full((M, 3), np.nan)
+    weight = np.empty(C)
+    A = np.empty((3, 3))
+    b = np.empty(3)
+    for m in range(M):
+        seen = 0
+        for c in range(C):
+            ok = w[m, c] > 0 and np.isfinite(w[m, c])
+            weight[c] = w[m, c] * f2[c] if ok else 0.0
+            seen += ok
+        if seen < 2:
+            continue
+        x0 = x1 = x2 = np.nan
+        for it in range(iterations + 1):
+            A[:, :] = 0.0
+            b[:] = 0.0
+            for c in range(C):
+                wc = weight[c]
+                if wc == 0.0:
+                    continue
+                dx, dy, dz = dirs[m, c, 0], dirs[m, c, 1], dirs[m, c, 2]
+                ox, oy, oz = centers[c, 0], centers[c, 1], centers[c, 2]
+                s = dx * ox + dy * oy + dz * oz
+                # w (I - d d^T) and w (I - d d^T) o = w (o - d (d.o))
+                A[0, 0] += wc * (1.0 - dx * dx)
+                A[0, 1] -= wc * dx * dy
+                A[0, 2] -= wc * dx * dz
+                A[1, 1] += wc * (1.0 - dy * dy)
+                A[1, 2] -= wc * dy * dz
+                A[2, 2] += wc * (1.0 - dz * dz)
+                b[0] += wc * (ox - dx * s)
+                b[1] += wc * (oy - dy * s)
+                b[2] += wc * (oz - dz * s)
+            a00, a01, a02, a11, a12, a22 = A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2]
+            c00 = a11 * a22 - a12 * a12
+            c01 = a02 * a12 - a01 * a22
+            c02 = a01 * a12 - a02 * a11
+            det = a00 * c00 + a01 * c01 + a02 * c02
+            scale = max(abs(a00), abs(a11), abs(a22), abs(a01), abs(a02), abs(a12))
+            if not abs(det) > 1e-12 * scale * scale * scale:
+                x0 = x1 = x2 = np.nan
+                break
+            c11 = a00 * a22 - a02 * a02
+            c12 = a01 * a02 - a00 * a12
+            c22 = a00 * a11 - a01 * a01
+            inv = 1.0 / det
+            x0 = (c00 * b[0] + c01 * b[1] + c02 * b[2]) * inv
+            x1 = (c01 * b[0] + c11 * b[1] + c12 * b[2]) * inv
+            x2 = (c02 * b[0] + c12 * b[1] + c22 * b[2]) * inv
+            if it == iterations:
+                break
+            for c in range(C):
+                if not (w[m, c] > 0 and np.isfinite(w[m, c])):
+                    continue
+                depth = ((x0 - centers[c, 0]) * dirs[m, c, 0] + (x1 - centers[c, 1]) * dirs[m, c, 1]
+                         + (x2 - centers[c, 2]) * dirs[m, c, 2])
+                weight[c] = w[m, c] * f2[c] / (depth * depth) if depth > 1e-6 else 0.0
+                if not np.isfinite(weight[c]):
+                    weight[c] = 0.0
+        out[m, 0], out[m, 1], out[m, 2] = x0, x1, x2
+    return out

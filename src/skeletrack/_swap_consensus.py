@@ -32,7 +32,7 @@ def _midpoint(o1, d1, o2, d2, out):
 
 
 @njit(cache=True)
-def consensus(centers, dirs, valid, pairs, gate, ratio):
+def consensus(centers, dirs, valid, pairs, gate, ratio, max_poses=8):
     """Which poses show the limb pair exchanged: (M,) bool.
 
     Parameters
@@ -42,6 +42,8 @@ def consensus(centers, dirs, valid, pairs, gate, ratio):
     pairs : (P, 2) int64, (left, right) joint indices
     gate : inlier distance, metres; ratio : a deciding pose's other orientation is at least 1/ratio
         times farther
+    max_poses : hypotheses come from the pairs of the ``max_poses`` poses that see most of the
+        limb pair's joints (ties: the earlier pose); all pairs when there are no more poses
     """
     M = centers.shape[0]
     P = pairs.shape[0]
@@ -59,8 +61,16 @@ def consensus(centers, dirs, valid, pairs, gate, ratio):
                 any_obs = True
     if not any_obs or M < 2:
         return out
-    for a in range(M):
-        for b in range(a + 1, M):
+    # The poses that make hypotheses: those seeing most of the pair's joints.
+    seen = np.zeros(M, np.int64)
+    for m in range(M):
+        for p in range(P):
+            seen[m] += valid[m, pairs[p, 0]] + valid[m, pairs[p, 1]]
+    H = min(M, max_poses)
+    order = np.sort(np.argsort(-seen, kind="mergesort")[:H])  # hypotheses in pose order
+    for ia in range(H):
+        for ib in range(ia + 1, H):
+            a, b = order[ia], order[ib]
             for s in range(2):
                 # a as labelled, b as labelled (s = 0) or exchanged (s = 1).
                 for side in range(2):
@@ -120,3 +130,26 @@ def consensus(centers, dirs, valid, pairs, gate, ratio):
     if n_ex == n_kept:
         return out
     return exchanged
+
+
+@njit(cache=True)
+def consensus_groups(centers, dirs, valid, members, offsets, pairs, gate, ratio, max_poses):
+    """:func:`consensus` of every group in one call: (N,) bool over all poses.
+
+    ``members[offsets[g]:offsets[g + 1]]`` are the poses of group g.
+    """
+    out = np.zeros(valid.shape[0], np.bool_)
+    for g in range(offsets.shape[0] - 1):
+        idx = members[offsets[g]:offsets[g + 1]]
+        orient = consensus(centers[idx], dirs[idx], valid[idx], pairs, gate, ratio, max_poses)
+        for e in range(idx.shape[0]):
+            if orient[e]:
+                out[idx[e]] = True
+    return out
+
+
+def warm_up() -> None:
+    """Compile :func:`consensus_groups` for the argument types the pipeline passes (cached on disk)."""
+    n, J = 3, 2
+    consensus_groups(np.zeros((n, 3)), np.ones((n, J, 3)) / np.sqrt(3.0), np.ones((n, J), np.bool_),
+                     np.arange(n, dtype=np.intp), np.array([0, n], np.intp), np.array([[0, 1]], np.int64), 0.1, 0.5, 8)

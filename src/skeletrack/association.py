@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import networkx as nx
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from . import _algorithm1
 from .camera import Rig
@@ -40,12 +41,13 @@ from .structures import SWAP_BITS, FrameDetections, FrameResult, JointStatus
 from .triangulation import (
     GroupTriangulation,
     TriangulationParams,
+    implausible_bones,
     reject_bone_outliers,
     reprojection_errors,
     triangulate_views,
 )
 
-__all__ = ["AssociationParams", "FrameAssociation", "associate", "associate_frame", "group_observations",
+__all__ = ["AssociationParams", "FrameAssociation", "associate", "associate_frame", "group_observations", "groups_observations",
            "guide_seeds", "run_algorithm1", "triangulate_groups"]
 
 log = logging.getLogger(__name__)
@@ -192,17 +194,18 @@ def group_observations(views: PoseViews, members, num_cameras: int) -> tuple[np.
     w : (J, C) float64, confidences (0 where unseen)
     xy : (J, C, 2) float64, undistorted normalised coordinates
     """
-    J = views.conf.shape[1]
-    dirs = np.full((J, num_cameras, 3), np.nan)
-    xy = np.full((J, num_cameras, 2), np.nan)
-    w = np.zeros((J, num_cameras))
-    for m in members:
-        c = views.cam[m]
-        better = views.conf[m] > w[:, c]
-        dirs[better, c] = views.dirs[m][better]
-        xy[better, c] = views.xy[m][better]
-        w[better, c] = views.conf[m][better]
-    return dirs, w, xy
+    dirs, w, xy = groups_observations(views, [members], num_cameras)
+    return dirs[0], w[0], xy[0]
+
+
+def groups_observations(views: PoseViews, groups, num_cameras: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`group_observations` of several groups at once: (G, J, C, 3), (G, J, C), (G, J, C, 2)."""
+    sizes = np.array([len(g) for g in groups], dtype=np.intp)
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.intp)
+    members = (np.concatenate([np.asarray(g, dtype=np.intp) for g in groups]) if len(groups)
+               else np.zeros(0, np.intp))
+    return _algorithm1.gather_groups(views.cam.astype(np.intp), views.conf, views.dirs, views.xy, members, offsets,
+                                     int(num_cameras))
 
 
 def run_algorithm1(views: PoseViews, num_cameras: int, skeleton: Skeleton,
@@ -244,12 +247,17 @@ def run_algorithm1(views: PoseViews, num_cameras: int, skeleton: Skeleton,
 
 
 def guide_seeds(views: PoseViews, predicted: np.ndarray, gate_m: float, min_shared: int = 3,
-                cap_m: float | None = 0.15) -> tuple[np.ndarray, np.ndarray]:
+                cap_m: float | None = 0.15, limb_pairs: dict[str, np.ndarray] | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
     """Give tracked people their poses before the pairwise search (after Chen et al. 2020).
 
     Each camera's poses are matched one-to-one to the predicted skeletons by the mean Eq. 2
     distance of their joint rays to the skeleton's joints (Hungarian, per camera); a pose joins a
     skeleton when that distance is below ``gate_m`` over at least ``min_shared`` joints.
+
+    With ``limb_pairs`` the poses are measured against each skeleton in every left/right
+    orientation of those limb groups, and count with the best, so that a pose whose limbs the
+    detector swapped still finds its person before swap correction.
 
     Parameters
     ----------
@@ -260,29 +268,39 @@ def guide_seeds(views: PoseViews, predicted: np.ndarray, gate_m: float, min_shar
     min_shared : int
     cap_m : float or None
         Per-joint cost cap (as in the association).
+    limb_pairs : dict name -> (P, 2) int, optional (``Skeleton.limb_pairs``)
 
     Returns
     -------
     seeds : (S, 2) int, pose index pairs to associate (the poses of one skeleton, chained)
     matched : (N,) int, the predicted skeleton each pose was given, -1 if none
     """
-    from scipy.optimize import linear_sum_assignment
-
     n = len(views)
     matched = np.full(n, -1, dtype=np.intp)
     if n == 0 or len(predicted) == 0:
         return np.zeros((0, 2), np.int64), matched
-    d = point_ray_distance(predicted[None], views.centers[:, None, None, :], views.dirs[:, None])  # (N, K, J)
-    d[~np.broadcast_to(views.valid[:, None, :], d.shape)] = np.nan
-    cost, shared, _ = pose_cost(d, cap_m)
+    K = len(predicted)
+    variants = [np.asarray(predicted, dtype=float)]
+    for pairs in (limb_pairs or {}).values():  # every combination of exchanged limb groups
+        for v in list(variants):
+            mirrored = v.copy()
+            mirrored[:, pairs[:, 0]], mirrored[:, pairs[:, 1]] = v[:, pairs[:, 1]], v[:, pairs[:, 0]]
+            variants.append(mirrored)
+    V = len(variants)
+    cost_all, shared_all = _algorithm1.skeleton_costs(views.centers, views.dirs, views.valid,
+                                                      np.ascontiguousarray(np.concatenate(variants)),
+                                                      np.inf if cap_m is None else float(cap_m))
+    cost_all, shared_all = cost_all.reshape(n, V, K), shared_all.reshape(n, V, K)
+    best = np.argmin(cost_all, axis=1)[:, None]  # (N, 1, K), the first (as detected) on ties
+    cost = np.take_along_axis(cost_all, best, axis=1)[:, 0]
+    shared = np.take_along_axis(shared_all, best, axis=1)[:, 0]
     cost = np.where((shared >= min_shared) & (cost < gate_m), cost, np.inf)
     for c in np.unique(views.cam):
         rows = np.flatnonzero(views.cam == c)
         sub = cost[rows]
         if not np.isfinite(sub).any():
             continue
-        big = 1e6
-        r, k = linear_sum_assignment(np.where(np.isfinite(sub), sub, big))
+        r, k = linear_sum_assignment(np.where(np.isfinite(sub), sub, 1e6))
         ok = np.isfinite(sub[r, k])
         matched[rows[r[ok]]] = k[ok]
     seeds = []
@@ -298,15 +316,15 @@ def triangulate_groups(views: PoseViews, groups: list[np.ndarray], rig: Rig, ske
     if not groups:
         return []
     C, J = len(rig), skeleton.num_joints
-    obs = [group_observations(views, g, C) for g in groups]
-    dirs = np.concatenate([o[0] for o in obs])
-    w = np.concatenate([o[1] for o in obs])
-    tri = triangulate_views(dirs, w, rig.centers, rig.focal_px, params)
+    dirs, w, _ = groups_observations(views, groups, C)
+    tri = triangulate_views(dirs.reshape(-1, C, 3), w.reshape(-1, C), rig.centers, rig.focal_px, params)
+    G = len(groups)
+    points, status, inliers = tri.points.reshape(G, J, 3), tri.status.reshape(G, J), tri.inliers.reshape(G, J, C)
+    check = implausible_bones(points, skeleton, params) if params.reject_bones else np.zeros(G, dtype=bool)
     out = []
-    for i in range(len(groups)):
-        sl = slice(i * J, (i + 1) * J)
-        pts, st, inl = tri.points[sl], tri.status[sl], tri.inliers[sl]
-        if params.reject_bones:
+    for i in range(G):
+        pts, st, inl = points[i], status[i], inliers[i]
+        if check[i]:
             pts, st = reject_bone_outliers(pts, st, skeleton, params)
             inl = inl & (st == JointStatus.OK)[:, None]
         out.append(GroupTriangulation(pts, st, inl))
@@ -332,7 +350,9 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
         Swap correction before (Eq. 7-10) and after (against the skeletons) the association.
     predicted : (K, J, 3) float64, optional
         Tracked skeletons extrapolated to this frame: each takes its matching poses first
-        (:func:`guide_seeds`), then Algorithm 1 runs as usual.
+        (:func:`guide_seeds`, after swap correction); pairs of poses that match two different
+        skeletons are not compared at all (:meth:`PoseViews.only_pairs_within`); then Algorithm 1
+        runs as usual.
     guide_gate_m : float
         Gate of that matching, metres.
 
@@ -341,10 +361,18 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
     FrameAssociation
         Its ``views`` are the corrected poses.
     """
+    guided = predicted is not None and len(predicted) > 0
+    if guided:
+        # A first match, in any left/right orientation, only tells which poses are whose: pairs
+        # of poses of two different tracked people are then never compared (neither for swaps
+        # nor by Algorithm 1), which is most pairs of a crowd.
+        _, owner = guide_seeds(views, predicted, guide_gate_m, params.min_shared_joints, params.joint_cost_cap_m,
+                               skeleton.limb_pairs)
+        views = views.only_pairs_within(owner)
     swap = correct_swaps(views, skeleton, len(rig), correction)
     views, flipped = swap.views, swap.flipped
     seeds = None
-    if predicted is not None and len(predicted):
+    if guided:  # the seeds: the match again, on the corrected poses
         seeds, _ = guide_seeds(views, predicted, guide_gate_m, params.min_shared_joints, params.joint_cost_cap_m)
     graph, stats = run_algorithm1(views, len(rig), skeleton, params, seeds)
     labels = np.arange(len(views), dtype=np.intp)
@@ -491,27 +519,22 @@ def frame_result(rig: Rig, frame: int, poses, assoc: FrameAssociation, num_joint
         masks = (assoc.flipped.astype(np.uint8) * bits).sum(axis=1).astype(np.uint8)
         for n in np.flatnonzero(masks):
             swapped[int(v.cam[n])][int(v.det[n])] = masks[n]
-    pts, status, reproj, views, obs_px, obs_conf = [], [], [], [], [], []
     K2, c2 = np.stack([c.K[:2, :2] for c in rig]), np.stack([c.K[:2, 2] for c in rig])
-    for root in sorted(assoc.triangulations):
-        tri = assoc.triangulations[root]
-        if int((tri.status == JointStatus.OK).sum()) < min_skeleton_joints:
-            continue
-        k = len(pts)
-        for m in assoc.groups[root]:
-            labels[int(v.cam[m])][int(v.det[m])] = k
-        _, w, xy = group_observations(v, assoc.groups[root], len(rig))
-        pts.append(tri.points)
-        status.append(tri.status)
-        reproj.append(reprojection_errors(rig, tri.points, tri.inliers, xy))
-        views.append(tri.views)
-        obs_px.append(np.einsum("cik,jck->jci", K2, xy) + c2)  # undistorted pixels
-        obs_conf.append(w)
+    kept = [root for root in sorted(assoc.triangulations)
+            if int((assoc.triangulations[root].status == JointStatus.OK).sum()) >= min_skeleton_joints]
     J, C = num_joints, len(rig)
-    if pts:
-        return FrameResult(frame, np.stack(pts), np.stack(status).astype(np.int8), labels,
-                           np.stack(reproj), np.stack(views).astype(np.int16), swapped,
-                           np.stack(obs_px).astype(np.float32), np.stack(obs_conf).astype(np.float32))
+    if kept:
+        _, w, xy = groups_observations(v, [assoc.groups[root] for root in kept], C)
+        for k, root in enumerate(kept):
+            for m in assoc.groups[root]:
+                labels[int(v.cam[m])][int(v.det[m])] = k
+        tris = [assoc.triangulations[root] for root in kept]
+        pts = np.stack([t.points for t in tris])
+        inliers = np.stack([t.inliers for t in tris])
+        obs_px = np.einsum("cik,gjck->gjci", K2, xy) + c2  # undistorted pixels
+        return FrameResult(frame, pts, np.stack([t.status for t in tris]).astype(np.int8), labels,
+                           reprojection_errors(rig, pts, inliers, xy), inliers.sum(axis=-1).astype(np.int16),
+                           swapped, obs_px.astype(np.float32), w.astype(np.float32))
     return FrameResult(frame, np.zeros((0, J, 3)), np.zeros((0, J), np.int8), labels,
                        np.zeros((0, J)), np.zeros((0, J), np.int16), swapped,
                        np.zeros((0, J, C, 2), np.float32), np.zeros((0, J, C), np.float32))

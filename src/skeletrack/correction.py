@@ -53,6 +53,10 @@ class CorrectionParams:
         triangulated from the other views (beyond the paper; see :func:`swaps_against_skeletons`).
     tau_flip_3d : float
         Swap when the limb pair's mean distance to that skeleton (Eq. 2) falls below this fraction.
+    consensus_poses : int
+        The poses whose pairs make that test's hypotheses: the ones seeing most of the limb pair
+        (all of them up to this many). Every pose is still scored against each hypothesis, so the
+        test's cost grows linearly with a person's views beyond this number, not with their cube.
     """
 
     swaps: bool = True
@@ -60,8 +64,11 @@ class CorrectionParams:
     tau_flip: float = 0.5
     swaps_3d: bool = True
     tau_flip_3d: float = 0.5
+    consensus_poses: int = 5
 
     def __post_init__(self) -> None:
+        if self.consensus_poses < 2:
+            raise ValueError(f"consensus_poses must be >= 2; got {self.consensus_poses}")
         if not self.tau_m_match > 0:
             raise ValueError(f"tau_m_match must be > 0; got {self.tau_m_match}")
         if not 0 < self.tau_flip <= 1:
@@ -234,13 +241,14 @@ def swaps_against_skeletons(views: PoseViews, groups: list[np.ndarray], skeleton
     flipped = np.zeros((n, len(names)), dtype=bool)
     if not params.swaps_3d or n == 0:
         return flipped
-    for members in groups:
-        members = np.asarray(members)
-        if len(set(views.cam[members].tolist())) < 3:
-            continue
-        for g, name in enumerate(names):
-            orient = _swap_consensus.consensus(views.centers[members], views.dirs[members], views.valid[members],
-                                               skeleton.limb_pairs[name].astype(np.int64), float(tau_m),
-                                               float(params.tau_flip_3d))
-            flipped[members[orient], g] = True
+    groups = [np.asarray(m, dtype=np.intp) for m in groups]
+    groups = [m for m in groups if len(np.unique(views.cam[m])) >= 3]
+    if not groups:
+        return flipped
+    offsets = np.concatenate([[0], np.cumsum([len(m) for m in groups])]).astype(np.intp)
+    members = np.concatenate(groups)
+    for g, name in enumerate(names):
+        flipped[:, g] = _swap_consensus.consensus_groups(
+            views.centers, views.dirs, views.valid, members, offsets, skeleton.limb_pairs[name].astype(np.int64),
+            float(tau_m), float(params.tau_flip_3d), int(params.consensus_poses))
     return flipped

@@ -140,7 +140,8 @@ class PoseViews:
     centers : (N, 3) float64, metres, the centre of each pose's camera
     """
 
-    __slots__ = ("cam", "det", "uv", "conf", "xy", "dirs", "centers", "valid", "_normal", "_pairs", "_summary")
+    __slots__ = ("cam", "det", "uv", "conf", "xy", "dirs", "centers", "valid", "_normal", "_pairs", "_summary",
+                 "_people")
 
     def __init__(self, cam, det, uv, conf, xy, dirs, centers):
         self.cam = cam
@@ -154,6 +155,7 @@ class PoseViews:
         self._normal = None
         self._pairs = None
         self._summary = {}
+        self._people = None
 
     def copy(self) -> "PoseViews":
         """An independent copy (arrays copied; cached pair distances shared until edited)."""
@@ -161,6 +163,28 @@ class PoseViews:
                         self.dirs.copy(), self.centers.copy())
         out._pairs = self._pairs
         out._summary = dict(self._summary)
+        out._people = self._people
+        return out
+
+    def only_pairs_within(self, people: np.ndarray) -> "PoseViews":
+        """A copy whose pairs skip poses already given to two different people.
+
+        Parameters
+        ----------
+        people : (N,) int
+            The person each pose was given to (a tracked person, :func:`association.guide_seeds`),
+            -1 where none. Pairs of poses of one person, and pairs with a pose of none, remain;
+            the others count as not sharing a joint (cost inf). With every pose of a crowd given
+            to its track, this keeps the pairs that can still change an association and drops the
+            rest, which are most of them.
+        """
+        out = self.copy()
+        out._people = np.asarray(people, dtype=np.intp)
+        if self._pairs is not None:
+            i, k, d = self._pairs
+            keep = (out._people[i] < 0) | (out._people[k] < 0) | (out._people[i] == out._people[k])
+            out._pairs = (i[keep], k[keep], d[keep])
+            out._summary = {}
         return out
 
     def reset_cache(self, rows: np.ndarray | None = None) -> None:
@@ -186,7 +210,8 @@ class PoseViews:
                                            np.asarray(k, np.intp), every, every)
 
     def pair_distances(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Eq. 1 for every joint of every pair of poses seen by different cameras.
+        """Eq. 1 for every joint of every pair of poses seen by different cameras (see
+        :meth:`only_pairs_within` for the pairs a guided frame skips).
 
         Returns
         -------
@@ -197,6 +222,9 @@ class PoseViews:
             n = len(self)
             i, k = np.triu_indices(n, 1)
             keep = self.cam[i] != self.cam[k]
+            if self._people is not None:
+                pi, pk = self._people[i], self._people[k]
+                keep &= (pi < 0) | (pk < 0) | (pi == pk)
             i, k = i[keep], k[keep]
             self._pairs = (i, k, self._joint_distances(i, k))
         return self._pairs

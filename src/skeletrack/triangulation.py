@@ -260,7 +260,9 @@ def triangulate_views(dirs: np.ndarray, w: np.ndarray, centers: np.ndarray, foca
         inliers[jm] = best_inl
         status[jm[failed]] = JointStatus.NO_CONSENSUS
 
-    X = triangulate_rays(centers, dirs, np.where(inliers, w, 0.0), focal_px, params.refine_iterations)
+    f2 = np.broadcast_to(np.asarray(focal_px, dtype=float) ** 2, (C,)).copy()
+    X = _ransac.triangulate_rays(np.ascontiguousarray(centers, dtype=float), np.ascontiguousarray(dirs, dtype=float),
+                                 np.where(inliers, w, 0.0), f2, int(params.refine_iterations))
 
     ok = status == JointStatus.OK
     dist = _ray_distance(X[:, None, :], centers, dirs)
@@ -281,6 +283,22 @@ def triangulate_views(dirs: np.ndarray, w: np.ndarray, centers: np.ndarray, foca
     good = status == JointStatus.OK
     X[~good] = np.nan
     return GroupTriangulation(X, status, inliers & good[:, None])
+
+
+def implausible_bones(points: np.ndarray, skeleton: Skeleton,
+                      params: TriangulationParams = TriangulationParams()) -> np.ndarray:
+    """Whether any bone is implausibly short or long, for (..., J, 3) skeletons: (...,) bool."""
+    bones = skeleton.bone_array
+    nominal = skeleton.nominal_bone_lengths_m
+    known = np.isfinite(nominal)
+    bones, nominal = bones[known], nominal[known]
+    if len(bones) == 0:
+        return np.zeros(points.shape[:-2], dtype=bool)
+    length = np.linalg.norm(points[..., bones[:, 0], :] - points[..., bones[:, 1], :], axis=-1)
+    lo = params.bone_ratio[0] * nominal - params.bone_slack_m
+    hi = params.bone_ratio[1] * nominal + params.bone_slack_m
+    with np.errstate(invalid="ignore"):
+        return np.any((length < lo) | (length > hi), axis=-1)
 
 
 def reject_bone_outliers(points: np.ndarray, status: np.ndarray, skeleton: Skeleton,
@@ -372,16 +390,16 @@ def reprojection_errors(rig: Rig, points: np.ndarray, inliers: np.ndarray, xy: n
     Parameters
     ----------
     rig : Rig
-    points : (J, 3) float64, metres
-    inliers : (J, C) bool
-    xy : (J, C, 2) float64, undistorted normalised coordinates of the observations
+    points : (..., J, 3) float64, metres
+    inliers : (..., J, C) bool
+    xy : (..., J, C, 2) float64, undistorted normalised coordinates of the observations
 
     Returns
     -------
-    (J,) float64, px; NaN for joints without views.
+    (..., J) float64, px; NaN for joints without views.
     """
-    cam = np.einsum("cik,jk->jci", rig.rotations, points) + rig.translations
+    cam = np.einsum("cik,...jk->...jci", rig.rotations, points) + rig.translations
     with np.errstate(invalid="ignore", divide="ignore"):
         err = np.linalg.norm(cam[..., :2] / cam[..., 2:3] - xy, axis=-1) * rig.focal_px
-        n = inliers.sum(axis=1)
-        return np.where(n > 0, np.where(inliers, err, 0.0).sum(axis=1) / n, np.nan)
+        n = inliers.sum(axis=-1)
+        return np.where(n > 0, np.where(inliers, err, 0.0).sum(axis=-1) / n, np.nan)
