@@ -8,7 +8,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import _algorithm1, _ransac
+from . import _algorithm1, _ransac, _swap_consensus
 from .association import associate_frame
 from .config import Config
 from .refinement import TrackProblem, refine_tracks
@@ -43,6 +43,7 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
     t0 = clock()
     _algorithm1.warm_up()
     _ransac.warm_up()
+    _swap_consensus.warm_up()
     if timings is not None and clock() - t0 > 0.5:
         timings["compile"] = clock() - t0  # the first run compiles the association kernel, once
     it = iter(detections)
@@ -66,7 +67,8 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
 
 
 def reconstruct(detections: DetectionSequence, config: Config = Config(),
-                on_frame: Callable[[FrameResult], None] | None = None) -> Reconstruction:
+                on_frame: Callable[[FrameResult], None] | None = None,
+                on_track: Callable[[object], None] | None = None) -> Reconstruction:
     """Reconstruct tracked 3D skeletons from multi-view 2D detections.
 
     Stages: 2D error correction, cross-view association and triangulation per frame, then
@@ -81,6 +83,8 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
         Parameters of every stage.
     on_frame : callable, optional
         Called once per processed frame with its :class:`FrameResult` (for progress bars).
+    on_track : callable, optional
+        Called once per refined track with its :class:`~skeletrack.refinement.RefinementResult`.
 
     Returns
     -------
@@ -107,8 +111,12 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     measured: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
     per_frame_tracks: list[Track] = []
     t_track = 0.0
+    reproj_sum, reproj_n = 0.0, 0
     for result in per_frame(detections, config, on_frame, timings, predict):
         frames.append(result.frame)
+        ok = np.isfinite(result.reproj_px)
+        reproj_sum += float(result.reproj_px[ok].sum())
+        reproj_n += int(ok.sum())
         if refine:
             for k in range(result.num_skeletons):
                 measured[(result.frame, k)] = (result.points[k], result.obs_px[k], result.obs_conf[k])
@@ -132,7 +140,7 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     refined = []
     if refine and tracks:
         t0 = time.perf_counter()
-        tracks, refined = _refine(tracks, membership, measured, detections, config, fps)
+        tracks, refined, refined_px = _refine(tracks, membership, measured, detections, config, fps, on_track)
         timings["refine"] = time.perf_counter() - t0
     rows, swaps = [], []
     for frame, per_cam, swapped in labels:
@@ -151,11 +159,16 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     rec = Reconstruction(detections.skeleton, detections.rig.names, frames, tracks, assignments, fps, timings,
                          swapped)
     rec.refinement = refined
+    if reproj_n:
+        rec.stats["reprojection_px"] = reproj_sum / reproj_n
+    if refined:
+        rec.stats["refined_reprojection_px"] = refined_px
     return rec
 
 
-def _refine(tracks, membership, measured, detections, config, fps):
-    """Refine every track; returns the refined tracks and their RefinementResults."""
+def _refine(tracks, membership, measured, detections, config, fps, on_track=None):
+    """Refine every track: the refined tracks, their RefinementResults, and the mean distance (px)
+    of the refined joints' projections to the detections they came from."""
     rig, skeleton = detections.rig, detections.skeleton
     J, C = skeleton.num_joints, len(rig)
     K = np.stack([c.K for c in rig])
@@ -180,10 +193,19 @@ def _refine(tracks, membership, measured, detections, config, fps):
             obs_px[i], obs_conf[i] = px, conf
         problems.append(TrackProblem(tr.id, tr.frames, init, obs_px, obs_conf, K, R, t, skeleton.bone_array,
                                      skeleton.flip_index, float(fps)))
-    out = refine_tracks(problems, config.refinement)
+    out = refine_tracks(problems, config.refinement, on_track)
     refined_tracks = [Track(tr.id, tr.frames, pts) for tr, (pts, _, _) in zip(tracks, out)]
     results = [r for _, r, _ in out]
     failed = sum(r.status == "failed" for r in results)
     if failed:
         log.warning("refinement failed for %d of %d tracks (kept their plain triangulation)", failed, len(results))
-    return refined_tracks, results
+    total, count = 0.0, 0
+    for prob, (pts, _, _) in zip(problems, out):
+        cam = np.einsum("cik,tjk->tjci", R, pts) + t  # (T, J, C, 3), camera frames
+        with np.errstate(invalid="ignore", divide="ignore"):
+            px = np.einsum("cik,tjck->tjci", K[:, :2, :2], cam[..., :2] / cam[..., 2:3]) + K[:, :2, 2]
+        d = np.linalg.norm(px - prob.obs_px, axis=-1)
+        seen = (prob.obs_conf > 0) & np.isfinite(d)
+        total += float(d[seen].sum())
+        count += int(seen.sum())
+    return refined_tracks, results, (total / count if count else float("nan"))

@@ -8,7 +8,7 @@ track's joints over all its frames are solved together:
 - every joint moves with nearly constant velocity (second differences, noise scaled with the frame
   interval), a chain that stops at gaps;
 - every bone keeps one length over the track: lengths are the median of the initial per-frame
-  lengths (optionally left/right symmetric), re-estimated after a first solve.
+  lengths (optionally left/right symmetric), measured on a first solve without them.
 
 Initial values are the robust per-frame triangulation (and the tracker's interpolation where a
 frame or joint was missing). Long tracks are solved in overlapping windows, so the graph's size,
@@ -23,6 +23,7 @@ import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from typing import Callable
 
 import gtsam
 import numpy as np
@@ -59,12 +60,15 @@ class RefinementParams:
     symmetric_bones : bool
         Give a left bone and its right twin one length (their mean).
     reestimate_bones : bool
-        After a first solve, measure the bones again on the refined joints and solve once more.
+        Measure the bones on a first solve without bone factors (reprojection and smoothness
+        only), then solve with them. Off: the bones are measured on the initial triangulation,
+        whose noise makes them longer (by about 3 mm per bone, 11 mm on the toes, on the ``lab``
+        preset), and a single solve follows.
     max_iterations : int
         Levenberg-Marquardt iterations per solve.
     first_pass_iterations : int
-        Iterations of the first solve when bones are re-estimated: it only has to bring the
-        joints close enough to measure the bones again.
+        Iterations of that first solve: it only has to smooth the joints enough to measure the
+        bones (more changed nothing measurable on the synthetic presets).
     relative_error_tol, absolute_error_tol : float
         LM stops when an iteration lowers the error by less than this fraction of it, or by less
         than this absolute amount (GTSAM's relative and absolute decrease tolerances).
@@ -184,8 +188,10 @@ def bone_lengths(points: np.ndarray, bones: np.ndarray, flip: np.ndarray | None 
     (B,) float64, NaN for a bone never seen whole.
     """
     L = np.linalg.norm(points[:, bones[:, 0]] - points[:, bones[:, 1]], axis=-1)  # (T, B)
-    with np.errstate(all="ignore"):
-        med = np.where(np.isfinite(L).any(axis=0), np.nanmedian(np.where(np.isfinite(L), L, np.nan), axis=0), np.nan)
+    seen = np.isfinite(L).any(axis=0)
+    med = np.full(L.shape[1], np.nan)
+    if seen.any():
+        med[seen] = np.nanmedian(L[:, seen], axis=0)
     if flip is None:
         return med
     index = {tuple(sorted(map(int, b))): i for i, b in enumerate(bones)}
@@ -301,10 +307,12 @@ def refine_track(problem: TrackProblem, params: RefinementParams = RefinementPar
     cameras = make_cameras(problem.K, problem.R, problem.t)
     dt = 1.0 / problem.fps
     flip = problem.flip if params.symmetric_bones else None
-    lengths = bone_lengths(init, problem.bones, flip) if params.bones else None
+    passes = 2 if (params.bones and params.reestimate_bones) else 1
+    # Two passes: the first has no bone factors (their lengths come from its result); one pass:
+    # lengths from the initial values.
+    lengths = bone_lengths(init, problem.bones, flip) if (params.bones and passes == 1) else None
     windows = _windows(T, params)
     res.windows = len(windows)
-    passes = 2 if (params.bones and params.reestimate_bones) else 1
     current = init
     cov_all = None
     # One window at a time, so that memory stays bounded; a track of one window keeps its factors
@@ -359,8 +367,16 @@ def _refine_job(args):
     return refine_track(problem, params)
 
 
-def refine_tracks(problems: list[TrackProblem], params: RefinementParams = RefinementParams()):
+def refine_tracks(problems: list[TrackProblem], params: RefinementParams = RefinementParams(),
+                  on_track: Callable[[RefinementResult], None] | None = None):
     """Refine several tracks, in parallel processes when ``params.workers`` says so.
+
+    Parameters
+    ----------
+    problems : list of TrackProblem
+    params : RefinementParams
+    on_track : callable, optional
+        Called with each track's result as it finishes (progress reporting).
 
     Returns
     -------
@@ -372,9 +388,18 @@ def refine_tracks(problems: list[TrackProblem], params: RefinementParams = Refin
         workers = (os.cpu_count() or 1) if work >= params.parallel_min_person_frames else 1
     workers = min(workers, len(problems))
     if workers <= 1:
-        return [refine_track(p, params) for p in problems]
+        out = []
+        for p in problems:
+            out.append(refine_track(p, params))
+            if on_track is not None:
+                on_track(out[-1][1])
+        return out
     with ProcessPoolExecutor(max_workers=workers) as pool:
         # Longest tracks first keeps the processes busy until the end.
         order = sorted(range(len(problems)), key=lambda i: -len(problems[i].frames))
-        done = dict(zip(order, pool.map(_refine_job, [(problems[i], params) for i in order])))
+        done = {}
+        for i, res in zip(order, pool.map(_refine_job, [(problems[i], params) for i in order])):
+            done[i] = res
+            if on_track is not None:
+                on_track(res[1])
     return [done[i] for i in range(len(problems))]

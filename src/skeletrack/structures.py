@@ -236,6 +236,10 @@ class Reconstruction:
         Per assignment row, the limb pairs swap correction exchanged (:data:`SWAP_BITS`).
     refinement : list
         One :class:`skeletrack.refinement.RefinementResult` per refined track (empty otherwise).
+    stats : dict name -> float
+        Summary figures of the run: ``"reprojection_px"``, the per-frame triangulation's mean
+        reprojection error over the joints it triangulated; ``"refined_reprojection_px"``, the
+        refined tracks' mean distance to the detections they came from (undistorted pixels).
     """
 
     skeleton: Skeleton
@@ -247,6 +251,7 @@ class Reconstruction:
     timings: dict[str, float] = field(default_factory=dict)
     swapped: np.ndarray | None = None
     refinement: list = field(default_factory=list)
+    stats: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.swapped is None:
