@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import ast
 import os
 import platform
 
-from skeletrack.config import Config, config_from_dict, load_config
+from skeletrack.config import Config, apply_overrides, load_config
 
 
 def add_config_args(parser) -> None:
@@ -19,33 +18,7 @@ def config_from_args(args) -> Config:
     """The configuration of --config with every --set applied (``stage.key=value`` or
     ``stage.table.key=value`` for nested parameters such as ``refinement.noise.kernel``)."""
     base = load_config(args.config) if args.config else Config()
-    data: dict = {}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        try:
-            parsed = ast.literal_eval(value)
-        except (ValueError, SyntaxError):
-            parsed = value
-        *path, name = key.split(".")
-        node = data
-        for part in path:
-            node = node.setdefault(part, {})
-        node[name] = parsed
-    if not data:
-        return base
-    config_from_dict(data)  # validates names, types and values, with suggestions for typos
-    return _merge(base, data)
-
-
-def _merge(obj, changes: dict):
-    """A copy of the dataclass ``obj`` with nested ``changes`` applied (validated by config_from_dict)."""
-    import dataclasses
-
-    kwargs = {}
-    for name, value in changes.items():
-        current = getattr(obj, name)
-        kwargs[name] = _merge(current, value) if isinstance(value, dict) and dataclasses.is_dataclass(current) else value
-    return dataclasses.replace(obj, **kwargs)
+    return apply_overrides(base, args.set)
 
 
 def machine() -> str:

@@ -2,6 +2,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from skeletrack.cli import main
@@ -100,3 +101,120 @@ def test_export_openpose_writes_track_ids(tmp_path):
     # Read back as detections: the same number of poses per camera and frame.
     seq = read_detections(tmp_path / "tracked", rig)
     assert seq.frames == doc["frames"]
+
+
+@pytest.fixture(scope="module")
+def demo_project(tmp_path_factory):
+    """A synthetic Pose2Sim project reconstructed with one command, with every export."""
+    root = tmp_path_factory.mktemp("p2s")
+    proj = root / "proj"
+    assert main(["synth", "--preset", "demo", "--seed", "1", "--frames", "20", "--out", str(proj)]) == 0
+    args = ["reconstruct", "-q", str(proj), "--csv", str(root / "o.csv"), "--npz", str(root / "o.npz"),
+            "--trc", str(root / "trc")]
+    try:
+        import ezc3d  # noqa: F401
+        args += ["--c3d", str(root / "o.c3d")]
+    except ImportError:
+        pass
+    assert main(args) == 0
+    return root, proj
+
+
+def test_pose2sim_project_gets_trc_files_in_pose_3d(demo_project):
+    from skeletrack.io.export import read_trc
+    from skeletrack.io.reconstruction import read_reconstruction
+
+    root, proj = demo_project
+    rec = read_reconstruction(proj / "pose-3d" / "skeletrack.json")
+    trcs = sorted((proj / "pose-3d").glob("*.trc"))
+    assert len(trcs) == len(rec.tracks) == 3
+    for path in trcs:
+        trc = read_trc(path)
+        assert trc.rate == 30.0 and trc.units == "m"          # the rate of the project's Config.toml
+        tid = int(path.stem.split("_P")[1].split("_")[0])
+        track = rec.track(tid)
+        assert len(trc.frame_numbers) == len(track.frames)
+        # Pose2Sim's axes: (X, Y, Z) = (y, z, x) of the world, height in Y.
+        np.testing.assert_allclose(trc.points[:, :, 0], track.points[:, :, 1], atol=1e-5)
+        np.testing.assert_allclose(trc.points[:, :, 1], track.points[:, :, 2], atol=1e-5)
+    assert len(list((root / "trc").glob("*.trc"))) == 3
+
+
+def test_csv_npz_and_c3d_hold_the_reconstruction(demo_project):
+    from skeletrack.io.export import read_csv, read_npz
+    from skeletrack.io.reconstruction import read_reconstruction
+
+    root, proj = demo_project
+    rec = read_reconstruction(proj / "pose-3d" / "skeletrack.json")
+    for table in (read_csv(root / "o.csv"), read_npz(root / "o.npz")):
+        for k, tid in enumerate(table.track_ids.tolist()):
+            track = rec.track(tid)
+            rows = np.searchsorted(table.frames, track.frames)
+            np.testing.assert_allclose(table.points[rows, k], track.points, atol=1e-6, equal_nan=True)
+    if (root / "o.c3d").exists():
+        from skeletrack.io.export import read_c3d
+
+        c3d = read_c3d(root / "o.c3d")
+        assert c3d.fps == 30.0 and len(c3d.labels) == 3 * rec.skeleton.num_joints
+
+
+def test_reconstruct_without_a_frame_rate_refuses_trc_before_running(tmp_path):
+    proj = tmp_path / "proj"
+    assert main(["synth", "--preset", "clean", "--frames", "5", "--out", str(proj)]) == 0
+    (proj / "Config.toml").unlink()
+    r = run("reconstruct", "-q", str(proj))
+    assert r.returncode == 2 and "--fps" in r.stderr and "Traceback" not in r.stderr
+    assert not (proj / "pose-3d").exists()
+    assert main(["reconstruct", "-q", str(proj), "--fps", "25"]) == 0
+    assert len(list((proj / "pose-3d").glob("*.trc"))) >= 1
+
+
+def test_set_overrides_a_parameter_and_suggests_on_typos(tmp_path, capsys):
+    assert main(["config", "--set", "association.tau_m=0.12", "--set", "refinement.noise.kernel=cauchy"]) == 0
+    text = capsys.readouterr().out
+    assert "tau_m = 0.12" in text and 'kernel = "cauchy"' in text
+    r = run("config", "--set", "association.tau=0.12")
+    assert r.returncode == 2 and "tau_m" in r.stderr and "Traceback" not in r.stderr
+
+
+def _differs_from_background(img, bg=(40, 40, 40)):
+    return (np.abs(img.astype(int) - np.array(bg)).sum(axis=-1) > 30).mean()
+
+
+def test_render_writes_pictures_and_video_of_the_demo(demo_project):
+    import cv2
+
+    root, proj = demo_project
+    out = proj / "pose-3d" / "skeletrack.json"
+    assert main(["render", "-q", str(out), str(proj), "-o", str(root / "grid.png"), "--frame", "10"]) == 0
+    grid = cv2.imread(str(root / "grid.png"))
+    assert grid.shape == (720, 1280, 3)                  # 2 x 2 tiles of 640 x 360 for 4 cameras
+    for tile in (grid[:360, :640], grid[:360, 640:], grid[360:, :640], grid[360:, 640:]):
+        assert 0.002 < _differs_from_background(tile[30:]) < 0.2   # skeletons drawn, not everything
+    assert main(["render", "-q", str(out), str(proj), "-o", str(root / "v.mp4"), "--frames", "0:6"]) == 0
+    cap = cv2.VideoCapture(str(root / "v.mp4"))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 6
+    cap.release()
+    assert main(["render", "-q", str(out), str(proj), "-o", str(root / "cam"), "--camera", "cam_02",
+                 "--frames", "0:3"]) == 0
+    assert len(list((root / "cam").glob("frame_*.png"))) == 3
+    r = run("render", str(out), str(proj), "-o", str(root / "x.png"), "--camera", "nope")
+    assert r.returncode == 2 and "nope" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_plot_makes_every_kind_of_picture(demo_project):
+    pytest.importorskip("matplotlib")
+    import cv2
+
+    root, proj = demo_project
+    out = proj / "pose-3d" / "skeletrack.json"
+    for kind, extra in (("skeletons", ["--frames", "0,10,19"]), ("trajectories", [str(proj)]),
+                        ("timeline", []), ("parts", ["--truth", str(proj / "truth.json")])):
+        path = root / f"{kind}.png"
+        assert main(["plot", kind, str(out), *extra, "-o", str(path)]) == 0
+        img = cv2.imread(str(path))
+        assert img.shape[0] > 200 and img.shape[1] > 200
+        white = (img > 245).all(axis=-1).mean()
+        assert 0.3 < white < 0.995, kind                   # a drawn plot on a white page
+    r = run("plot", "parts", str(out), "-o", str(root / "p.png"))
+    assert r.returncode == 2 and "--truth" in r.stderr

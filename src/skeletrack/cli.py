@@ -28,9 +28,13 @@ input layout:
                  VoxelPose or CMU Panoptic calibration JSON (recognised from content)
   --detections   a folder with one subfolder of OpenPose JSON files per camera
                  (cam01_json/cam01.000012.json or *_000000000012_keypoints.json; subfolders
-                 are matched to calibration cameras by name), a VoxelPose prediction .pkl,
-                 or a 4D Association detection/ folder of bottom-up candidates
-  PROJECT_DIR    a Pose2Sim project: calibration/Calib*.toml and pose/<camera>_json/
+                 are matched to calibration cameras by name), COCO-keypoint JSON from
+                 mmpose/rtmlib (one file or one folder per camera; 25-point files need
+                 --skeleton), a VoxelPose prediction .pkl, or a 4D Association detection/
+                 folder of bottom-up candidates
+  PROJECT_DIR    a Pose2Sim project: calibration/Calib*.toml and pose/<camera>_json/; the
+                 frame rate comes from its Config.toml, and the per-person .trc files go
+                 into PROJECT_DIR/pose-3d/ as Pose2Sim writes them
 """
 
 
@@ -40,12 +44,12 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _progress(total: int, desc: str, quiet: bool):
-    """A tqdm bar on stderr (silent with -q)."""
+def _progress(total: int | None, desc: str, quiet: bool, unit: str = "frame"):
+    """A tqdm bar on stderr, with its rate (silent with -q)."""
     from tqdm import tqdm
 
     # disable=None: tqdm stays silent when stderr is not a terminal (logs, CI).
-    return tqdm(total=total, desc=desc, unit="frame", file=sys.stderr, disable=True if quiet else None, leave=False,
+    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=True if quiet else None, leave=False,
                 dynamic_ncols=True)
 
 
@@ -90,9 +94,10 @@ def _frame_range(text: str, available: list[int]) -> list[int]:
 def _config(args):
     import dataclasses
 
-    from .config import Config, load_config
+    from .config import Config, apply_overrides, load_config
 
     config = load_config(args.config) if getattr(args, "config", None) else Config()
+    config = apply_overrides(config, getattr(args, "set", None) or [])
     if getattr(args, "no_refine", False):
         config = dataclasses.replace(config, refinement=dataclasses.replace(config.refinement, enabled=False))
     if getattr(args, "workers", None) is not None:
@@ -111,6 +116,16 @@ def _summary_lines(rec, seconds: float) -> list[str]:
         f"skeletons per frame: mean {per_frame.mean():.2f}, max {int(per_frame.max()) if len(per_frame) else 0}"
         f"   tracks: {len(rec.tracks)}",
     ]
+    if "reprojection_px" in rec.stats:
+        text = f"mean reprojection error: {rec.stats['reprojection_px']:.2f} px (triangulation, its inlier views)"
+        if "refined_reprojection_px" in rec.stats:
+            text += f", {rec.stats['refined_reprojection_px']:.2f} px (refined, every detection used)"
+        lines.append(text)
+    if rec.refinement:
+        status = {}
+        for r in rec.refinement:
+            status[r.status] = status.get(r.status, 0) + 1
+        lines.append("refinement: " + ", ".join(f"{n} {k}" for k, n in sorted(status.items())))
     timings = dict(rec.timings)
     compile_s = timings.pop("compile", None)
     if timings:
@@ -127,12 +142,21 @@ def _run_reconstruct(seq, config, quiet: bool):
 
     if not quiet and not _kernel_cached():
         print("skeletrack: compiling the association kernel (first run only, a few seconds)", file=sys.stderr)
-    bar = _progress(len(seq), "reconstruct", quiet)
+    bar = _progress(len(seq), "associate", quiet)
+    bars = [bar]
+
+    def on_track(_result):
+        if len(bars) == 1:  # the per-frame stages are done: a bar for the refinement
+            bars[0].close()
+            bars.append(_progress(None, "refine", quiet, unit="track"))
+        bars[-1].update(1)
+
     t0 = time.perf_counter()
     try:
-        rec = reconstruct(seq, config, on_frame=lambda _: bar.update(1))
+        rec = reconstruct(seq, config, on_frame=lambda _: bar.update(1), on_track=on_track)
     finally:
-        bar.close()
+        for b in bars:
+            b.close()
     return rec, time.perf_counter() - t0
 
 
@@ -146,24 +170,83 @@ def _kernel_cached() -> bool:
     return any(cache.glob("_algorithm1.run-*.nbi")) if cache.is_dir() else False
 
 
+def _fps(args, seq) -> float | None:
+    """The input's frame rate: --fps, else the detections', else a Pose2Sim project's Config.toml."""
+    from .project import project_frame_rate
+
+    if getattr(args, "fps", None) is not None:
+        if not args.fps > 0:
+            raise InputError(f"--fps must be a positive number of frames per second; got {args.fps}")
+        return float(args.fps)
+    if seq.fps:
+        return float(seq.fps)
+    if getattr(args, "project", None):
+        return project_frame_rate(args.project)
+    return None
+
+
+def _require(module: str, extra: str, what: str) -> None:
+    """Fail before the long run when an optional dependency is missing."""
+    import importlib.util
+
+    if importlib.util.find_spec(module) is None:
+        raise InputError(f"{what} needs {module}: pip install \"skeletrack[{extra}]\"")
+
+
 def cmd_reconstruct(args) -> int:
     from .io.reconstruction import write_reconstruction
 
     config = _config(args)  # before reading inputs: a typo in the config fails at once
     seq = _load_inputs(args)
+    fps = _fps(args, seq)
+    seq.fps = fps
     out = args.output
     if out is None:
         if not args.project:
             raise InputError("give the output file with -o OUT.json")
         out = Path(args.project) / "pose-3d" / "skeletrack.json"
-    log.info("%d frames, %d cameras (%s), skeleton %s", len(seq), len(seq.rig), ", ".join(seq.rig.names),
-             seq.skeleton.name)
+    pose3d = bool(args.project) and not args.no_pose3d
+    timed = [flag for flag, value in (("--trc", args.trc), ("--c3d", args.c3d)) if value]
+    timed += ["a project's pose-3d/*.trc files (--no-pose3d skips them)"] if pose3d else []
+    if timed and fps is None:
+        hint = " or [project] frame_rate in the project's Config.toml" if args.project else ""
+        raise InputError(f"{' and '.join(timed)} need the frame rate: give --fps HZ{hint}")
+    if args.c3d:
+        _require("ezc3d", "c3d", "--c3d")
+    if args.rerun:
+        _require("rerun", "rerun", "--rerun")
+    log.info("%d frames, %d cameras (%s), skeleton %s, %s fps", len(seq), len(seq.rig), ", ".join(seq.rig.names),
+             seq.skeleton.name, f"{fps:g}" if fps else "unknown")
     rec, seconds = _run_reconstruct(seq, config, args.quiet)
-    write_reconstruction(rec, out)
+    written = [write_reconstruction(rec, out)]
+    written += _write_exports(rec, seq, args, fps, pose3d)
     for line in _summary_lines(rec, seconds):
         print(line)
-    print(f"wrote {out}")
+    for path in written:
+        print(f"wrote {path}")
     return 0
+
+
+def _write_exports(rec, seq, args, fps, pose3d: bool) -> list[Path]:
+    """The outputs besides OUT.json that the flags ask for."""
+    from .io.export import write_c3d, write_csv, write_npz, write_pose2sim_outputs, write_trc_files
+
+    written: list[Path] = []
+    if pose3d:
+        written += write_pose2sim_outputs(rec, args.project, fps)
+    if args.trc:
+        written += write_trc_files(rec, args.trc, fps)
+    if args.c3d:
+        written.append(write_c3d(rec, args.c3d, fps))
+    if args.csv:
+        written.append(write_csv(rec, args.csv, fps))
+    if args.npz:
+        written.append(write_npz(rec, args.npz, fps))
+    if args.rerun:
+        from .viz.rerun import record_rerun
+
+        written.append(record_rerun(rec, seq.rig, args.rerun, detections=seq))
+    return written
 
 
 # ----- evaluate ------------------------------------------------------------------------------
@@ -316,6 +399,126 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def _rig_for(args):
+    """The calibration of --calibration or of a Pose2Sim PROJECT_DIR."""
+    from .io import read_calibration
+    from .project import find_project_inputs
+
+    calibration = args.calibration
+    if not calibration and args.project:
+        calibration = find_project_inputs(args.project)[0]
+    if not calibration:
+        raise InputError("give --calibration, or the Pose2Sim PROJECT_DIR the reconstruction came from")
+    return read_calibration(calibration, format=args.calibration_format)
+
+
+def _check_cameras(rec, rig, where) -> None:
+    if tuple(rec.cameras) != tuple(rig.names):
+        raise InputError(f"the reconstruction's cameras ({', '.join(rec.cameras)}) are not the calibration's "
+                         f"({', '.join(rig.names)})", where)
+
+
+def cmd_render(args) -> int:
+    import cv2
+
+    from .io.export import atomic_write_bytes
+    from .io.reconstruction import read_reconstruction
+    from .viz.render import Backgrounds, render_frame, render_grid, render_sequence
+
+    rec = read_reconstruction(args.reconstruction)
+    rig = _rig_for(args)
+    _check_cameras(rec, rig, args.reconstruction)
+    out = Path(args.output)
+    if out.suffix.lower() in (".png", ".jpg", ".jpeg"):
+        frame = args.frame if args.frame is not None else rec.frames[0]
+        images = Backgrounds.from_path(args.images, rig.names, frame_offset=args.frame_offset) if args.images else None
+        try:
+            if args.camera is not None:
+                bg = images.get(args.camera, frame) if images is not None else None
+                picture = render_frame(rec, rig, frame, args.camera, bg, width=args.width)
+            else:
+                bgs = images.at(frame, rig.names) if images is not None else None
+                picture = render_grid(rec, rig, frame, bgs, width=args.width or 640)
+        finally:
+            if images is not None:
+                images.close()
+        ok, data = cv2.imencode(out.suffix.lower(), picture)
+        if not ok:
+            raise InputError("could not encode the picture", out)
+        atomic_write_bytes(out, data.tobytes())
+        print(f"wrote {out} (frame {frame}, {picture.shape[1]}x{picture.shape[0]})")
+        return 0
+    frames = _frame_range(args.frames, rec.frames) if args.frames else None
+    bar = _progress(len(frames) if frames else len(rec.frames), "render", args.quiet)
+    try:
+        paths = render_sequence(rec, rig, out, frames, grid=not args.per_camera, camera=args.camera,
+                                images=args.images, fps=args.fps, width=args.width, frame_offset=args.frame_offset,
+                                on_frame=lambda _: bar.update(1))
+    except ValueError as exc:
+        raise InputError(str(exc), out) from None
+    finally:
+        bar.close()
+    shown = paths if len(paths) <= 3 else [paths[0], "...", paths[-1]]
+    print(f"wrote {len(paths)} file(s): " + ", ".join(str(p) for p in shown))
+    return 0
+
+
+def _frame_list(text: str, available: list[int]) -> list[int]:
+    try:
+        frames = [int(f) for f in text.split(",") if f.strip()]
+    except ValueError:
+        raise InputError(f"--frames must be a comma-separated list of frame numbers; got {text!r}") from None
+    missing = [f for f in frames if f not in set(available)]
+    if missing or not frames:
+        raise InputError(f"--frames {text}: frames {missing or 'none'} are not in the reconstruction "
+                         f"(frames {min(available)}..{max(available)})")
+    return frames
+
+
+def cmd_plot(args) -> int:
+    from .io.reconstruction import read_reconstruction
+    from .viz import plot
+
+    rec = read_reconstruction(args.reconstruction)
+    rig = _rig_for(args) if (args.calibration or args.project) else None
+    if rig is not None:
+        _check_cameras(rec, rig, args.reconstruction)
+    try:
+        if args.kind == "skeletons":
+            if args.frames:
+                frames = _frame_list(args.frames, rec.frames)
+            else:
+                frames = [rec.frames[int(round(q * (len(rec.frames) - 1)))] for q in (0.0, 0.5, 1.0)]
+                frames = sorted(set(frames))
+            path = plot.plot_skeletons_3d(rec, frames, args.output, rig=rig, up=args.up)
+        elif args.kind == "trajectories":
+            path = plot.plot_trajectories(rec, args.output, rig=rig, up=args.up)
+        elif args.kind == "timeline":
+            path = plot.plot_timeline(rec, args.output, style=args.style)
+        else:
+            from .evaluation import evaluate_files
+
+            if not args.truth:
+                raise InputError("plot parts needs --truth (the ground truth to score against)")
+            report = evaluate_files(args.reconstruction, args.truth, frame_offset=args.frame_offset)
+            path = plot.plot_part_errors(_part_report(report), args.output, skeleton=rec.skeleton)
+    except ImportError as exc:
+        raise InputError(str(exc)) from None
+    except ValueError as exc:
+        raise InputError(str(exc), args.output) from None
+    print(f"wrote {path}")
+    return 0
+
+
+def _part_report(report):
+    """What plot_part_errors draws from an evaluation: PCP for Shelf/Campus, per-joint MPJPE else."""
+    if hasattr(report, "pcp") or hasattr(report, "headline_average_total_pct"):
+        return report
+    if getattr(report, "mpjpe_result", None) is not None:
+        return report.mpjpe_result
+    raise InputError("this evaluation has no per-part figures to plot")
+
+
 def cmd_config(args) -> int:
     from .config import config_to_toml
 
@@ -345,13 +548,24 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--calibration", metavar="PATH")
     r.add_argument("--calibration-format", metavar="F", help="force a calibration format (toml, opencv, pmat, 4da, voxelpose, panoptic)")
     r.add_argument("--detections", metavar="PATH")
-    r.add_argument("--format", metavar="F", help="force a detection format (openpose, voxelpose, bottomup)")
+    r.add_argument("--format", metavar="F", help="force a detection format (openpose, coco, voxelpose, bottomup)")
     r.add_argument("--skeleton", metavar="NAME", help="keypoint layout (body25, body25b, coco17, halpe26, coco133); guessed when unambiguous")
     r.add_argument("--config", metavar="FILE", help="TOML configuration (see `skeletrack config`)")
     r.add_argument("--frames", metavar="A:B", help="process frames A..B-1 only")
     r.add_argument("--no-refine", action="store_true", help="skip the factor-graph refinement: plain triangulation")
     r.add_argument("--workers", type=int, metavar="N", help="processes refining tracks in parallel (0: one per core)")
-    r.add_argument("-o", "--output", metavar="OUT.json", help="output file")
+    r.add_argument("--set", action="append", default=[], metavar="STAGE.KEY=VALUE",
+                   help="override one configuration parameter (repeatable), e.g. --set association.tau_m=0.12")
+    r.add_argument("--fps", type=float, metavar="HZ",
+                   help="frame rate of the input (default: from the input or the project's Config.toml)")
+    r.add_argument("-o", "--output", metavar="OUT.json", help="output file (default for a project: pose-3d/skeletrack.json)")
+    r.add_argument("--trc", metavar="DIR", help="also write one OpenSim .trc per track into DIR (needs the frame rate)")
+    r.add_argument("--c3d", metavar="FILE", help="also write all tracks as one .c3d (pip install \"skeletrack[c3d]\")")
+    r.add_argument("--csv", metavar="FILE", help="also write frame,time,track,joint,x,y,z rows")
+    r.add_argument("--npz", metavar="FILE", help="also write NumPy arrays (frames, tracks, joints, points)")
+    r.add_argument("--rerun", metavar="FILE.rrd", help="also write a Rerun recording (pip install \"skeletrack[rerun]\")")
+    r.add_argument("--no-pose3d", action="store_true",
+                   help="for a Pose2Sim project: do not write its pose-3d/*.trc files")
     r.set_defaults(func=cmd_reconstruct)
 
     m = sub.add_parser("compare", parents=[common], help="plain triangulation against refinement on one input",
@@ -368,6 +582,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--config", metavar="FILE")
     m.add_argument("--frames", metavar="A:B")
     m.add_argument("--workers", type=int, metavar="N")
+    m.add_argument("--set", action="append", default=[], metavar="STAGE.KEY=VALUE", help="override one parameter")
     m.add_argument("--truth", metavar="TRUTH", help="also score both (truth.json, gt.txt or actorsGT.mat)")
     m.add_argument("--frame-offset", type=int, default=0, metavar="N")
     m.add_argument("--output-dir", metavar="DIR", help="also write plain.json and refined.json here")
@@ -417,8 +632,55 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--frames", metavar="A:B")
     x.set_defaults(func=cmd_export)
 
+    calib_args = argparse.ArgumentParser(add_help=False)
+    calib_args.add_argument("--calibration", metavar="PATH", help="the calibration (or give the PROJECT_DIR)")
+    calib_args.add_argument("--calibration-format", metavar="F")
+
+    v = sub.add_parser("render", parents=[common, calib_args], help="draw the skeletons over the camera images",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Reproject every track into the cameras, with its id and colour, over the camera "
+                       "images or videos (--images) or blank frames of each camera's size: a grid of all cameras "
+                       "(default), one camera (--camera) or one output per camera (--per-camera).",
+                       epilog="examples:\n  skeletrack render out.json my_project/ -o out.mp4\n"
+                       "  skeletrack render out.json --calibration calib.toml -o frames/ --frames 0:100\n"
+                       "  skeletrack render out.json my_project/ -o frame30.png --frame 30 --images videos/\n")
+    v.add_argument("reconstruction", metavar="OUT.json")
+    v.add_argument("project", nargs="?", metavar="PROJECT_DIR", help="the Pose2Sim project (for its calibration)")
+    v.add_argument("-o", "--output", required=True, metavar="OUT.mp4|DIR|FILE.png",
+                   help="an MP4 video, a folder of PNG files, or one picture (.png/.jpg) of --frame")
+    v.add_argument("--frames", metavar="A:B", help="render frames A..B-1 only")
+    v.add_argument("--frame", type=int, metavar="N", help="the frame of a single picture (default: the first)")
+    v.add_argument("--camera", metavar="NAME", help="render this camera alone")
+    v.add_argument("--per-camera", action="store_true", help="one video or folder per camera instead of a grid")
+    v.add_argument("--images", metavar="PATH", help="backgrounds: a folder of one image folder or video per camera")
+    v.add_argument("--frame-offset", type=int, default=0, metavar="N", help="background image = frame + N")
+    v.add_argument("--width", type=int, metavar="PX", help="width of each camera's picture")
+    v.add_argument("--fps", type=float, metavar="HZ", help="video frame rate (default: the reconstruction's)")
+    v.set_defaults(func=cmd_render)
+
+    pl = sub.add_parser("plot", parents=[common, calib_args], help="plots: 3D skeletons, trajectories, timeline, errors",
+                        formatter_class=argparse.RawDescriptionHelpFormatter,
+                        description="Plots of a reconstruction (matplotlib: pip install \"skeletrack[viz]\"): "
+                        "skeletons - 3D skeletons at chosen frames; trajectories - top view of every track; "
+                        "timeline - which frames and cameras saw each track; parts - per-part (PCP) or per-joint "
+                        "errors against --truth.",
+                        epilog="examples:\n  skeletrack plot skeletons out.json -o skel.png --frames 0,30,59\n"
+                        "  skeletrack plot trajectories out.json my_project/ -o top.png\n"
+                        "  skeletrack plot parts out.json --truth truth.json -o errors.png\n")
+    pl.add_argument("kind", choices=("skeletons", "trajectories", "timeline", "parts"))
+    pl.add_argument("reconstruction", metavar="OUT.json")
+    pl.add_argument("project", nargs="?", metavar="PROJECT_DIR", help="the Pose2Sim project (for its cameras)")
+    pl.add_argument("-o", "--output", required=True, metavar="FILE.png|.pdf|.svg")
+    pl.add_argument("--frames", metavar="F1,F2,...", help="skeletons: frames to draw (default: first, middle, last)")
+    pl.add_argument("--up", default="z", choices=("z", "-z", "y", "-y", "x", "-x"), help="the world's up axis")
+    pl.add_argument("--style", default="count", choices=("count", "cameras"), help="timeline: camera count or strips")
+    pl.add_argument("--truth", metavar="TRUTH", help="parts: ground truth (truth.json, gt.txt or actorsGT.mat)")
+    pl.add_argument("--frame-offset", type=int, default=0, metavar="N")
+    pl.set_defaults(func=cmd_plot)
+
     c = sub.add_parser("config", parents=[common], help="print the configuration (defaults, or --config FILE merged)")
     c.add_argument("--config", metavar="FILE")
+    c.add_argument("--set", action="append", default=[], metavar="STAGE.KEY=VALUE", help="override one parameter")
     c.set_defaults(func=cmd_config)
     return p
 

@@ -21,7 +21,7 @@ from .refinement import RefinementParams
 from .tracking import TrackingParams
 from .triangulation import TriangulationParams
 
-__all__ = ["Config", "load_config", "config_from_dict", "config_to_toml", "update_config"]
+__all__ = ["Config", "load_config", "config_from_dict", "config_to_toml", "update_config", "apply_overrides"]
 
 
 @dataclass(frozen=True)
@@ -139,6 +139,56 @@ def update_config(config: Config, **stages: dict) -> Config:
         current = getattr(config, name)
         kwargs[name] = dataclasses.replace(current, **changes)
     return dataclasses.replace(config, **kwargs)
+
+
+def apply_overrides(config: Config, items: list[str]) -> Config:
+    """``config`` with ``stage.key=value`` overrides applied (the CLI's ``--set``).
+
+    Keys may name nested tables (``refinement.noise.kernel=cauchy``); values are read as Python
+    literals (numbers, booleans, tuples, quoted strings) and otherwise as plain strings, then
+    checked like a configuration file's.
+
+    Raises
+    ------
+    InputError
+        For a malformed item, an unknown key (naming the nearest valid one) or a bad value.
+    """
+    import ast
+
+    data: dict = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or "." not in key or not value.strip():
+            raise InputError(f"--set needs STAGE.KEY=VALUE (e.g. association.tau_m=0.12); got {item!r}")
+        try:
+            parsed = ast.literal_eval(value.strip())
+        except (ValueError, SyntaxError):
+            parsed = value.strip()
+        if isinstance(parsed, str) and parsed.lower() in ("true", "false"):
+            parsed = parsed.lower() == "true"
+        *path, name = key.strip().split(".")
+        node = data
+        for part in path:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise InputError(f"--set {item!r} conflicts with an earlier --set of {part}")
+        node[name] = parsed
+    if not data:
+        return config
+    try:
+        config_from_dict(data)  # validates names, types and values, with suggestions for typos
+    except ValueError as exc:
+        raise InputError(f"--set: {exc}") from None
+    return _merge(config, data)
+
+
+def _merge(obj, changes: dict):
+    """A copy of the dataclass ``obj`` with nested ``changes`` applied."""
+    kwargs = {}
+    for name, value in changes.items():
+        current = getattr(obj, name)
+        kwargs[name] = _merge(current, value) if isinstance(value, dict) and dataclasses.is_dataclass(current) else value
+    return dataclasses.replace(obj, **kwargs)
 
 
 def _toml_value(value) -> str:

@@ -48,6 +48,8 @@ class SceneReport:
         Person-frames reconstructed, true person-frames without a skeleton, skeletons matching nobody.
     identity : IdentityScores or None
         ID switches, IDF1, MOTA... of the tracks (None without py-motmetrics).
+    mpjpe_result : MPJPEResult or None
+        The pooled errors with their per-joint means (``per_joint_m``), for per-joint plots.
     """
 
     frames: int
@@ -58,6 +60,7 @@ class SceneReport:
     false_positives: int
     identity: object | None = None
     extra: dict = field(default_factory=dict)
+    mpjpe_result: object | None = None
 
     def to_dict(self) -> dict:
         return {
@@ -143,6 +146,7 @@ def evaluate_scene(rec: Reconstruction, truth: Reconstruction) -> SceneReport:
         missed=int(err.num_misses) if err is not None else 0,
         false_positives=int(err.num_false_positives) if err is not None else 0,
         identity=identity,
+        mpjpe_result=err,
     )
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from .errors import InputError
 from .structures import Reconstruction, Track
 
-__all__ = ["find_project_inputs", "truth_reconstruction", "write_scene", "export_openpose"]
+__all__ = ["find_project_inputs", "project_frame_rate", "truth_reconstruction", "write_scene", "export_openpose"]
 
 
 def find_project_inputs(project: str | os.PathLike) -> tuple[Path, Path]:
@@ -47,6 +47,34 @@ def find_project_inputs(project: str | os.PathLike) -> tuple[Path, Path]:
     return tomls[0], pose
 
 
+def project_frame_rate(project: str | os.PathLike) -> float | None:
+    """The frame rate a Pose2Sim project's ``Config.toml`` gives (``[project] frame_rate``).
+
+    None when the file or the key is missing, or the rate is ``'auto'`` (Pose2Sim then reads it
+    from the videos, which skeletrack does not have).
+
+    Raises
+    ------
+    InputError
+        For a ``Config.toml`` that is not valid TOML or a rate that is not a positive number.
+    """
+    import tomllib
+
+    path = Path(project) / "Config.toml"
+    if not path.is_file():
+        return None
+    try:
+        with open(path, "rb") as fh:
+            rate = tomllib.load(fh).get("project", {}).get("frame_rate")
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"not valid TOML ({exc})", path) from None
+    if rate is None or (isinstance(rate, str) and rate.strip().lower() == "auto"):
+        return None
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
+        raise InputError(f"[project] frame_rate must be a positive number or 'auto'; got {rate!r}", path)
+    return float(rate)
+
+
 def truth_reconstruction(scene) -> Reconstruction:
     """A synthetic scene's ground truth as a :class:`Reconstruction` (tracks = people)."""
     truth = scene.truth
@@ -67,8 +95,8 @@ def write_scene(scene, out_dir: str | os.PathLike) -> dict[str, Path]:
 
     Returns
     -------
-    dict with the paths of ``"calibration"`` (the TOML), ``"detections"`` (the ``pose/`` folder)
-    and ``"truth"`` (``truth.json``).
+    dict with the paths of ``"calibration"`` (the TOML), ``"detections"`` (the ``pose/`` folder),
+    ``"truth"`` (``truth.json``) and ``"config"`` (``Config.toml``, holding the frame rate).
     """
     from .io import write_calibration_toml, write_openpose
     from .io.reconstruction import write_reconstruction
@@ -79,7 +107,10 @@ def write_scene(scene, out_dir: str | os.PathLike) -> dict[str, Path]:
     write_openpose(scene.detections, scene.rig, pose)
     truth = write_reconstruction(truth_reconstruction(scene), out / "truth.json",
                                  extra={"truth": {"preset": scene.preset, "seed": int(scene.seed)}})
-    return {"calibration": calib, "detections": pose, "truth": truth}
+    config = out / "Config.toml"
+    config.write_text("# Written by skeletrack synth: the scene's frame rate, read as Pose2Sim reads it.\n"
+                      f"[project]\nframe_rate = {float(scene.fps)!r}\n")
+    return {"calibration": calib, "detections": pose, "truth": truth, "config": config}
 
 
 def export_openpose(rec: Reconstruction, detections, folder: str | os.PathLike) -> dict[str, Path]:

@@ -3,12 +3,19 @@
 Calibrations: :func:`read_calibration` (Pose2Sim TOML, EasyMocap/OpenCV YAML, projection
 matrices, 4D Association, VoxelPose, CMU Panoptic) and :func:`write_calibration_toml`.
 
+Outputs besides ``OUT.json`` (:mod:`skeletrack.io.reconstruction`): OpenSim ``.trc`` per track,
+``.c3d`` (needs ``ezc3d``: ``pip install "skeletrack[c3d]"``), long-format ``.csv`` and ``.npz``
+arrays, and a Pose2Sim project's ``pose-3d/`` files, in :mod:`skeletrack.io.export`.
+
 Detections: :func:`read_detections` recognises the format and calls the reader:
 
 =============  ================================================  ============================
 format         input                                             reader
 =============  ================================================  ============================
 ``openpose``   folder of per-camera folders of OpenPose JSON     :func:`read_openpose`
+``coco``       COCO-keypoint JSON (mmpose, rtmlib): one file     :func:`read_coco`
+               per camera, or per-camera folders of per-frame
+               files
 ``voxelpose``  VoxelPose's 2D-prediction ``.pkl``                :func:`read_voxelpose_pkl`
 ``bottomup``   4D Association ``detection/<n>.txt`` folder       ``io.bottomup.read_bottomup``
 =============  ================================================  ============================
@@ -32,6 +39,19 @@ from ..errors import InputError
 from ..skeleton import Skeleton, get_skeleton
 from ..structures import DetectionSequence
 from .calibration import CALIBRATION_FORMATS, read_calibration, write_calibration_toml
+from .coco import is_coco, read_coco
+from .export import (
+    read_c3d,
+    read_csv,
+    read_npz,
+    read_trc,
+    write_c3d,
+    write_csv,
+    write_npz,
+    write_pose2sim_outputs,
+    write_trc,
+    write_trc_files,
+)
 from .matching import match_folders, name_tokens
 from .openpose import read_openpose, write_openpose
 from .voxelpose import read_voxelpose_pkl
@@ -46,13 +66,24 @@ __all__ = [
     "read_openpose",
     "write_openpose",
     "read_voxelpose_pkl",
+    "read_coco",
     "read_detections",
+    "write_trc",
+    "write_trc_files",
+    "read_trc",
+    "write_c3d",
+    "read_c3d",
+    "write_csv",
+    "read_csv",
+    "write_npz",
+    "read_npz",
+    "write_pose2sim_outputs",
     "detection_format",
 ]
 
 logger = logging.getLogger(__name__)
 
-DETECTION_FORMATS: tuple[str, ...] = ("openpose", "voxelpose", "bottomup")
+DETECTION_FORMATS: tuple[str, ...] = ("openpose", "voxelpose", "bottomup", "coco")
 
 # Formats read by optional modules of this package: format -> (module, reader, recogniser).
 # They are tried before the built-in recognisers, in this order.
@@ -113,6 +144,9 @@ def detection_format(path: str | os.PathLike) -> str:
             return fmt
     if _is_pickle(path):
         return "voxelpose"
+    # Before OpenPose: both are folders of JSON files; is_coco rejects OpenPose content.
+    if is_coco(path):
+        return "coco"
     if _is_openpose(path):
         return "openpose"
     available = [
@@ -121,7 +155,8 @@ def detection_format(path: str | os.PathLike) -> str:
     ]
     raise InputError(
         "cannot recognise the detection format: expected a folder of per-camera folders of OpenPose "
-        "JSON files, a VoxelPose .pkl, or a folder of 4D Association <n>.txt files; "
+        "JSON files, COCO-keypoint JSON (one file or one folder per camera), a VoxelPose .pkl, or a "
+        "folder of 4D Association <n>.txt files; "
         f"formats available: {', '.join(available)}",
         path,
     )
@@ -145,8 +180,8 @@ def read_detections(
     format : str, optional
         One of :data:`DETECTION_FORMATS`; recognised from the content when omitted.
     skeleton : Skeleton or str, optional
-        Keypoint layout. OpenPose JSON files are read with it (guessed when omitted); the other
-        formats have a fixed layout, which must then agree.
+        Keypoint layout. OpenPose and COCO JSON files are read with it (recognised from the
+        keypoint count when omitted); the other formats have a fixed layout, which must then agree.
 
     Returns
     -------
@@ -172,6 +207,8 @@ def read_detections(
             raise InputError(f"unknown detection format {format!r}; known: {', '.join(DETECTION_FORMATS)}", path)
     if fmt == "openpose":
         return read_openpose(path, rig, skeleton)
+    if fmt == "coco":
+        return read_coco(path, rig, skeleton)
     if fmt == "voxelpose":
         seq = read_voxelpose_pkl(path, rig)
     else:
