@@ -196,3 +196,68 @@ def test_compiled_ray_intersection_matches_triangulate_rays():
         np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
         np.testing.assert_allclose(got[np.isfinite(got)], want[np.isfinite(want)], atol=1e-9)
         assert np.isnan(got[:2]).all() and np.isfinite(got).sum() > 500
+
+
+def _triangulate_views_reference(dirs, w, centers, focal_px, params):
+    """The NumPy statement of what ``_ransac.triangulate_joints`` computes in one pass."""
+    from skeletrack import _ransac
+    from skeletrack.triangulation import _ray_distance, _view_pairs, triangulate_rays
+
+    J, C = w.shape
+    seen = (w > 0) & np.all(np.isfinite(dirs), axis=-1)
+    w = np.where(seen, w, 0.0)
+    nviews = seen.sum(axis=1)
+    status = np.full(J, JointStatus.OK, dtype=np.int8)
+    status[nviews == 0] = JointStatus.NOT_DETECTED
+    status[nviews == 1] = JointStatus.TOO_FEW_VIEWS
+    inliers = seen & (nviews >= 2)[:, None]
+    gate = params.inlier_m
+    multi = np.flatnonzero(nviews >= 3)
+    if params.ransac and len(multi):
+        best, failed = _msac_reference(dirs[multi], seen[multi], centers, _view_pairs(C, params.max_hypotheses), gate)
+        inliers[multi] = best
+        status[multi[failed]] = JointStatus.NO_CONSENSUS
+    X = triangulate_rays(centers, dirs, np.where(inliers, w, 0.0), focal_px, params.refine_iterations)
+    status[(status == JointStatus.OK) & ~np.all(np.isfinite(X), axis=1)] = JointStatus.DEGENERATE
+    ok = status == JointStatus.OK
+    with np.errstate(invalid="ignore"):
+        dist = _ray_distance(X[:, None, :], centers, dirs)
+        disagree = ok & (inliers.sum(axis=1) == 2) & np.any(inliers & ~(dist < gate), axis=1)
+        status[disagree] = JointStatus.NO_CONSENSUS
+        depth = np.sum((X[:, None, :] - centers) * dirs, axis=-1)
+        status[(status == JointStatus.OK) & np.any(inliers & ~(depth > 0), axis=1)] = JointStatus.BEHIND_CAMERA
+    dots = np.einsum("jai,jbi->jab", np.nan_to_num(dirs), np.nan_to_num(dirs))
+    min_dot = np.where(inliers[:, :, None] & inliers[:, None, :], dots, 1.0).min(axis=(1, 2))
+    narrow = (status == JointStatus.OK) & (min_dot > np.cos(np.radians(params.min_ray_angle_deg)))
+    status[narrow] = JointStatus.DEGENERATE
+    good = status == JointStatus.OK
+    X[~good] = np.nan
+    return X, status, inliers & good[:, None]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_compiled_triangulation_matches_its_numpy_statement(seed):
+    from skeletrack import _ransac
+    from skeletrack.triangulation import triangulate_views
+
+    assert (_ransac.OK, _ransac.TOO_FEW_VIEWS, _ransac.DEGENERATE, _ransac.BEHIND_CAMERA, _ransac.NO_CONSENSUS,
+            _ransac.NOT_DETECTED) == tuple(int(s) for s in (JointStatus.OK, JointStatus.TOO_FEW_VIEWS,
+                                                            JointStatus.DEGENERATE, JointStatus.BEHIND_CAMERA,
+                                                            JointStatus.NO_CONSENSUS, JointStatus.NOT_DETECTED))
+    rng = np.random.default_rng(seed)
+    C, M = 6, 600
+    centers = rng.normal(size=(C, 3)) * 5
+    centers[1] = centers[0] + [0.01, 0, 0]                          # a near-duplicate camera
+    X = rng.normal(size=(M, 3))
+    dirs = X[:, None, :] - centers[None] + rng.normal(size=(M, C, 3)) * 0.03
+    dirs[rng.random((M, C)) < 0.15] *= -1                            # some rays point away
+    dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
+    w = rng.random((M, C)) * (rng.random((M, C)) < 0.7)
+    w[:40, 2:] = 0.0                                                 # two views, often the near-duplicates
+    params = TriangulationParams()
+    got = triangulate_views(dirs, w, centers, np.full(C, 1000.0), params)
+    want = _triangulate_views_reference(dirs, w, centers, np.full(C, 1000.0), params)
+    np.testing.assert_array_equal(got.status, want[1])
+    np.testing.assert_array_equal(got.inliers, want[2])
+    np.testing.assert_allclose(got.points, want[0], atol=1e-9)
+    assert len(set(got.status.tolist())) >= 4                        # the cases were exercised

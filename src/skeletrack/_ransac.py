@@ -97,13 +97,6 @@ def best_inliers(dirs, seen, centers, pairs, gate):
     return inliers, failed
 
 
-def warm_up() -> None:
-    """Compile :func:`best_inliers` for the argument types the pipeline passes (cached on disk)."""
-    best_inliers(np.ones((1, 2, 3)) / np.sqrt(3.0), np.ones((1, 2), np.bool_), np.zeros((2, 3)),
-                 np.array([[0, 1]], np.intp), 0.1)
-    triangulate_rays(np.zeros((2, 3)), np.ones((1, 2, 3)) / np.sqrt(3.0), np.ones((1, 2)), np.ones(2), 2)
-
-
 @njit(cache=True)
 def triangulate_rays(centers, dirs, w, f2, iterations):
     """Compiled :func:`skeletrack.triangulation.triangulate_rays` for (M, C) observations.
@@ -182,3 +175,110 @@ def triangulate_rays(centers, dirs, w, f2, iterations):
                     weight[c] = 0.0
         out[m, 0], out[m, 1], out[m, 2] = x0, x1, x2
     return out
+
+
+# JointStatus codes (skeletrack.structures.JointStatus; a test checks they agree).
+OK, TOO_FEW_VIEWS, DEGENERATE, BEHIND_CAMERA, NO_CONSENSUS, NOT_DETECTED = 0, 1, 2, 3, 4, 6
+
+
+@njit(cache=True)
+def triangulate_joints(dirs, w, centers, f2, pairs, gate, ransac, iterations, cos_min_angle):
+    """The whole of ``triangulation.triangulate_views`` in one pass (see it for the method).
+
+    Parameters
+    ----------
+    dirs : (M, C, 3), w : (M, C), centers : (C, 3), f2 : (C,) squared focal lengths
+    pairs : (H, 2) view pairs of the hypotheses; gate : float, metres; ransac : bool
+    iterations : int, reweighting passes; cos_min_angle : float, cos of the least ray angle
+        (> 1 disables the check)
+
+    Returns
+    -------
+    X : (M, 3) float64, NaN unless OK; status : (M,) int8; inliers : (M, C) bool
+    """
+    M, C = w.shape
+    seen = np.zeros((M, C), np.bool_)
+    nviews = np.zeros(M, np.int64)
+    for m in range(M):
+        for c in range(C):
+            if w[m, c] > 0 and np.isfinite(dirs[m, c, 0]) and np.isfinite(dirs[m, c, 1]) and np.isfinite(dirs[m, c, 2]):
+                seen[m, c] = True
+                nviews[m] += 1
+    status = np.zeros(M, np.int8)
+    inliers = np.zeros((M, C), np.bool_)
+    for m in range(M):
+        if nviews[m] == 0:
+            status[m] = NOT_DETECTED
+        elif nviews[m] == 1:
+            status[m] = TOO_FEW_VIEWS
+        else:
+            for c in range(C):
+                inliers[m, c] = seen[m, c]
+    if ransac:
+        multi = np.flatnonzero(nviews >= 3)
+        if multi.shape[0] > 0:
+            inl, failed = best_inliers(dirs[multi], seen[multi], centers, pairs, gate)
+            for e in range(multi.shape[0]):
+                m = multi[e]
+                for c in range(C):
+                    inliers[m, c] = inl[e, c]
+                if failed[e]:
+                    status[m] = NO_CONSENSUS
+    wi = np.zeros((M, C))
+    for m in range(M):
+        for c in range(C):
+            if inliers[m, c]:
+                wi[m, c] = w[m, c]
+    X = triangulate_rays(centers, dirs, wi, f2, iterations)
+    g2 = gate * gate
+    for m in range(M):
+        if status[m] != OK:
+            continue
+        n_inl = 0
+        for c in range(C):
+            n_inl += inliers[m, c]
+        if not (np.isfinite(X[m, 0]) and np.isfinite(X[m, 1]) and np.isfinite(X[m, 2])):
+            status[m] = DEGENERATE
+            continue
+        disagree, behind = False, False
+        for c in range(C):
+            if not inliers[m, c]:
+                continue
+            vx, vy, vz = X[m, 0] - centers[c, 0], X[m, 1] - centers[c, 1], X[m, 2] - centers[c, 2]
+            depth = vx * dirs[m, c, 0] + vy * dirs[m, c, 1] + vz * dirs[m, c, 2]
+            s = depth if depth > 0 else 0.0
+            rx, ry, rz = vx - s * dirs[m, c, 0], vy - s * dirs[m, c, 1], vz - s * dirs[m, c, 2]
+            if n_inl == 2 and not (rx * rx + ry * ry + rz * rz < g2):
+                disagree = True  # two views cannot outvote each other: they must agree within the gate
+            if not depth > 0:
+                behind = True
+        if disagree:
+            status[m] = NO_CONSENSUS
+        elif behind:
+            status[m] = BEHIND_CAMERA
+        elif cos_min_angle <= 1.0:
+            least = 1.0
+            for a in range(C):
+                if not inliers[m, a]:
+                    continue
+                for b in range(C):
+                    if inliers[m, b]:
+                        dot = dirs[m, a, 0] * dirs[m, b, 0] + dirs[m, a, 1] * dirs[m, b, 1] + dirs[m, a, 2] * dirs[m, b, 2]
+                        least = min(least, dot)
+            if least > cos_min_angle:
+                status[m] = DEGENERATE
+    for m in range(M):
+        if status[m] != OK:
+            X[m, 0] = X[m, 1] = X[m, 2] = np.nan
+            for c in range(C):
+                inliers[m, c] = False
+    return X, status, inliers
+
+
+def warm_up() -> None:
+    """Compile :func:`best_inliers` for the argument types the pipeline passes (cached on disk)."""
+    best_inliers(np.ones((1, 2, 3)) / np.sqrt(3.0), np.ones((1, 2), np.bool_), np.zeros((2, 3)),
+                 np.array([[0, 1]], np.intp), 0.1)
+    triangulate_rays(np.zeros((2, 3)), np.ones((1, 2, 3)) / np.sqrt(3.0), np.ones((1, 2)), np.ones(2), 2)
+    triangulate_joints(np.ones((1, 2, 3)) / np.sqrt(3.0), np.ones((1, 2)), np.zeros((2, 3)), np.ones(2),
+                       np.array([[0, 1]], np.intp), 0.1, True, 2, 0.99)

@@ -34,7 +34,7 @@ from scipy.optimize import linear_sum_assignment
 
 from . import _algorithm1
 from .camera import Rig
-from .costs import PoseViews, pairwise_2d2d, point_ray_distance, pose_cost
+from .costs import PoseViews, pairwise_2d2d
 from .correction import CorrectionParams, correct_swaps, exchange_limbs, swaps_against_skeletons
 from .skeleton import Skeleton
 from .structures import SWAP_BITS, FrameDetections, FrameResult, JointStatus
@@ -447,14 +447,19 @@ def adopt_orphans(views: PoseViews, groups: dict[int, np.ndarray], tris: dict[in
         perms.append(perm)
     S = np.stack([tris[r].points for r in roots])  # (R, J, 3)
     sp = np.asarray(single)
+    R = len(roots)
+    # In orientation o the pose's joint perm[j] faces the skeleton's joint j: measure the poses as
+    # detected against the skeletons with their joints permuted alike (perm is its own inverse).
+    mirrored = np.ascontiguousarray(np.concatenate([S[:, perm] for perm in perms]))  # (O R, J, 3)
+    cap = np.inf if params.joint_cost_cap_m is None else float(params.joint_cost_cap_m)
+    cost_all, shared_all = _algorithm1.skeleton_costs(np.ascontiguousarray(views.centers[sp]),
+                                                      np.ascontiguousarray(views.dirs[sp]),
+                                                      np.ascontiguousarray(views.valid[sp]), mirrored, cap)
     cand = []
-    for o, perm in enumerate(perms):
-        # Joint j of the skeleton faces the pose's joint perm[j].
-        d = point_ray_distance(S[None], views.centers[sp][:, None, None, :], views.dirs[sp][:, perm][:, None])
-        d[~np.broadcast_to(views.valid[sp][:, perm][:, None], d.shape)] = np.nan
-        cost, shared, _ = pose_cost(d, params.joint_cost_cap_m)  # (S, R)
-        for i, k in zip(*np.nonzero((cost < params.tau_m) & (shared >= params.min_shared_joints))):
-            cand.append((float(cost[i, k]), o, int(sp[i]), roots[k]))
+    ok = (cost_all < params.tau_m) & (shared_all >= params.min_shared_joints)  # (S, O R)
+    for i, ok_k in zip(*np.nonzero(ok)):
+        o, k = divmod(int(ok_k), R)
+        cand.append((float(cost_all[i, ok_k]), o, int(sp[i]), roots[k]))
     cand.sort()
     taken: set[tuple[int, int]] = set()
     done: set[int] = set()

@@ -223,6 +223,15 @@ def triangulate_views(dirs: np.ndarray, w: np.ndarray, centers: np.ndarray, foca
                       params: TriangulationParams = TriangulationParams()) -> GroupTriangulation:
     """Triangulate J joints seen by up to C cameras, robustly (RANSAC over views).
 
+    A joint seen by three views or more: every view pair of :func:`_view_pairs` makes a hypothesis
+    (the midpoint of the common perpendicular of its two rays), scored by MSAC over all its views
+    (squared ray distance, truncated at ``inlier_m``); the best one's inliers are kept
+    (``NO_CONSENSUS`` with fewer than two). The inliers are intersected by
+    :func:`triangulate_rays` (least squares reweighted to pixels). Then: two views that disagree
+    beyond the gate are ``NO_CONSENSUS`` (neither outvotes the other), a point behind an inlier
+    camera is ``BEHIND_CAMERA``, inlier rays spanning less than ``min_ray_angle_deg`` (or a
+    singular system) are ``DEGENERATE``. Compiled in one pass (:mod:`skeletrack._ransac`).
+
     Parameters
     ----------
     dirs : (J, C, 3) float64
@@ -240,49 +249,14 @@ def triangulate_views(dirs: np.ndarray, w: np.ndarray, centers: np.ndarray, foca
     GroupTriangulation (bone lengths are not checked here; see :func:`reject_bone_outliers`).
     """
     J, C = w.shape
-    seen = (w > 0) & np.all(np.isfinite(dirs), axis=-1)
-    w = np.where(seen, w, 0.0)
-    nviews = seen.sum(axis=1)
-    status = np.full(J, JointStatus.OK, dtype=np.int8)
-    status[nviews == 0] = JointStatus.NOT_DETECTED
-    status[nviews == 1] = JointStatus.TOO_FEW_VIEWS
-    inliers = seen & (nviews >= 2)[:, None]
-    gate = params.inlier_m
-
-    multi = nviews >= 3
-    if params.ransac and np.any(multi):
-        # RANSAC over views, exhaustive over view pairs: each pair's rays give a hypothesis, scored
-        # by MSAC (truncated squared ray distances of every view that saw the joint).
-        pairs = _view_pairs(C, params.max_hypotheses)
-        jm = np.flatnonzero(multi)
-        best_inl, failed = _ransac.best_inliers(np.ascontiguousarray(dirs[jm]), np.ascontiguousarray(seen[jm]),
-                                                np.ascontiguousarray(centers, dtype=float), pairs, float(gate))
-        inliers[jm] = best_inl
-        status[jm[failed]] = JointStatus.NO_CONSENSUS
-
+    pairs = _view_pairs(C, params.max_hypotheses)
     f2 = np.broadcast_to(np.asarray(focal_px, dtype=float) ** 2, (C,)).copy()
-    X = _ransac.triangulate_rays(np.ascontiguousarray(centers, dtype=float), np.ascontiguousarray(dirs, dtype=float),
-                                 np.where(inliers, w, 0.0), f2, int(params.refine_iterations))
-
-    ok = status == JointStatus.OK
-    dist = _ray_distance(X[:, None, :], centers, dirs)
-    # Two views cannot outvote each other: their rays must at least agree within the gate.
-    check = ok & (inliers.sum(axis=1) == 2)
-    disagree = check & np.any(inliers & ~(dist < gate), axis=1)
-    status[disagree] = JointStatus.NO_CONSENSUS
-    depth = np.sum((X[:, None, :] - centers) * dirs, axis=-1)
-    behind = (status == JointStatus.OK) & np.any(inliers & ~(depth > 0), axis=1)
-    status[behind] = JointStatus.BEHIND_CAMERA
-    if params.min_ray_angle_deg > 0:
-        dots = dirs @ np.swapaxes(dirs, -1, -2)  # (J, C, C)
-        pair_ok = inliers[:, :, None] & inliers[:, None, :]
-        min_dot = np.where(pair_ok, dots, 1.0).min(axis=(1, 2))
-        narrow = (status == JointStatus.OK) & (min_dot > np.cos(np.radians(params.min_ray_angle_deg)))
-        status[narrow] = JointStatus.DEGENERATE
-    status[(status == JointStatus.OK) & ~np.all(np.isfinite(X), axis=1)] = JointStatus.DEGENERATE
-    good = status == JointStatus.OK
-    X[~good] = np.nan
-    return GroupTriangulation(X, status, inliers & good[:, None])
+    cos_min = np.cos(np.radians(params.min_ray_angle_deg)) if params.min_ray_angle_deg > 0 else 2.0
+    X, status, inliers = _ransac.triangulate_joints(
+        np.ascontiguousarray(dirs, dtype=float), np.ascontiguousarray(w, dtype=float),
+        np.ascontiguousarray(centers, dtype=float), f2, pairs, float(params.inlier_m), bool(params.ransac),
+        int(params.refine_iterations), float(cos_min))
+    return GroupTriangulation(X, status, inliers)
 
 
 def implausible_bones(points: np.ndarray, skeleton: Skeleton,
