@@ -100,8 +100,6 @@ def _config(args):
     config = apply_overrides(config, getattr(args, "set", None) or [])
     if getattr(args, "no_refine", False):
         config = dataclasses.replace(config, refinement=dataclasses.replace(config.refinement, enabled=False))
-    if getattr(args, "workers", None) is not None:
-        config = dataclasses.replace(config, refinement=dataclasses.replace(config.refinement, workers=args.workers))
     return config
 
 
@@ -137,7 +135,29 @@ def _summary_lines(rec, seconds: float) -> list[str]:
     return lines
 
 
-def _run_reconstruct(seq, config, quiet: bool):
+def _executor(args):
+    """The executor the flags ask for: (executor or None, workers)."""
+    from .execution import DaskExecutor, local_executor
+
+    scheduler, local = getattr(args, "scheduler", None), getattr(args, "dask_local", None)
+    workers = getattr(args, "workers", None)
+    if scheduler and local:
+        raise InputError("give --scheduler or --dask-local, not both")
+    if scheduler or local:
+        if local is not None and local < 1:
+            raise InputError(f"--dask-local needs at least 1 worker; got {local}")
+        ex = DaskExecutor(scheduler=scheduler, local_workers=local)
+        return ex, ex.workers
+    if workers is not None and workers < 0:
+        raise InputError(f"--workers must be >= 0; got {workers}")
+    if workers is not None and workers != 1:
+        n = workers or (os.cpu_count() or 1)
+        return local_executor(n), n
+    return None, 1
+
+
+def _run_reconstruct(seq, config, quiet: bool, args=None):
+    from .execution import ChunkParams
     from .pipeline import reconstruct
 
     if not quiet and not _kernel_cached():
@@ -152,11 +172,22 @@ def _run_reconstruct(seq, config, quiet: bool):
         bars[-1].update(1)
 
     t0 = time.perf_counter()
+    executor, workers = _executor(args) if args is not None else (None, 1)
+    checkpoint = getattr(args, "checkpoint", None)
+    chunks = ChunkParams(chunk_frames=args.chunk_frames) if getattr(args, "chunk_frames", None) else None
     try:
-        rec = reconstruct(seq, config, on_frame=lambda _: bar.update(1), on_track=on_track)
+        rec = reconstruct(seq, config, on_frame=lambda _: bar.update(1), on_track=on_track, executor=executor,
+                          workers=workers, chunks=chunks, checkpoint=checkpoint)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
     finally:
         for b in bars:
             b.close()
+        if executor is not None:
+            (executor.close() if hasattr(executor, "close") else executor.shutdown())
+    if "chunks" in rec.stats:
+        log.info("%d chunks on %d workers: %d run again from the previous chunk, %d from the checkpoint",
+                 rec.stats["chunks"], workers, rec.stats["chunks_rerun"], rec.stats["chunks_from_checkpoint"])
     return rec, time.perf_counter() - t0
 
 
@@ -217,7 +248,7 @@ def cmd_reconstruct(args) -> int:
         _require("rerun", "rerun", "--rerun")
     log.info("%d frames, %d cameras (%s), skeleton %s, %s fps", len(seq), len(seq.rig), ", ".join(seq.rig.names),
              seq.skeleton.name, f"{fps:g}" if fps else "unknown")
-    rec, seconds = _run_reconstruct(seq, config, args.quiet)
+    rec, seconds = _run_reconstruct(seq, config, args.quiet, args)
     written = [write_reconstruction(rec, out)]
     written += _write_exports(rec, seq, args, fps, pose3d)
     for line in _summary_lines(rec, seconds):
@@ -365,7 +396,7 @@ def cmd_compare(args) -> int:
     runs = {}
     for name, enabled in (("plain triangulation", False), ("refined", True)):
         cfg = dataclasses.replace(config, refinement=dataclasses.replace(config.refinement, enabled=enabled))
-        rec, seconds = _run_reconstruct(seq, cfg, args.quiet)
+        rec, seconds = _run_reconstruct(seq, cfg, args.quiet, args)
         runs[name] = (rec, seconds)
         if args.output_dir:
             out = Path(args.output_dir) / f"{name.split()[0]}.json"
@@ -553,7 +584,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--config", metavar="FILE", help="TOML configuration (see `skeletrack config`)")
     r.add_argument("--frames", metavar="A:B", help="process frames A..B-1 only")
     r.add_argument("--no-refine", action="store_true", help="skip the factor-graph refinement: plain triangulation")
-    r.add_argument("--workers", type=int, metavar="N", help="processes refining tracks in parallel (0: one per core)")
+    r.add_argument("--workers", type=int, metavar="N",
+                   help="processes running frames and tracks in parallel (0: one per core; output identical to 1)")
+    r.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a Dask cluster (pip install \"skeletrack[dask]\")")
+    r.add_argument("--dask-local", type=int, metavar="N", help="run on a local Dask cluster of N workers")
+    r.add_argument("--checkpoint", metavar="DIR",
+                   help="save finished chunks in DIR; rerun the same command to resume after an interruption")
+    r.add_argument("--chunk-frames", type=int, metavar="N", help="frames per chunk of a parallel or checkpointed run (500)")
     r.add_argument("--set", action="append", default=[], metavar="STAGE.KEY=VALUE",
                    help="override one configuration parameter (repeatable), e.g. --set association.tau_m=0.12")
     r.add_argument("--fps", type=float, metavar="HZ",
@@ -581,7 +618,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--skeleton", metavar="NAME")
     m.add_argument("--config", metavar="FILE")
     m.add_argument("--frames", metavar="A:B")
-    m.add_argument("--workers", type=int, metavar="N")
+    m.add_argument("--workers", type=int, metavar="N", help="processes running frames and tracks in parallel")
     m.add_argument("--set", action="append", default=[], metavar="STAGE.KEY=VALUE", help="override one parameter")
     m.add_argument("--truth", metavar="TRUTH", help="also score both (truth.json, gt.txt or actorsGT.mat)")
     m.add_argument("--frame-offset", type=int, default=0, metavar="N")

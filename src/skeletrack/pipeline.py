@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import time
 from typing import Callable
 
@@ -11,6 +12,7 @@ import numpy as np
 from . import _algorithm1, _ransac, _swap_consensus
 from .association import associate_frame
 from .config import Config
+from .execution import ChunkParams, chunked_per_frame
 from .refinement import TrackProblem, refine_tracks
 from .structures import DetectionSequence, FrameResult, Reconstruction, Track
 from .tracking import IncrementalTracker
@@ -68,7 +70,9 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
 
 def reconstruct(detections: DetectionSequence, config: Config = Config(),
                 on_frame: Callable[[FrameResult], None] | None = None,
-                on_track: Callable[[object], None] | None = None) -> Reconstruction:
+                on_track: Callable[[object], None] | None = None, *,
+                executor=None, workers: int = 1, chunks: ChunkParams | None = None,
+                checkpoint: str | os.PathLike | None = None) -> Reconstruction:
     """Reconstruct tracked 3D skeletons from multi-view 2D detections.
 
     Stages: 2D error correction, cross-view association and triangulation per frame, then
@@ -85,6 +89,17 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
         Called once per processed frame with its :class:`FrameResult` (for progress bars).
     on_track : callable, optional
         Called once per refined track with its :class:`~skeletrack.refinement.RefinementResult`.
+    executor : optional
+        Run the per-frame stages in chunks and refine the tracks on it: a
+        :class:`concurrent.futures.Executor` (:func:`skeletrack.execution.local_executor`) or a
+        ``dask.distributed.Client``; the output is the serial run's (:mod:`skeletrack.execution`).
+    workers : int
+        The executor's workers (how many chunks run ahead).
+    chunks : ChunkParams, optional
+        How to split the frames (with an executor or a checkpoint).
+    checkpoint : folder, optional
+        Save each finished chunk there; a rerun with the same input and configuration resumes
+        from the saved chunks and gives the same output.
 
     Returns
     -------
@@ -112,7 +127,15 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     per_frame_tracks: list[Track] = []
     t_track = 0.0
     reproj_sum, reproj_n = 0.0, 0
-    for result in per_frame(detections, config, on_frame, timings, predict):
+    chunked = executor is not None or checkpoint is not None
+    if chunked:
+        chunk_stats: dict = {}
+        t_start = time.perf_counter()
+        stream = chunked_per_frame(detections, config, executor, chunks or ChunkParams(), checkpoint, workers,
+                                   on_frame, chunk_stats)
+    else:
+        stream = per_frame(detections, config, on_frame, timings, predict)
+    for result in stream:
         frames.append(result.frame)
         ok = np.isfinite(result.reproj_px)
         reproj_sum += float(result.reproj_px[ok].sum())
@@ -131,6 +154,8 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
                 per_frame_tracks.append(Track(first + k, np.array([result.frame]), result.points[k:k + 1].copy()))
             labels.append((result.frame, tuple(np.where(lab >= 0, lab + first, -1) for lab in result.labels),
                            result.swapped))
+    if chunked:
+        timings["associate"] = time.perf_counter() - t_start - t_track  # wall time, all workers together
     if tracker is not None:
         t0 = time.perf_counter()
         tracks, membership = tracker.finish()
@@ -140,7 +165,8 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     refined = []
     if refine and tracks:
         t0 = time.perf_counter()
-        tracks, refined, refined_px = _refine(tracks, membership, measured, detections, config, fps, on_track)
+        tracks, refined, refined_px = _refine(tracks, membership, measured, detections, config, fps, on_track,
+                                              executor)
         timings["refine"] = time.perf_counter() - t0
     rows, swaps = [], []
     for frame, per_cam, swapped in labels:
@@ -163,10 +189,14 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
         rec.stats["reprojection_px"] = reproj_sum / reproj_n
     if refined:
         rec.stats["refined_reprojection_px"] = refined_px
+    if chunked:
+        rec.stats.update({"chunks": float(chunk_stats["chunks"]), "chunks_rerun": float(chunk_stats["rerun"]),
+                          "chunks_from_checkpoint": float(chunk_stats["from_checkpoint"]),
+                          "chunks_task_seconds": float(chunk_stats["seconds"])})
     return rec
 
 
-def _refine(tracks, membership, measured, detections, config, fps, on_track=None):
+def _refine(tracks, membership, measured, detections, config, fps, on_track=None, executor=None):
     """Refine every track: the refined tracks, their RefinementResults, and the mean distance (px)
     of the refined joints' projections to the detections they came from."""
     rig, skeleton = detections.rig, detections.skeleton
@@ -193,7 +223,7 @@ def _refine(tracks, membership, measured, detections, config, fps, on_track=None
             obs_px[i], obs_conf[i] = px, conf
         problems.append(TrackProblem(tr.id, tr.frames, init, obs_px, obs_conf, K, R, t, skeleton.bone_array,
                                      skeleton.flip_index, float(fps)))
-    out = refine_tracks(problems, config.refinement, on_track)
+    out = refine_tracks(problems, config.refinement, on_track, executor)
     refined_tracks = [Track(tr.id, tr.frames, pts) for tr, (pts, _, _) in zip(tracks, out)]
     results = [r for _, r, _ in out]
     failed = sum(r.status == "failed" for r in results)

@@ -368,7 +368,7 @@ def _refine_job(args):
 
 
 def refine_tracks(problems: list[TrackProblem], params: RefinementParams = RefinementParams(),
-                  on_track: Callable[[RefinementResult], None] | None = None):
+                  on_track: Callable[[RefinementResult], None] | None = None, executor=None):
     """Refine several tracks, in parallel processes when ``params.workers`` says so.
 
     Parameters
@@ -377,11 +377,23 @@ def refine_tracks(problems: list[TrackProblem], params: RefinementParams = Refin
     params : RefinementParams
     on_track : callable, optional
         Called with each track's result as it finishes (progress reporting).
+    executor : optional
+        Refine on it (anything with ``submit``: a process pool, a ``dask.distributed.Client``)
+        instead of the pool ``params.workers`` asks for.
 
     Returns
     -------
     list of (points, RefinementResult, covariance) in the order of ``problems``.
     """
+    if executor is not None:
+        order = sorted(range(len(problems)), key=lambda i: -len(problems[i].frames))
+        futures = {i: executor.submit(_refine_job, (problems[i], params)) for i in order}
+        done = {}
+        for i in order:
+            done[i] = futures[i].result()
+            if on_track is not None:
+                on_track(done[i][1])
+        return [done[i] for i in range(len(problems))]
     workers = params.workers
     if workers == 0:
         work = sum(len(p.frames) for p in problems)

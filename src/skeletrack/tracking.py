@@ -477,7 +477,9 @@ class IncrementalTracker:
         it has one). Returns ids (K,) and points (K, J, 3), metres.
         """
         ids, pts = [], []
-        for tid in sorted(self._open):
+        # In the order of the tracks' last skeletons, not of their ids: the prediction then depends
+        # only on the recent frames (see window_state), as a chunked run needs.
+        for tid in sorted(self._open, key=lambda i: self._tracks[i].keys[-1]):
             t = self._tracks[tid]
             last = t.frames[-1]
             if t.keys[-1] in self._succ or not (0 < frame - last <= self.p.max_gap_frames):
@@ -490,6 +492,62 @@ class IncrementalTracker:
             pts.append(X)
         J = next(iter(self._points.values())).shape[1] if self._points else 0
         return np.array(ids, dtype=np.int64), (np.stack(pts) if pts else np.zeros((0, J, 3)))
+
+    def window_state(self) -> tuple:
+        """What the next frames' predictions and links depend on, without track ids.
+
+        That is: the skeletons of the last ``max_gap_frames`` frames (their points and whether each
+        already has a successor) and, for every track that may continue, its last two measured
+        skeletons. Two trackers with equal window states predict and link every later frame alike,
+        whatever came before; a chunked run uses this to check that a chunk started from a few
+        frames of warm-up has caught up with the serial run.
+        """
+        if not self._frames:
+            return ()
+        last = self._frames[-1]
+        window = []
+        for f in self._frames[::-1]:
+            if f <= last - self.p.max_gap_frames:
+                break
+            pts = self._points[f]
+            free = tuple((f, k) not in self._succ for k in range(len(pts)))
+            window.append((f, pts.shape, np.ascontiguousarray(pts).tobytes(), free))
+        tracks = []
+        for tid in self._open:
+            t = self._tracks[tid]
+            prev = (t.frames[-2], np.ascontiguousarray(t.raw[-2]).tobytes()) if len(t.frames) >= 2 else None
+            tracks.append((t.keys[-1], np.ascontiguousarray(t.raw[-1]).tobytes(), prev))
+        return last, tuple(window), tuple(sorted(tracks, key=lambda x: x[0]))
+
+    def trimmed(self) -> "IncrementalTracker":
+        """A copy holding only what :meth:`window_state` describes (for predicting and linking on).
+
+        It predicts and links every later frame as this tracker would (its track ids go on from
+        this one's), but knows nothing of older frames: :meth:`finish` on it gives fragments.
+        """
+        out = IncrementalTracker(self.p, self.fps, release=False)
+        if not self._frames:
+            return out
+        last = self._frames[-1]
+        keep = [f for f in self._frames if f > last - self.p.max_gap_frames]
+        out._frames = list(keep)
+        out._points = {f: self._points[f] for f in keep}
+        kept = set(keep)
+        out._succ = {a: b for a, b in self._succ.items() if a[0] in kept}
+        out._pred = {b: a for b, a in self._pred.items() if b[0] in kept}
+        out._tid = {key: tid for key, tid in self._tid.items() if key[0] in kept}
+        for tid in self._open:
+            t = self._tracks[tid]
+            n = max(2, sum(1 for f in t.frames if f in kept))
+            out._tracks[tid] = _Open(tid, t.frames[-n:], t.raw[-n:], t.keys[-n:])
+            for key in t.keys[-n:]:
+                out._tid.setdefault(key, tid)
+        for tid in set(out._tid.values()) - set(out._tracks):
+            t = self._tracks[tid]
+            out._tracks[tid] = _Open(tid, t.frames[-2:], t.raw[-2:], t.keys[-2:])
+        out._open = set(self._open)
+        out._next_id = self._next_id
+        return out
 
     def finish(self) -> tuple[list[Track], dict[tuple[int, int], int]]:
         """No more frames: the final tracks and memberships (as :func:`track` gives them)."""
