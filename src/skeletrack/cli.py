@@ -224,6 +224,41 @@ def _require(module: str, extra: str, what: str) -> None:
         raise InputError(f"{what} needs {module}: pip install \"skeletrack[{extra}]\"")
 
 
+def _stream_reconstruct(args, config, seq, fps) -> int:
+    """``reconstruct --stream``: frames in, CSV rows out, in bounded memory (pipeline.stream)."""
+    from .io.export import CsvStream
+    from .pipeline import stream
+
+    out = args.output
+    if out is None or Path(out).suffix.lower() != ".csv":
+        raise InputError("--stream writes a CSV as frames finish: give -o OUT.csv")
+    others = [flag for flag, value in (("--trc", args.trc), ("--c3d", args.c3d), ("--csv", args.csv),
+                                      ("--npz", args.npz), ("--rerun", args.rerun), ("--scheduler", args.scheduler),
+                                      ("--dask-local", args.dask_local), ("--checkpoint", args.checkpoint))
+              if value]
+    if args.workers not in (None, 1):
+        others.append("--workers")
+    if others:
+        raise InputError(f"--stream writes only the CSV, in one process; drop {', '.join(others)}")
+    if config.refinement.enabled:
+        log.info("--stream: tracked and filtered triangulation, no refinement (it needs whole tracks)")
+    bar = _progress(len(seq), "stream", args.quiet)
+    stats: dict = {}
+    t0 = time.perf_counter()
+    try:
+        with CsvStream(out, seq.skeleton.joints, fps=fps) as csv:
+            for done in stream(seq, config, on_frame=lambda _: bar.update(1), stats=stats):
+                csv.write_frame(done.frame, done.ids, done.points)
+    finally:
+        bar.close()
+    seconds = time.perf_counter() - t0
+    print(f"frames: {stats['frames']}   tracks: {stats['tracks_kept']} ({stats['tracks_culled']} culled)   "
+          f"mean reprojection: {stats['reprojection_px']:.2f} px   time: {seconds:.1f} s "
+          f"({stats['frames'] / max(seconds, 1e-9):.0f} frames/s)")
+    print(f"wrote {out} ({csv.rows} rows)")
+    return 0
+
+
 def cmd_reconstruct(args) -> int:
     from .io.reconstruction import write_reconstruction
 
@@ -231,6 +266,8 @@ def cmd_reconstruct(args) -> int:
     seq = _load_inputs(args)
     fps = _fps(args, seq)
     seq.fps = fps
+    if args.stream:
+        return _stream_reconstruct(args, config, seq, fps)
     out = args.output
     if out is None:
         if not args.project:
@@ -590,6 +627,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--dask-local", type=int, metavar="N", help="run on a local Dask cluster of N workers")
     r.add_argument("--checkpoint", metavar="DIR",
                    help="save finished chunks in DIR; rerun the same command to resume after an interruption")
+    r.add_argument("--stream", action="store_true",
+                   help="write -o OUT.csv frame by frame in bounded memory (tracking and filters, no refinement)")
     r.add_argument("--chunk-frames", type=int, metavar="N", help="frames per chunk of a parallel or checkpointed run (500)")
     r.add_argument("--set", action="append", default=[], metavar="STAGE.KEY=VALUE",
                    help="override one configuration parameter (repeatable), e.g. --set association.tau_m=0.12")

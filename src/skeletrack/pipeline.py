@@ -5,7 +5,8 @@ from __future__ import annotations
 import logging
 import os
 import time
-from typing import Callable
+from collections import deque
+from typing import Callable, Iterator
 
 import numpy as np
 
@@ -15,9 +16,9 @@ from .config import Config
 from .execution import ChunkParams, chunked_per_frame
 from .refinement import TrackProblem, refine_tracks
 from .structures import DetectionSequence, FrameResult, Reconstruction, Track
-from .tracking import IncrementalTracker
+from .tracking import IncrementalTracker, ReleasedFrame
 
-__all__ = ["reconstruct", "per_frame"]
+__all__ = ["reconstruct", "per_frame", "stream"]
 
 log = logging.getLogger(__name__)
 
@@ -194,6 +195,86 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
                           "chunks_from_checkpoint": float(chunk_stats["from_checkpoint"]),
                           "chunks_task_seconds": float(chunk_stats["seconds"])})
     return rec
+
+
+def stream(detections: DetectionSequence, config: Config = Config(),
+           on_frame: Callable[[FrameResult], None] | None = None,
+           stats: dict | None = None) -> Iterator[ReleasedFrame]:
+    """Reconstruct frame by frame in bounded memory, yielding each frame once its tracks are final.
+
+    Correction, association (guided by the tracks, as in :func:`reconstruct`), triangulation,
+    tracking, gap filling and the filters, with a :class:`~skeletrack.tracking.IncrementalTracker`
+    that forgets what no later frame needs: memory stays flat however long the sequence, as long
+    as the reader streams (the OpenPose and synthetic readers do). Frames come out in order, a few
+    dozen frames behind the input (``max_gap_frames``, more while a new track waits for its cull).
+
+    Differences from :func:`reconstruct`: no refinement (it needs whole tracks: run
+    :func:`reconstruct` for it), no 2D assignments, and the cull of short or sparse tracks is
+    decided on a track's first ``min_length_frames`` frames (see
+    :meth:`~skeletrack.tracking.IncrementalTracker.verdict`). With tracking off each frame's
+    skeletons come out at once with id -1.
+
+    Parameters
+    ----------
+    detections : DetectionSequence
+    config : Config
+    on_frame : callable, optional
+        Called with each frame's per-frame result as it is processed (progress reporting).
+    stats : dict, optional
+        Filled while running: ``frames``, ``released``, ``tracks_kept``, ``tracks_culled``,
+        ``reprojection_px`` (mean reprojection error of the triangulated joints).
+
+    Yields
+    ------
+    ReleasedFrame
+        ``ids`` the track ids, ``points (K, J, 3)`` metres, ``measured`` False for filled-in
+        skeletons; culled tracks left out, ``provisional`` all False.
+    """
+    if config.refinement.enabled and config.tracking.enabled:
+        log.info("streaming: the output is the tracked and filtered triangulation (refinement needs whole tracks)")
+    stats = {} if stats is None else stats
+    stats.update(frames=0, released=0, tracks_kept=0, tracks_culled=0, reprojection_px=float("nan"))
+    fps = detections.fps or config.tracking.fps
+    tracking = config.tracking.enabled
+    tracker = IncrementalTracker(config.tracking, fps, release=True, bounded=True) if tracking else None
+    predict = (lambda f: tracker.predict(f)[1]) if tracking and config.tracking.guide_association else None
+    waiting: deque[ReleasedFrame] = deque()  # released, but a track in it has no cull verdict yet
+    newest = -1  # track ids grow with a track's first frame, and frames come out in order
+    reproj_sum, reproj_n = 0.0, 0
+
+    def ready(done: ReleasedFrame) -> bool:
+        return all(tracker.verdict(int(t)) is not None for t in done.ids)
+
+    def emit(done: ReleasedFrame) -> ReleasedFrame:
+        nonlocal newest
+        keep = np.array([bool(tracker.verdict(int(t))) for t in done.ids], dtype=bool)
+        for t, k in zip(done.ids.tolist(), keep.tolist()):
+            if t > newest:
+                stats["tracks_kept" if k else "tracks_culled"] += 1
+        newest = max(newest, int(done.ids.max(initial=-1)))
+        stats["released"] += 1
+        return ReleasedFrame(done.frame, done.ids[keep], done.points[keep], done.measured[keep],
+                             np.zeros(int(keep.sum()), dtype=bool), done.skeleton[keep])
+
+    for result in per_frame(detections, config, on_frame, None, predict):
+        stats["frames"] += 1
+        ok = np.isfinite(result.reproj_px)
+        reproj_sum += float(result.reproj_px[ok].sum())
+        reproj_n += int(ok.sum())
+        stats["reprojection_px"] = reproj_sum / reproj_n if reproj_n else float("nan")
+        if tracker is None:
+            K = result.num_skeletons
+            stats["released"] += 1
+            yield ReleasedFrame(result.frame, np.full(K, -1, np.int64), result.points, np.ones(K, bool),
+                                np.zeros(K, bool), np.arange(K))
+            continue
+        waiting.extend(tracker.push(result))
+        while waiting and ready(waiting[0]):
+            yield emit(waiting.popleft())
+    if tracker is not None:
+        waiting.extend(tracker.flush())
+        while waiting:
+            yield emit(waiting.popleft())
 
 
 def _refine(tracks, membership, measured, detections, config, fps, on_track=None, executor=None):

@@ -27,11 +27,19 @@ filtered joints, which never change afterwards (filtering only looks ``joint_gap
 measured frames around a frame, and a filled frame only at the measured frames around it). Only
 the cull of short or sparse tracks needs a whole track: released skeletons of a track that has
 not ended are marked provisional, and :meth:`IncrementalTracker.finish` gives the final tracks.
+
+**Bounded memory.** ``IncrementalTracker(bounded=True)`` forgets what no later frame can need (the
+skeletons older than ``max_gap_frames``, the measured frames of a track beyond the filters' reach,
+tracks that have ended), so its memory stays flat however long the sequence. It cannot give whole
+tracks; its released frames carry them, and :meth:`IncrementalTracker.verdict` decides the cull
+early: on a track's first ``min_length_frames`` frames, or on all of it if it ends sooner.
 """
 
 from __future__ import annotations
 
 import logging
+from bisect import bisect_left
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -396,6 +404,9 @@ class _Open:
     frames: list[int] = field(default_factory=list)
     raw: list[np.ndarray] = field(default_factory=list)
     keys: list[tuple[int, int]] = field(default_factory=list)
+    count: int = 0  # skeletons so far (also those a bounded tracker forgot)
+    joint_sum: int = 0  # their measured joints
+    verdict: bool | None = None  # the early cull decision of a bounded tracker
 
 
 class IncrementalTracker:
@@ -408,6 +419,9 @@ class IncrementalTracker:
     release : bool
         Build the :class:`ReleasedFrame` records that :meth:`push` returns (off when only the final
         tracks are wanted: :meth:`finish` does not need them).
+    bounded : bool
+        Forget what no later frame needs, so memory stays flat over any length (module docstring);
+        :meth:`finish` is then unavailable: the released frames are the output.
 
     Example
     -------
@@ -418,19 +432,24 @@ class IncrementalTracker:
     >>> tracks, membership = tracker.finish()
     """
 
-    def __init__(self, params: TrackingParams = TrackingParams(), fps: float | None = None, release: bool = True):
+    def __init__(self, params: TrackingParams = TrackingParams(), fps: float | None = None, release: bool = True,
+                 bounded: bool = False):
         self.p = params
         self.fps = fps
         self.release = release
+        self.bounded = bounded
         self._open: set[int] = set()  # tracks that may still overlap a frame not yet released
-        self._frames: list[int] = []
+        self._frames: list[int] = []  # a bounded tracker keeps the last max_gap_frames
+        self._num_frames = 0
+        self._num_joints = 0
         self._points: dict[int, np.ndarray] = {}
         self._succ: dict = {}
         self._pred: dict = {}
         self._tid: dict = {}  # (frame, k) -> track id
         self._tracks: dict[int, _Open] = {}
         self._next_id = 0
-        self._released: set[int] = set()
+        self._pending: deque[int] = deque()  # frames not released yet
+        self._verdicts: dict[int, tuple[int, bool]] = {}  # forgotten track -> (last frame, verdict)
 
     # ----- state ------------------------------------------------------------------------------
     def push(self, result: FrameResult) -> list[ReleasedFrame]:
@@ -439,6 +458,9 @@ class IncrementalTracker:
         if self._frames and f <= self._frames[-1]:
             raise ValueError(f"frames must arrive in increasing order; got {f} after {self._frames[-1]}")
         self._frames.append(f)
+        self._num_frames += 1
+        self._num_joints = result.points.shape[1]
+        self._pending.append(f)
         self._points[f] = result.points
         for gap in range(1, self.p.max_gap_frames + 1):
             s = f - gap
@@ -464,11 +486,65 @@ class IncrementalTracker:
             t.frames.append(f)
             t.raw.append(result.points[k])
             t.keys.append(key)
+            t.count += 1
+            t.joint_sum += int(np.isfinite(result.points[k][:, 0]).sum())
+            if t.verdict is None and t.count == self.p.min_length_frames:
+                t.verdict = self._passes(t)
         released = self._release(f - self.p.max_gap_frames) if self.release else []
         # A track whose last skeleton is more than max_gap_frames old can neither grow nor overlap
         # a frame still to be released.
-        self._open = {tid for tid in self._open if f - self._tracks[tid].frames[-1] <= self.p.max_gap_frames}
+        ended = {tid for tid in self._open if f - self._tracks[tid].frames[-1] > self.p.max_gap_frames}
+        for tid in ended:
+            t = self._tracks[tid]
+            if t.verdict is None:
+                t.verdict = self._passes(t)
+        self._open -= ended
+        if self.bounded:
+            self._forget(ended)
         return released
+
+    def verdict(self, tid: int) -> bool | None:
+        """The early cull decision on a track: kept (True), culled (False) or not decided yet (None).
+
+        Decided on the track's first ``min_length_frames`` skeletons, or on all of them when it
+        ends sooner (:meth:`flush` decides the rest, as :meth:`finish` would). :meth:`finish`
+        decides on whole tracks instead, and may differ for a long track whose joints thin out.
+        """
+        t = self._tracks.get(tid)
+        if t is not None:
+            return t.verdict
+        return self._verdicts[tid][1] if tid in self._verdicts else None
+
+    def _passes(self, t: _Open, num_frames: int | None = None) -> bool:
+        """:func:`_keep` from the track's running counts."""
+        need = self.p.min_length_frames if num_frames is None else min(self.p.min_length_frames, num_frames)
+        return t.count >= need and t.joint_sum / t.count >= self.p.min_mean_joints
+
+    def _forget(self, ended: set[int]) -> None:
+        """Drop what no later frame can need (``bounded``); see the module docstring."""
+        last, gap = self._frames[-1], self.p.max_gap_frames
+        for tid in ended:
+            t = self._tracks.pop(tid)
+            self._verdicts[tid] = (t.frames[-1], bool(t.verdict))
+        if len(self._frames) > 2 * gap + 2:
+            # Links reach max_gap_frames back; the released frames' filters never reach beyond the
+            # oldest unreleased frame's window, kept per track below.
+            keep_from = last - gap
+            self._frames = [f for f in self._frames if f >= keep_from]
+            for f in [f for f in self._points if f < keep_from]:
+                del self._points[f]
+            for d in (self._succ, self._pred, self._tid):
+                for key in [key for key in d if key[0] < keep_from]:
+                    del d[key]
+            horizon = last - self.p.min_length_frames - 3 * gap - 2
+            for tid in [tid for tid, (end, _) in self._verdicts.items() if end < horizon]:
+                del self._verdicts[tid]
+        first = self._pending[0] if self._pending else last + 1
+        for tid in self._open:
+            t = self._tracks[tid]
+            drop = min(bisect_left(t.frames, first) - self.p.reach - 3, len(t.frames) - 2)
+            if drop > 64:  # in blocks, so that the copying costs O(1) per frame
+                del t.frames[:drop], t.raw[:drop], t.keys[:drop]
 
     def predict(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
         """Skeletons of the tracks that may continue into ``frame``, extrapolated to it.
@@ -490,8 +566,7 @@ class IncrementalTracker:
                 X = np.where(np.isfinite(v), X + v * (frame - last), X)
             ids.append(tid)
             pts.append(X)
-        J = next(iter(self._points.values())).shape[1] if self._points else 0
-        return np.array(ids, dtype=np.int64), (np.stack(pts) if pts else np.zeros((0, J, 3)))
+        return np.array(ids, dtype=np.int64), (np.stack(pts) if pts else np.zeros((0, self._num_joints, 3)))
 
     def window_state(self) -> tuple:
         """What the next frames' predictions and links depend on, without track ids.
@@ -531,6 +606,8 @@ class IncrementalTracker:
         last = self._frames[-1]
         keep = [f for f in self._frames if f > last - self.p.max_gap_frames]
         out._frames = list(keep)
+        out._num_frames = len(keep)
+        out._num_joints = self._num_joints
         out._points = {f: self._points[f] for f in keep}
         kept = set(keep)
         out._succ = {a: b for a, b in self._succ.items() if a[0] in kept}
@@ -539,23 +616,32 @@ class IncrementalTracker:
         for tid in self._open:
             t = self._tracks[tid]
             n = max(2, sum(1 for f in t.frames if f in kept))
-            out._tracks[tid] = _Open(tid, t.frames[-n:], t.raw[-n:], t.keys[-n:])
+            out._tracks[tid] = _Open(tid, t.frames[-n:], t.raw[-n:], t.keys[-n:], count=n,
+                                     joint_sum=int(sum(np.isfinite(x[:, 0]).sum() for x in t.raw[-n:])))
             for key in t.keys[-n:]:
                 out._tid.setdefault(key, tid)
         for tid in set(out._tid.values()) - set(out._tracks):
             t = self._tracks[tid]
-            out._tracks[tid] = _Open(tid, t.frames[-2:], t.raw[-2:], t.keys[-2:])
+            out._tracks[tid] = _Open(tid, t.frames[-2:], t.raw[-2:], t.keys[-2:], count=len(t.frames[-2:]))
         out._open = set(self._open)
         out._next_id = self._next_id
         return out
 
     def finish(self) -> tuple[list[Track], dict[tuple[int, int], int]]:
-        """No more frames: the final tracks and memberships (as :func:`track` gives them)."""
+        """No more frames: the final tracks and memberships (as :func:`track` gives them).
+
+        Raises
+        ------
+        RuntimeError
+            On a ``bounded`` tracker, which keeps no whole tracks.
+        """
+        if self.bounded:
+            raise RuntimeError("a bounded IncrementalTracker keeps no whole tracks: use its released frames")
         tracks, membership = [], {}
         for tid in sorted(self._tracks):
             t = self._tracks[tid]
             raw = np.stack(t.raw)
-            if not _keep(raw, self.p, len(self._frames)):
+            if not _keep(raw, self.p, self._num_frames):
                 continue
             full, X, _ = postprocess_track(np.array(t.frames, dtype=np.int64), raw, self.p, self.fps)
             tracks.append(Track(tid, full, X))
@@ -565,6 +651,10 @@ class IncrementalTracker:
 
     def flush(self) -> list[ReleasedFrame]:
         """Release every frame still held (end of the stream)."""
+        for tid in self._open:
+            t = self._tracks[tid]
+            if t.verdict is None:
+                t.verdict = self._passes(t, self._num_frames)
         if not self.release:
             return []
         return self._release(self._frames[-1] if self._frames else -1, final=True)
@@ -575,12 +665,8 @@ class IncrementalTracker:
 
     def _release(self, upto: int, final: bool = False) -> list[ReleasedFrame]:
         out = []
-        pending = [f for f in self._frames if f <= upto and f not in self._released]
-        if not pending:
-            return out
-        for f in pending:
-            out.append(self._frame_view(f, final))
-            self._released.add(f)
+        while self._pending and self._pending[0] <= upto:
+            out.append(self._frame_view(self._pending.popleft(), final))
         return out
 
     def _frame_view(self, f: int, final: bool) -> ReleasedFrame:
@@ -591,20 +677,20 @@ class IncrementalTracker:
                 continue
             # Only the measured frames within the filters' reach (and a skipped gap's two ends)
             # decide frame f; use a window around it so that the cost stays bounded.
-            fr = np.array(t.frames, dtype=np.int64)
-            i = int(np.searchsorted(fr, f))
+            i = bisect_left(t.frames, f)
             lo = max(0, i - self.p.reach - 1)
-            hi = min(len(fr), i + self.p.reach + 2)
-            full, X, meas = postprocess_track(fr[lo:hi], np.stack(t.raw[lo:hi]), self.p, self.fps)
+            hi = min(len(t.frames), i + self.p.reach + 2)
+            full, X, meas = postprocess_track(np.array(t.frames[lo:hi], dtype=np.int64), np.stack(t.raw[lo:hi]),
+                                              self.p, self.fps)
             j = np.searchsorted(full, f)
             if j >= len(full) or full[j] != f:
                 continue
             ids.append(tid)
             pts.append(X[j])
             measured.append(bool(meas[j]))
-            prov.append(not _keep(np.stack(t.raw), self.p) or (not final and not self._ended(t)))
+            prov.append(not self._passes(t) or (not final and not self._ended(t)))
             sk.append(t.keys[i][1] if meas[j] and i < len(t.keys) and t.keys[i][0] == f else -1)
-        J = next(iter(self._points.values())).shape[1]
+        J = self._num_joints
         order = np.lexsort((np.array(ids), ~np.array(measured, dtype=bool))) if ids else np.zeros(0, int)
         return ReleasedFrame(
             f, np.array(ids, dtype=np.int64)[order],

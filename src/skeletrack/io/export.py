@@ -65,7 +65,7 @@ import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Iterator, Mapping
+from typing import IO, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -88,6 +88,7 @@ __all__ = [
     "write_c3d",
     "read_c3d",
     "write_csv",
+    "CsvStream",
     "read_csv",
     "write_npz",
     "read_npz",
@@ -700,6 +701,52 @@ def write_csv(
                 f.write("".join(f"{lead}{track},{j},{values[3 * i]},{values[3 * i + 1]},{values[3 * i + 2]}\n"
                                 for i, j in enumerate(joints)))
     return Path(path)
+
+
+class CsvStream:
+    """The long-format CSV of :func:`write_csv`, written frame by frame (streaming runs).
+
+    Rows go to a temporary file beside ``path``, moved onto it when the ``with`` block ends without
+    an exception; an interrupted run leaves the previous file (or none), never a truncated one.
+
+    Example
+    -------
+    >>> with CsvStream("out.csv", detections.skeleton.joints, fps=30) as out:  # doctest: +SKIP
+    ...     for done in skeletrack.pipeline.stream(detections):
+    ...         out.write_frame(done.frame, done.ids, done.points)
+    """
+
+    def __init__(self, path: str | os.PathLike, joints: Sequence[str], fps: float | None = None, *,
+                 decimals: int = _DECIMALS):
+        self.path = Path(path)
+        self.joints = list(joints)
+        self.fps = _check_fps(fps, required=False)
+        self.decimals = decimals
+        self.rows = 0
+        self._cm = None
+        self._f = None
+
+    def __enter__(self) -> "CsvStream":
+        self._cm = _atomic_file(self.path, binary=False)
+        self._f = self._cm.__enter__()
+        self._f.write("frame,time,track,joint,x,y,z\n" if self.fps else "frame,track,joint,x,y,z\n")
+        return self
+
+    def write_frame(self, frame: int, ids: np.ndarray, points: np.ndarray) -> None:
+        """One frame's skeletons: ``ids (K,)`` track ids, ``points (K, J, 3)`` metres (NaN: missing)."""
+        ids = np.asarray(ids, dtype=np.int64)
+        points = np.asarray(points, dtype=float)
+        if points.shape != (len(ids), len(self.joints), 3):
+            raise ValueError(f"frame {frame}: points must be ({len(ids)}, {len(self.joints)}, 3); got {points.shape}")
+        lead = f"{frame},{frame / self.fps:.{_TIME_DECIMALS}f}," if self.fps else f"{frame},"
+        for k in np.argsort(ids, kind="stable").tolist():
+            values = _fmt(points[k].reshape(-1), self.decimals)
+            self._f.write("".join(f"{lead}{int(ids[k])},{j},{values[3 * i]},{values[3 * i + 1]},{values[3 * i + 2]}\n"
+                                  for i, j in enumerate(self.joints)))
+            self.rows += len(self.joints)
+
+    def __exit__(self, *exc) -> bool:
+        return bool(self._cm.__exit__(*exc))
 
 
 def read_csv(path: str | os.PathLike) -> PointTable:
