@@ -119,7 +119,7 @@ class Camera:
         if P.shape != (3, 4) or not np.all(np.isfinite(P)):
             raise ValueError(f"camera {name!r}: projection matrix must be finite 3x4; got shape {P.shape}")
         M = P[:, :3]
-        if abs(np.linalg.det(M)) < 1e-12 * np.abs(M).max() ** 3:
+        if abs(np.linalg.det(M)) <= 1e-12 * np.abs(M).max() ** 3:  # "<=": an all-zero block too
             raise ValueError(f"camera {name!r}: projection matrix has a singular 3x3 block")
         if np.linalg.det(M) < 0:
             # P is defined up to scale; the sign that makes det(M) > 0 gives a proper rotation.

@@ -51,10 +51,19 @@ def check_keypoints(keypoints: np.ndarray, num_joints: int, what: str = "keypoin
     Raises
     ------
     ValueError
-        Wrong shape, infinite values, NaN confidences, or confidences outside [0, 1.5] (detectors
-        such as OpenPose exceed 1 slightly; anything beyond is not a confidence).
+        Non-numeric (strings, None, booleans) or ragged input, wrong shape, infinite values, NaN
+        confidences, or confidences outside [0, 1.5] (detectors such as OpenPose exceed 1
+        slightly; anything beyond is not a confidence).
     """
-    arr = np.array(keypoints, dtype=float, copy=True)
+    try:
+        raw = np.asarray(keypoints)
+    except (TypeError, ValueError):
+        raw = None
+    # Not converted with dtype=float, which would read "12.5" strings and None (as NaN) silently.
+    if raw is None or raw.dtype.kind not in "iuf":
+        got = "ragged rows" if raw is None else f"dtype {raw.dtype}"
+        raise ValueError(f"{what} must be a (D, {num_joints}, 3) array of numbers; got {got}")
+    arr = np.array(raw, dtype=float, copy=True)
     if arr.size == 0:
         return np.zeros((0, num_joints, 3))
     if arr.ndim != 3 or arr.shape[1:] != (num_joints, 3):
@@ -126,11 +135,21 @@ class DetectionSequence:
     @classmethod
     def from_frames(cls, rig: Rig, skeleton: Skeleton, frames: Iterable[FrameDetections],
                     source: str = "memory", fps: float | None = None) -> "DetectionSequence":
-        """A sequence over frames already in memory (tests, synthetic scenes, library calls)."""
+        """A sequence over frames already in memory (tests, synthetic scenes, library calls).
+
+        Raises
+        ------
+        ValueError
+            A frame with poses for another number of cameras than the rig's, or poses that
+            :func:`check_keypoints` rejects (the message names the frame and the camera).
+        """
         by_frame = {f.frame: f for f in frames}
         for f in by_frame.values():
             if len(f.poses) != len(rig):
                 raise ValueError(f"frame {f.frame} has poses for {len(f.poses)} cameras; the rig has {len(rig)}")
+            for cam, poses in zip(rig, f.poses):
+                # Checked, not cleaned: the frames are kept as given.
+                check_keypoints(poses, skeleton.num_joints, what=f"frame {f.frame}: poses[{cam.name}]")
         return cls(rig, skeleton, sorted(by_frame), by_frame.__getitem__, source=source, fps=fps)
 
     def __len__(self) -> int:

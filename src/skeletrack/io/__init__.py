@@ -190,8 +190,8 @@ def read_detections(
     Raises
     ------
     InputError
-        Unknown or unrecognised format, a format whose reader is not installed, a layout other
-        than ``skeleton``, or any error of the reader.
+        Unknown or unrecognised format, a format whose reader is not installed, an unknown
+        ``skeleton`` or a layout other than it, or any error of the reader.
 
     Example
     -------
@@ -199,6 +199,11 @@ def read_detections(
     >>> seq = read_detections("pred_shelf_maskrcnn_hrnet_coco.pkl", rig)  # doctest: +SKIP
     """
     path = Path(path)
+    if skeleton is not None:
+        try:
+            skeleton = get_skeleton(skeleton)
+        except ValueError as e:
+            raise InputError(str(e), path) from None
     if format is None:
         fmt = detection_format(path)
     else:
@@ -220,9 +225,9 @@ def read_detections(
         if read is None:
             raise InputError(f"skeletrack.io.{module} has no {reader}() to read the {fmt!r} format", path)
         seq = read(path, rig)
-    if skeleton is not None and get_skeleton(skeleton).name != seq.skeleton.name:
+    if skeleton is not None and skeleton.name != seq.skeleton.name:
         raise InputError(
-            f"the {fmt} detections use the {seq.skeleton.name} layout; skeleton={get_skeleton(skeleton).name!r} was asked",
+            f"the {fmt} detections use the {seq.skeleton.name} layout; skeleton={skeleton.name!r} was asked",
             path,
         )
     return seq

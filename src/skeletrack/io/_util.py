@@ -160,14 +160,17 @@ def numeric_array(
     Raises
     ------
     InputError
-        Non-numeric values (strings, null, booleans), ragged lists, a wrong shape, or non-finite
-        values.
+        Non-numeric values (strings, null, booleans), ragged lists, integers too large for a float,
+        a wrong shape, or non-finite values.
     """
     bad = _check_numbers(value)
     if bad is not None:
         raise InputError(f"{what} must hold numbers; found {bad!r}", path)
     try:
         arr = np.array(value, dtype=float)
+    except OverflowError:
+        # An integer literal beyond float range (JSON and TOML integers are unbounded).
+        raise InputError(f"{what} holds a number too large for a float: {short_repr(value)}", path) from None
     except (ValueError, TypeError):
         raise InputError(f"{what} must be a rectangular array of numbers; got {short_repr(value)}", path) from None
     if shape is not None and arr.shape != tuple(shape):

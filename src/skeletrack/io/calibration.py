@@ -37,7 +37,7 @@ from typing import Any, Callable
 import cv2
 import numpy as np
 
-from ..camera import Camera, Rig
+from ..camera import Camera, Rig, check_rotation
 from ..errors import InputError
 from ._util import atomic_write_text, load_json, numeric_array, read_text, short_repr
 
@@ -157,18 +157,24 @@ def _json_layout(data: Any, path: Path) -> str:
     if isinstance(data, dict) and isinstance(data.get("cameras"), list):
         return "panoptic"
     if isinstance(data, dict) and data:
-        first = next(iter(data.values()))
-        if isinstance(first, dict):
-            if "RT" in first:
-                return "4da"
-            if {"R", "T"} <= set(first) and ("fx" in first or "K" not in first):
-                return "voxelpose"
+        name, first = next(iter(data.items()))
+        if not isinstance(first, dict):
             raise InputError(
-                "JSON calibration of unknown layout: expected per-camera objects with 'K' and 'RT' "
-                "(4D Association) or 'R', 'T', 'fx', 'fy', 'cx', 'cy' (VoxelPose), or a 'cameras' "
-                f"list (CMU Panoptic); the first camera has keys {sorted(first)}",
+                "JSON calibration of unknown layout: expected an object of per-camera objects "
+                f"(4D Association, VoxelPose) or a 'cameras' list (CMU Panoptic); camera {name!r} is "
+                f"{short_repr(first)}",
                 path,
             )
+        if "RT" in first:
+            return "4da"
+        if {"R", "T"} <= set(first) and ("fx" in first or "K" not in first):
+            return "voxelpose"
+        raise InputError(
+            "JSON calibration of unknown layout: expected per-camera objects with 'K' and 'RT' "
+            "(4D Association) or 'R', 'T', 'fx', 'fy', 'cx', 'cy' (VoxelPose), or a 'cameras' "
+            f"list (CMU Panoptic); the first camera has keys {sorted(first)}",
+            path,
+        )
     if isinstance(data, dict) and not data:
         raise InputError("the calibration holds no camera (empty JSON object)", path)
     raise InputError(
@@ -356,6 +362,10 @@ def _read_opencv(path: Path, _content: Any = None) -> list[Camera]:
         if rot is None:
             raise InputError(f"missing key 'R_{name}' or 'Rot_{name}' for camera {name!r}", extri)
         R = _rotation(rot, f"rotation of camera {name!r}", extri)
+        try:  # checked here so that the message names extri.yml, where R comes from
+            R = check_rotation(R, f"camera {name!r}: R")
+        except ValueError as e:
+            raise InputError(str(e), extri) from None
         t = _vector(_fs_matrix(fe, f"T_{name}", extri), f"'T_{name}'", extri, (3,))
         h = _fs_matrix(fi, f"H_{name}", intri, required=False)
         w = _fs_matrix(fi, f"W_{name}", intri, required=False)

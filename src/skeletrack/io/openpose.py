@@ -130,7 +130,10 @@ def _parse_file(path: Path, skeleton: Skeleton) -> np.ndarray:
         for v in kp:
             if type(v) is not float and type(v) is not int:
                 raise InputError(f"person {d}: 'pose_keypoints_2d' holds a non-number {short_repr(v)}", path)
-        arr = np.array(kp, dtype=float).reshape(K, 3)
+        try:
+            arr = np.array(kp, dtype=float).reshape(K, 3)
+        except OverflowError:  # JSON integers are unbounded
+            raise InputError(f"person {d}: 'pose_keypoints_2d' holds a number too large for a float", path) from None
         if not np.all(np.isfinite(arr)):
             raise InputError(f"person {d}: 'pose_keypoints_2d' holds NaN or infinite values", path)
         conf = arr[:, 2]
@@ -218,10 +221,10 @@ def read_openpose(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | 
     ------
     InputError
         While listing: no subfolder, a folder matching no camera or ambiguous, a folder without
-        JSON files, a file name without a frame number. While reading a frame: truncated or
-        invalid JSON, non-UTF-8 or empty file, no ``people`` key, a wrong keypoint count,
-        non-numeric, NaN or infinite values, confidences outside [0, 1.5]. The message names the
-        file.
+        JSON files, a file name without a frame number, an unknown ``skeleton``. While reading a
+        frame: truncated or invalid JSON, non-UTF-8 or empty file, no ``people`` key, a wrong
+        keypoint count, non-numeric, NaN or infinite values, confidences outside [0, 1.5]. The
+        message names the file.
 
     Example
     -------
@@ -240,7 +243,13 @@ def read_openpose(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | 
             first = next(f for f in frames if f not in per_camera)
             logger.info("camera %s: no file for %d of %d frames (first: %d); read as no detection",
                         name, missing, len(frames), first)
-    skel = get_skeleton(skeleton) if skeleton is not None else _guess(files, frames, root)
+    if skeleton is not None:
+        try:
+            skel = get_skeleton(skeleton)
+        except ValueError as e:
+            raise InputError(str(e), root) from None
+    else:
+        skel = _guess(files, frames, root)
     return DetectionSequence(sub_rig, skel, frames, _Loader(root, files, skel, frames), source=str(root))
 
 

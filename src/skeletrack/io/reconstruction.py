@@ -19,6 +19,7 @@ for false positives), so that :func:`skeletrack.metrics` can compare two such fi
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 
@@ -27,7 +28,7 @@ import numpy as np
 from ..errors import InputError
 from ..skeleton import Skeleton, get_skeleton
 from ..structures import SWAP_BITS, Reconstruction, Track
-from ._util import atomic_write_text, load_json
+from ._util import atomic_write_text, load_json, short_repr
 
 __all__ = ["SCHEMA", "reconstruction_to_dict", "write_reconstruction", "read_reconstruction"]
 
@@ -98,13 +99,30 @@ def _need(doc: dict, key: str, kind, path, where: str = ""):
     return value
 
 
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and -2**63 <= v < 2**63
+
+
+def _is_coordinate(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _int_list(doc: dict, key: str, path, where: str = "") -> list[int]:
+    values = _need(doc, key, list, path, where)
+    for v in values:
+        if not _is_int(v):
+            raise InputError(f"{where}{key!r} must list integer frame numbers; found {short_repr(v)}", path)
+    return values
+
+
 def read_reconstruction(path: str | os.PathLike) -> Reconstruction:
     """Read a reconstruction (or ground-truth) file written by :func:`write_reconstruction`.
 
     Raises
     ------
     InputError
-        Naming the file, for invalid JSON, another schema, missing keys or malformed tracks.
+        Naming the file, for invalid JSON, another schema, missing keys, malformed tracks
+        (non-integer frames, non-finite coordinates) or assignments, or a non-positive ``fps``.
     """
     doc = load_json(path)
     if not isinstance(doc, dict):
@@ -113,12 +131,13 @@ def read_reconstruction(path: str | os.PathLike) -> Reconstruction:
     if schema != SCHEMA:
         raise InputError(f"schema must be {SCHEMA!r}; got {schema!r}", path)
     sk_doc = _need(doc, "skeleton", dict, path)
+    name = _need(sk_doc, "name", str, path, "skeleton.")
     try:
-        skeleton: Skeleton = get_skeleton(_need(sk_doc, "name", str, path, "skeleton."))
+        skeleton: Skeleton = get_skeleton(name)
     except ValueError as exc:
         raise InputError(str(exc), path) from None
     cameras = tuple(str(c) for c in _need(doc, "cameras", list, path))
-    frames = [int(f) for f in _need(doc, "frames", list, path)]
+    frames = _int_list(doc, "frames", path)
     J = skeleton.num_joints
     tracks = []
     for i, t in enumerate(_need(doc, "tracks", list, path)):
@@ -126,7 +145,9 @@ def read_reconstruction(path: str | os.PathLike) -> Reconstruction:
         if not isinstance(t, dict):
             raise InputError(f"tracks[{i}] must be an object", path)
         tid = _need(t, "id", int, path, where)
-        tf = np.asarray(_need(t, "frames", list, path, where), dtype=np.int64)
+        if isinstance(tid, bool):
+            raise InputError(f"{where}'id' must be an integer; got {tid!r}", path)
+        tf = np.array(_int_list(t, "frames", path, where), dtype=np.int64)
         joints = _need(t, "joints", list, path, where)
         if len(joints) != len(tf):
             raise InputError(f"{where}joints has {len(joints)} frames; frames has {len(tf)}", path)
@@ -137,8 +158,9 @@ def read_reconstruction(path: str | os.PathLike) -> Reconstruction:
             for j, p in enumerate(frame):
                 if p is None:
                     continue
-                if not (isinstance(p, list) and len(p) == 3 and all(isinstance(v, (int, float)) for v in p)):
-                    raise InputError(f"{where}joints[{k}][{j}] must be [x, y, z] or null; got {p!r}", path)
+                if not (isinstance(p, list) and len(p) == 3 and all(_is_coordinate(v) for v in p)):
+                    raise InputError(f"{where}joints[{k}][{j}] must be [x, y, z] (finite numbers) or null; "
+                                     f"got {short_repr(p)}", path)
                 pts[k, j] = p
         tracks.append(Track(int(tid), tf, pts))
     cam_index = {c: i for i, c in enumerate(cameras)}
@@ -147,19 +169,20 @@ def read_reconstruction(path: str | os.PathLike) -> Reconstruction:
         if not isinstance(a, dict):
             raise InputError(f"assignments[{i}] must be an object", path)
         cam = a.get("camera")
-        if cam not in cam_index:
+        if not isinstance(cam, str) or cam not in cam_index:
             raise InputError(f"assignments[{i}] names camera {cam!r}, which is not in 'cameras'", path)
-        try:
-            track = a.get("track")
-            rows.append((int(a["frame"]), cam_index[cam], int(a["detection"]), -1 if track is None else int(track)))
-        except (KeyError, TypeError, ValueError):
-            raise InputError(f"assignments[{i}] needs integer 'frame', 'detection' and 'track' (or null)", path) from None
+        track = a.get("track")
+        if not (_is_int(a.get("frame")) and _is_int(a.get("detection")) and (track is None or _is_int(track))):
+            raise InputError(f"assignments[{i}] needs integer 'frame', 'detection' and 'track' (or null)", path)
+        rows.append((a["frame"], cam_index[cam], a["detection"], -1 if track is None else track))
         sw = a.get("swapped", [])
-        if not isinstance(sw, list) or any(g not in SWAP_BITS for g in sw):
+        if not isinstance(sw, list) or any(not isinstance(g, str) or g not in SWAP_BITS for g in sw):
             raise InputError(f"assignments[{i}].swapped must list some of {sorted(SWAP_BITS)}; got {sw!r}", path)
         swapped.append(sum(SWAP_BITS[g] for g in set(sw)))
     assignments = np.array(rows, dtype=np.int64).reshape(-1, 4)
     fps = doc.get("fps")
+    if fps is not None and not (_is_coordinate(fps) and fps > 0):
+        raise InputError(f"'fps' must be a positive number of frames per second; got {short_repr(fps)}", path)
     return Reconstruction(skeleton, cameras, frames, tracks, assignments,
-                          float(fps) if isinstance(fps, (int, float)) else None,
+                          None if fps is None else float(fps),
                           swapped=np.array(swapped, dtype=np.uint8))

@@ -101,8 +101,9 @@ def read_shelf_gt(path: str | os.PathLike) -> ShelfTruth:
     Raises
     ------
     InputError
-        Naming the file (and the frame) for a non-numeric token, a bad header, a negative or
-        fractional count or id, a repeated id in a frame, a truncated file or extra numbers.
+        Naming the file (and the frame) for a non-numeric or non-finite token, a bad header, a
+        negative or fractional count or id, a repeated id in a frame, a truncated file or extra
+        numbers.
     """
     path = Path(path)
     try:
@@ -114,6 +115,9 @@ def read_shelf_gt(path: str | os.PathLike) -> ShelfTruth:
     except ValueError:
         bad = next(w for w in words if not _is_number(w))
         raise InputError(f"non-numeric token {bad!r}", path) from None
+    if not np.all(np.isfinite(v)):
+        bad = int(np.flatnonzero(~np.isfinite(v))[0])
+        raise InputError(f"number {bad + 1} is {words[bad]!r}, not a finite number", path)
     if v.size < 2 or v[0] != 15 or v[1] < 0 or v[1] != int(v[1]):
         head = " ".join(words[:2])
         raise InputError(f"header must be '15 <frame count>' (14 Shelf joints + mid-hip); got {head!r}", path)
@@ -187,6 +191,8 @@ def read_actors_gt_mat(path: str | os.PathLike, frames: Iterable[int] = range(30
     from scipy.io.matlab import MatReadError
 
     path = Path(path)
+    if not path.is_file():
+        raise InputError("no such file" if not path.exists() else "expected a file; got a folder", path)
     try:
         mat = loadmat(path)
     except FileNotFoundError:
