@@ -80,6 +80,11 @@ def truth_stats(scene):
     return bone_std(tr.tracks, scene.skeleton), jitter(tr.tracks, scene.fps)
 
 
+def _cpu_ms(rec, person_frames) -> float:
+    """CPU ms per person-frame of the refinement: the tracks' own CPU time, in whichever process."""
+    return sum(r.cpu_seconds for r in rec.refinement) * 1e3 / max(person_frames, 1)
+
+
 def run_synthetic(preset, seeds, frames, base):
     rows = {name: [] for name in variants(base)}
     truth_rows = []
@@ -99,6 +104,7 @@ def run_synthetic(preset, seeds, frames, base):
                 "bone_std_mm": bone_std(rec.tracks, scene.skeleton) * 1e3,
                 "jitter_mps2": jitter(rec.tracks, scene.fps),
                 "refine_ms_per_person_frame": rec.timings.get("refine", 0.0) * 1e3 / max(person_frames, 1),
+                "refine_cpu_ms_per_person_frame": _cpu_ms(rec, person_frames),
                 "total_s": total,
                 "idf1": rep.identity.idf1 if rep.identity else float("nan"),
             })
@@ -127,6 +133,7 @@ def run_shelf(data_dir, base):
             "actors_average": [float(x) for x in rep.pcp.average_total_pct[:3]],
             "bone_std_mm": bone_std(rec.tracks, seq.skeleton) * 1e3, "jitter_mps2": jitter(rec.tracks, rec.fps),
             "refine_ms_per_person_frame": rec.timings.get("refine", 0.0) * 1e3 / max(person_frames, 1),
+            "refine_cpu_ms_per_person_frame": _cpu_ms(rec, person_frames),
             "total_s": total,
         }
         print(f"  [shelf] {name}: {out[name]['pcp_average']:.2f}", file=sys.stderr, flush=True)

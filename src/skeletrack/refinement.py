@@ -128,6 +128,9 @@ class RefinementResult:
     iterations : int
         LM iterations, summed over windows and passes.
     seconds : float
+        Wall time of the track's refinement.
+    cpu_seconds : float
+        CPU time of the process refining it meanwhile (not inflated by other work on the machine).
     windows : int
     factors : int
     variables : int
@@ -140,6 +143,7 @@ class RefinementResult:
     final_error: float = float("nan")
     iterations: int = 0
     seconds: float = 0.0
+    cpu_seconds: float = 0.0
     windows: int = 0
     factors: int = 0
     variables: int = 0
@@ -297,7 +301,7 @@ def refine_track(problem: TrackProblem, params: RefinementParams = RefinementPar
     result : RefinementResult
     covariance : (T, J, 3, 3) float64 or None (with ``params.covariance``)
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     init = _separate_coincident(problem.initial, problem.bones)
     T = len(problem.frames)
     res = RefinementResult(problem.track_id, "converged", variables=int(np.all(np.isfinite(init), axis=-1).sum()))
@@ -359,6 +363,7 @@ def refine_track(problem: TrackProblem, params: RefinementParams = RefinementPar
         log.warning("refinement of track %d failed (%s); keeping its plain triangulation", problem.track_id, res.message)
         current, cov_all = init.copy(), None
     res.seconds = time.perf_counter() - t0
+    res.cpu_seconds = time.process_time() - c0
     return current, res, cov_all
 
 
