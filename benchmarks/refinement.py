@@ -153,19 +153,22 @@ def main(argv=None) -> int:
     print(f"# {machine()}")
     report = {}
     header = (f"{'variant':18s} {'MPJPE mm':>9s} {'bone sd mm':>10s} {'jitter m/s2':>11s} "
-              f"{'refine ms/pf':>12s} {'IDF1':>6s} {'run s':>6s}")
+              f"{'refine ms/pf':>12s} {'CPU ms/pf':>9s} {'IDF1':>6s} {'run s':>6s}")
     for preset in args.presets:
         rows, truth_rows = run_synthetic(preset, args.seeds, args.frames, base)
         tb, tj = np.mean(truth_rows, axis=0)
-        print(f"\n## {preset}, {args.seeds} seeds (mean); truth: bone sd {tb * 1e3:.2f} mm, jitter {tj:.1f} m/s^2")
+        print(f"\n## {preset}, {args.seeds} seeds (accuracy: mean, times: median); truth: bone sd {tb * 1e3:.2f} mm, jitter {tj:.1f} m/s^2")
         print(header)
         print("-" * len(header))
         summary = {}
         for name, rs in rows.items():
-            m = {k: float(np.mean([r[k] for r in rs])) for k in rs[0]}
+            # Accuracy: the mean over seeds; times: the median.
+            m = {k: float((np.median if "ms" in k or k.endswith("_s") else np.mean)([r[k] for r in rs]))
+                 for k in rs[0]}
             summary[name] = m
             print(f"{name:18s} {m['mpjpe_mm']:9.1f} {m['bone_std_mm']:10.2f} {m['jitter_mps2']:11.1f} "
-                  f"{m['refine_ms_per_person_frame']:12.2f} {m['idf1']:6.3f} {m['total_s']:6.1f}")
+                  f"{m['refine_ms_per_person_frame']:12.2f} {m['refine_cpu_ms_per_person_frame']:9.2f} "
+                  f"{m['idf1']:6.3f} {m['total_s']:6.1f}")
         r, b = summary["refined"], summary["RANSAC"]
         print(f"refined vs RANSAC: MPJPE {100 * (1 - r['mpjpe_mm'] / b['mpjpe_mm']):.0f} % lower, bone sd "
               f"{b['bone_std_mm'] / r['bone_std_mm']:.1f}x lower, jitter {b['jitter_mps2'] / r['jitter_mps2']:.1f}x lower")
@@ -174,11 +177,12 @@ def main(argv=None) -> int:
         shelf = run_shelf(args.shelf, base)
         print("\n## Shelf (4D Association's detections), actors 1-3")
         print(f"{'variant':18s} {'PCP avg':>8s} {'strict':>7s} {'actors 1/2/3':>18s} {'bone sd mm':>10s} "
-              f"{'jitter':>7s} {'refine ms/pf':>12s}")
+              f"{'jitter':>7s} {'refine ms/pf':>12s} {'CPU ms/pf':>9s}")
         for name, m in shelf.items():
             a = "/".join(f"{x:.1f}" for x in m["actors_average"])
             print(f"{name:18s} {m['pcp_average']:8.2f} {m['pcp_strict']:7.2f} {a:>18s} {m['bone_std_mm']:10.2f} "
-                  f"{m['jitter_mps2']:7.1f} {m['refine_ms_per_person_frame']:12.2f}")
+                  f"{m['jitter_mps2']:7.1f} {m['refine_ms_per_person_frame']:12.2f} "
+                  f"{m['refine_cpu_ms_per_person_frame']:9.2f}")
         report["shelf"] = shelf
     if args.json:
         with open(args.json, "w") as fh:
