@@ -131,7 +131,7 @@ def load_config(path: str | os.PathLike) -> Config:
 
 
 def update_config(config: Config, **stages: dict) -> Config:
-    """A copy of ``config`` with some stage parameters replaced: ``update_config(c, tracking={"tau_s_m": 0.3})``."""
+    """A copy of ``config`` with some stage parameters replaced: ``update_config(c, tracking={"max_speed_mps": 8.0})``."""
     kwargs = {}
     for name, changes in stages.items():
         if not changes:

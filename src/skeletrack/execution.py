@@ -118,7 +118,7 @@ def run_chunk(rig, skeleton, config: Config, fps: float, frames: list[FrameDetec
 def _fingerprint(detections: DetectionSequence, config: Config, params: ChunkParams) -> str:
     """Identifies a run: input, calibration, configuration, chunking and version."""
     h = hashlib.sha256()
-    h.update(f"skeletrack {__version__}\n{detections.source}\n{detections.skeleton.name}\n".encode())
+    h.update(f"skeletrack {__version__}\n{detections.source}\n{detections.skeleton.name}\n{detections.fps!r}\n".encode())
     h.update(json.dumps(detections.frames).encode())
     for cam in detections.rig:
         h.update(cam.name.encode())
