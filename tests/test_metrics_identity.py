@@ -307,3 +307,27 @@ def test_metrics_package_imports_without_motmetrics():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "identity_scores"
+
+
+def test_shelf_identity_of_a_partial_run_counts_only_its_frames():
+    import sys as _sys
+    from pathlib import Path as _Path
+
+    _sys.path.insert(0, str(_Path(__file__).parent))
+    from helpers import data_dir
+
+    root = data_dir()
+    if root is None or not (root / "shelf" / "4da").is_dir():
+        pytest.skip("Shelf data not present")
+    from skeletrack.config import Config, apply_overrides
+    from skeletrack.evaluation import evaluate_shelf
+    from skeletrack.io import read_calibration, read_detections
+    from skeletrack.pipeline import reconstruct
+
+    shelf = root / "shelf" / "4da"
+    rig = read_calibration(shelf / "calibration.json")
+    seq = read_detections(shelf / "detection", rig).select(range(100))
+    rec = reconstruct(seq, apply_overrides(Config(), ["refinement.enabled=false"]))
+    ident = evaluate_shelf(rec, shelf / "gt.txt").identity_annotated
+    assert ident.num_frames == 100
+    assert ident.num_misses < 0.05 * ident.num_objects  # before the fix: 332 misses of 510 objects

@@ -146,6 +146,11 @@ class Camera:
     def K_inv(self) -> np.ndarray:
         return np.linalg.inv(self.K)
 
+    @cached_property
+    def _pixel_to_normalised(self) -> np.ndarray:
+        """(2, 2): ``inv(K[:2, :2]).T``, the linear part of pixels to distorted normalised coordinates."""
+        return np.linalg.inv(self.K[:2, :2]).T
+
     @property
     def has_distortion(self) -> bool:
         return bool(self.dist.size) and bool(np.any(self.dist != 0))
@@ -221,7 +226,7 @@ class Camera:
         if np.any(ok):
             # Distorted normalised coordinates first, so that a skewed K is handled exactly
             # (OpenCV's point functions ignore K[0, 1]).
-            xd = (flat[ok] - self.K[:2, 2]) @ np.linalg.inv(self.K[:2, :2]).T
+            xd = (flat[ok] - self.K[:2, 2]) @ self._pixel_to_normalised
             if not self.has_distortion:
                 out[ok] = xd
             else:

@@ -182,7 +182,7 @@ class ShelfReport:
 def shelf_identity(rec: Reconstruction, truth, gate_m: float = MATCH_GATE_M, frame_offset: int = 0):
     """Identity metrics of tracks against Shelf/Campus actor ids, on the 14 Shelf joints.
 
-    Returns ``(annotated, every)``. The ground truth does not annotate every visible person (nor
+    Returns ``(annotated, every)``, over the frames the reconstruction processed. The ground truth does not annotate every visible person (nor
     every frame of an actor), so the first leaves out, frame by frame, the skeletons within
     ``gate_m`` of no annotated person (as the PCP protocol ignores them); ID switches and skeletons
     given the wrong identity still count. The second counts every skeleton.
@@ -197,7 +197,10 @@ def shelf_identity(rec: Reconstruction, truth, gate_m: float = MATCH_GATE_M, fra
 
     by_frame = rec.by_frame()
     pred = {f: (ids, to_shelf14(pts, rec.skeleton)) for f, (ids, pts) in by_frame.items()}
-    true = {int(f) - frame_offset: (truth.person_ids[i], truth.joints[i]) for i, f in enumerate(truth.frames)}
+    # Only the frames the reconstruction processed: a partial run is not charged with the others.
+    processed = {int(f) for f in rec.frames}
+    true = {int(f) - frame_offset: (truth.person_ids[i], truth.joints[i]) for i, f in enumerate(truth.frames)
+            if int(f) - frame_offset in processed}
     annotated = {}
     for f, (ids, pts) in pred.items():
         keep = np.zeros(len(ids), dtype=bool)
