@@ -1088,6 +1088,28 @@ def test_reconstruct_single_camera_gives_no_skeleton(scene):
     assert np.all(rec.assignments[:, 3] == -1)
 
 
+@pytest.mark.parametrize("which", ["rig", "detections"])
+def test_reconstruct_single_camera_warns_once(scene, caplog, which):
+    """One camera, in the rig or the only one with detections: one WARNING says why the output is empty."""
+    if which == "rig":
+        seq = _sequence(scene, [FrameDetections(f.frame, f.poses[:1]) for f in scene.detections], scene.rig[:1])
+    else:
+        seq = _sequence(scene, _frames(scene, lambda c, p: p if c == 2 else p[:0]))
+    with caplog.at_level(logging.INFO, logger="skeletrack"):
+        rec = reconstruct(seq, NO_REFINE)
+    assert rec.tracks == []
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and warnings[0].name == "skeletrack.pipeline"
+    assert "a single camera cannot triangulate: the output will be empty" in warnings[0].getMessage()
+    assert (scene.rig.names[0] if which == "rig" else scene.rig.names[2]) in warnings[0].getMessage()
+
+
+def test_reconstruct_several_cameras_do_not_warn(scene, caplog):
+    with caplog.at_level(logging.WARNING, logger="skeletrack"):
+        reconstruct(_sequence(scene, _frames(scene)), NO_REFINE)
+    assert "single camera" not in caplog.text
+
+
 def test_reconstruct_frames_absent_in_some_cameras(scene):
     """A camera without poses at a frame (no file) is a camera that saw nobody."""
     frames = _frames(scene, lambda c, p: p[:0] if c == 0 else p)
@@ -1211,8 +1233,6 @@ def _whole_pose_bad(p, kind):
     return p
 
 
-@pytest.mark.xfail(strict=True, reason="association.associate_frame / costs.PoseViews.from_frame do not check the "
-                   "pose shapes: a (D, 17, 3) array for body25 fails inside np.concatenate")
 @pytest.mark.parametrize("kind", ["wrong-joint-count", "one-pose-2d"])
 def test_associate_frame_wrong_pose_shape(scene, kind):
     poses = list(scene.detections[0].poses)
@@ -1247,8 +1267,6 @@ def test_triangulate_poses_wrong_shape():
         triangulate_poses(rig, BODY25, {1: np.ones((17, 3))})
 
 
-@pytest.mark.xfail(strict=True, reason="triangulation.triangulate_poses indexes the rig with the key: a camera index "
-                   "out of range is an IndexError from camera.Rig.__getitem__, not a ValueError naming the index")
 def test_triangulate_poses_camera_index_out_of_range():
     rig = ring_rig(4)
     with pytest.raises(ValueError, match=r"camera index 7"):
@@ -1277,10 +1295,6 @@ def test_triangulate_poses_point_behind_a_camera():
     assert np.all(np.isnan(out.points)) and not np.any(out.inliers)
 
 
-@pytest.mark.xfail(strict=True, reason="_ransac.triangulate_joints never reports BEHIND_CAMERA for two views: the "
-                   "reweighting of triangulate_rays gives the camera the point is behind weight 0 (depth <= 1e-6), "
-                   "the 3x3 system turns singular and the joint is DEGENERATE (NO_CONSENSUS with "
-                   "refine_iterations=0, the half-line distance check coming first)")
 def test_triangulate_poses_point_behind_a_camera_status():
     rig, poses = _behind_camera_0()
     assert np.all(triangulate_poses(rig, BODY25, poses).status == JointStatus.BEHIND_CAMERA)
@@ -1303,14 +1317,11 @@ def test_track_degenerate_input(results):
     assert len(tracks) == 3 and all(t.frames.tolist() == [0, 1, 2, 3] for t in tracks)
 
 
-@pytest.mark.xfail(strict=True, reason="tracking.track accepts a frame number twice and silently returns no track")
 def test_track_repeated_frame(results):
     with pytest.raises(ValueError, match=r"frame 0"):
         track([results[0], results[0], results[1]])
 
 
-@pytest.mark.xfail(strict=True, reason="tracking.track takes fps <= 0: fps=0 falls back to params.fps, a negative "
-                   "fps silently culls every track")
 @pytest.mark.parametrize("fps", [0.0, -5.0])
 def test_track_non_positive_fps(results, fps):
     with pytest.raises(ValueError, match=r"fps"):
@@ -1343,17 +1354,12 @@ def test_refine_track_degenerate_input(scene):
     assert np.all(np.isnan(pts)) and res.variables == 0
 
 
-@pytest.mark.xfail(strict=True, reason="refinement.refine_track with no observation at all (obs_conf 0) keeps only "
-                   "smoothness and bone factors, a graph with a free gauge: LM moves the joints ~0.2 m and reports "
-                   "'converged'")
 def test_refine_track_without_observations_keeps_the_initial_joints(scene):
     p = _problem(scene, obs_conf=np.zeros((4, 25, 4), np.float32))
     pts, res, _ = refine_track(p, RefinementParams())
     assert np.max(np.linalg.norm(pts - p.initial, axis=-1)) < 1e-6
 
 
-@pytest.mark.xfail(strict=True, reason="refinement.TrackProblem / refine_track do not check shapes or fps: a "
-                   "mismatch fails inside factors.py (broadcast error), fps=0 is a ZeroDivisionError")
 @pytest.mark.parametrize("case", ["frames-mismatch", "joints-mismatch", "zero-fps"])
 def test_refine_track_inconsistent_problem(scene, case):
     p = _problem(scene)
@@ -1431,8 +1437,6 @@ def test_cli_reconstruct_good_project(project, tmp_path):
     assert read_reconstruction(out).frames == [0, 1, 2]
 
 
-@pytest.mark.xfail(strict=True, reason="cli._load_inputs calls skeleton.get_skeleton itself: its ValueError is not an "
-                   "InputError, so an unknown --skeleton prints a traceback and exits 1")
 def test_cli_unknown_skeleton(project, tmp_path):
     out = tmp_path / "out.json"
     r = _cli("reconstruct", "-q", "--skeleton", "body26", "--calibration", str(project / "calibration" / "calib.toml"),

@@ -217,15 +217,26 @@ def _triangulate_views_reference(dirs, w, centers, focal_px, params):
         best, failed = _msac_reference(dirs[multi], seen[multi], centers, _view_pairs(C, params.max_hypotheses), gate)
         inliers[multi] = best
         status[multi[failed]] = JointStatus.NO_CONSENSUS
-    X = triangulate_rays(centers, dirs, np.where(inliers, w, 0.0), focal_px, params.refine_iterations)
-    status[(status == JointStatus.OK) & ~np.all(np.isfinite(X), axis=1)] = JointStatus.DEGENERATE
+    wi = np.where(inliers, w, 0.0)
+    X = triangulate_rays(centers, dirs, wi, focal_px, params.refine_iterations)
+    lost = (status == JointStatus.OK) & ~np.all(np.isfinite(X), axis=1)
+    status[lost] = JointStatus.DEGENERATE
+    # A singular reweighted system whose last finite iterate lies behind an inlier camera (which
+    # the reweighting then gave weight 0) is BEHIND_CAMERA.
+    last = np.full_like(X, np.nan)
+    for it in range(params.refine_iterations):
+        Xi = triangulate_rays(centers, dirs, wi, focal_px, it)
+        last = np.where(np.all(np.isfinite(Xi), axis=1)[:, None], Xi, last)
     ok = status == JointStatus.OK
     with np.errstate(invalid="ignore"):
-        dist = _ray_distance(X[:, None, :], centers, dirs)
-        disagree = ok & (inliers.sum(axis=1) == 2) & np.any(inliers & ~(dist < gate), axis=1)
-        status[disagree] = JointStatus.NO_CONSENSUS
+        depth_last = np.sum((last[:, None, :] - centers) * dirs, axis=-1)
+        status[lost & np.any(inliers & np.isfinite(depth_last) & ~(depth_last > 1e-6), axis=1)] = \
+            JointStatus.BEHIND_CAMERA
         depth = np.sum((X[:, None, :] - centers) * dirs, axis=-1)
-        status[(status == JointStatus.OK) & np.any(inliers & ~(depth > 0), axis=1)] = JointStatus.BEHIND_CAMERA
+        status[ok & np.any(inliers & ~(depth > 0), axis=1)] = JointStatus.BEHIND_CAMERA  # before the gate
+        dist = _ray_distance(X[:, None, :], centers, dirs)
+        disagree = (status == JointStatus.OK) & (inliers.sum(axis=1) == 2) & np.any(inliers & ~(dist < gate), axis=1)
+        status[disagree] = JointStatus.NO_CONSENSUS
     dots = np.einsum("jai,jbi->jab", np.nan_to_num(dirs), np.nan_to_num(dirs))
     min_dot = np.where(inliers[:, :, None] & inliers[:, None, :], dots, 1.0).min(axis=(1, 2))
     narrow = (status == JointStatus.OK) & (min_dot > np.cos(np.radians(params.min_ray_angle_deg)))

@@ -182,6 +182,50 @@ OK, TOO_FEW_VIEWS, DEGENERATE, BEHIND_CAMERA, NO_CONSENSUS, NOT_DETECTED = 0, 1,
 
 
 @njit(cache=True)
+def _label_lost_behind(dirs, wi, centers, f2, iterations, inliers, X, status):
+    """Tell ``BEHIND_CAMERA`` from ``DEGENERATE`` among the joints whose reweighted system turned
+    singular (``DEGENERATE`` with a non-finite ``X``); ``status`` is edited in place.
+
+    The reweighting of :func:`triangulate_rays` gives a camera the point lies behind (depth
+    <= 1e-6) weight 0; with two views the system is then singular. Such a joint is
+    ``BEHIND_CAMERA`` when its last finite iterate lies behind one of its inlier cameras,
+    ``DEGENERATE`` otherwise. Iterate k is what ``triangulate_rays`` returns with k passes, so the
+    iterates are recomputed, for the lost joints only, with the same code: no other joint's result
+    depends on this. Apart from the scan for such joints, the common case costs nothing.
+    """
+    M, C = wi.shape
+    rows = np.empty(M, np.int64)
+    R = 0
+    for m in range(M):
+        if status[m] == DEGENERATE and not (np.isfinite(X[m, 0]) and np.isfinite(X[m, 1]) and np.isfinite(X[m, 2])):
+            rows[R] = m
+            R += 1
+    if R == 0:
+        return
+    rows = rows[:R]
+    sub_dirs = dirs[rows]
+    sub_w = wi[rows]
+    last = np.full((R, 3), np.nan)
+    for it in range(iterations):
+        Xi = triangulate_rays(centers, sub_dirs, sub_w, f2, it)
+        for e in range(R):
+            if np.isfinite(Xi[e, 0]) and np.isfinite(Xi[e, 1]) and np.isfinite(Xi[e, 2]):
+                last[e, 0], last[e, 1], last[e, 2] = Xi[e, 0], Xi[e, 1], Xi[e, 2]
+    for e in range(R):
+        if not np.isfinite(last[e, 0]):
+            continue
+        m = rows[e]
+        for c in range(C):
+            if not inliers[m, c]:
+                continue
+            depth = ((last[e, 0] - centers[c, 0]) * dirs[m, c, 0] + (last[e, 1] - centers[c, 1]) * dirs[m, c, 1]
+                     + (last[e, 2] - centers[c, 2]) * dirs[m, c, 2])
+            if not depth > 1e-6:
+                status[m] = BEHIND_CAMERA
+                break
+
+
+@njit(cache=True)
 def triangulate_joints(dirs, w, centers, f2, pairs, gate, ransac, iterations, cos_min_angle):
     """The whole of ``triangulation.triangulate_views`` in one pass (see it for the method).
 
@@ -252,10 +296,12 @@ def triangulate_joints(dirs, w, centers, f2, pairs, gate, ransac, iterations, co
                 disagree = True  # two views cannot outvote each other: they must agree within the gate
             if not depth > 0:
                 behind = True
-        if disagree:
-            status[m] = NO_CONSENSUS
-        elif behind:
+        # Behind first: the half-line distance to a camera the point is behind is its distance to
+        # the centre, so two views would also "disagree" whatever their lines do.
+        if behind:
             status[m] = BEHIND_CAMERA
+        elif disagree:
+            status[m] = NO_CONSENSUS
         elif cos_min_angle <= 1.0:
             least = 1.0
             for a in range(C):
@@ -267,6 +313,8 @@ def triangulate_joints(dirs, w, centers, f2, pairs, gate, ransac, iterations, co
                         least = min(least, dot)
             if least > cos_min_angle:
                 status[m] = DEGENERATE
+    if iterations > 0:
+        _label_lost_behind(dirs, wi, centers, f2, iterations, inliers, X, status)
     for m in range(M):
         if status[m] != OK:
             X[m, 0] = X[m, 1] = X[m, 2] = np.nan

@@ -500,6 +500,12 @@ def associate_frame(rig: Rig, skeleton: Skeleton, frame: FrameDetections,
         One skeleton per group seen by at least two cameras with at least
         ``params.min_skeleton_joints`` triangulated joints; ``labels`` maps each detection to it.
 
+    Raises
+    ------
+    ValueError
+        ``frame.poses`` does not hold one (D, J, 3) array per camera (the message names the frame
+        and the camera); the values are not checked (see :func:`skeletrack.structures.check_keypoints`).
+
     Example
     -------
     >>> result = associate_frame(scene.rig, scene.skeleton, scene.detections[0])
@@ -508,7 +514,8 @@ def associate_frame(rig: Rig, skeleton: Skeleton, frame: FrameDetections,
     """
     if len(frame.poses) != len(rig):
         raise ValueError(f"frame {frame.frame} has poses for {len(frame.poses)} cameras; the rig has {len(rig)}")
-    views = PoseViews.from_frame(rig, frame.poses, skeleton.num_joints, params.min_confidence)
+    views = PoseViews.from_frame(rig, frame.poses, skeleton.num_joints, params.min_confidence,
+                                 what=f"frame {frame.frame} poses")
     assoc = associate(rig, skeleton, views, params, tri_params, correction, predicted, guide_gate_m)
     return frame_result(rig, frame.frame, frame.poses, assoc, skeleton.num_joints, params.min_skeleton_joints)
 

@@ -56,10 +56,23 @@ def _progress(total: int | None, desc: str, quiet: bool, unit: str = "frame"):
 # ----- reconstruct ---------------------------------------------------------------------------
 
 def _load_inputs(args):
+    import difflib
+
     from .io import read_calibration, read_detections
     from .project import find_project_inputs
-    from .skeleton import get_skeleton
+    from .skeleton import _ALIASES, SKELETONS, get_skeleton
 
+    skeleton = None
+    if args.skeleton:  # before any file is read: a typo costs nothing
+        try:
+            skeleton = get_skeleton(args.skeleton)
+        except ValueError:
+            typed = str(args.skeleton).strip().lower().replace("-", "_")
+            matches = difflib.get_close_matches(typed, sorted(SKELETONS) + sorted(_ALIASES), n=4, cutoff=0.6)
+            near = list(dict.fromkeys(_ALIASES.get(m, m) for m in matches))[:3]  # aliases as their layout
+            hint = f"did you mean {' or '.join(repr(n) for n in near)}? " if near else ""
+            raise InputError(f"--skeleton: unknown skeleton {args.skeleton!r}; {hint}"
+                             f"known: {', '.join(sorted(SKELETONS))}") from None
     calibration, detections = args.calibration, args.detections
     if args.project:
         calib_p, pose_p = find_project_inputs(args.project)
@@ -68,7 +81,6 @@ def _load_inputs(args):
     if not calibration or not detections:
         raise InputError("give --calibration and --detections, or a Pose2Sim PROJECT_DIR")
     rig = read_calibration(calibration, format=args.calibration_format)
-    skeleton = get_skeleton(args.skeleton) if args.skeleton else None
     seq = read_detections(detections, rig, format=args.format, skeleton=skeleton)
     if args.frames:
         seq = seq.select(_frame_range(args.frames, seq.frames))
@@ -283,6 +295,8 @@ def cmd_reconstruct(args) -> int:
         _require("ezc3d", "c3d", "--c3d")
     if args.rerun:
         _require("rerun", "rerun", "--rerun")
+        if Path(args.rerun).suffix.lower() != ".rrd":
+            raise InputError(f"--rerun writes a Rerun recording: the name must end in .rrd; got {args.rerun!r}")
     log.info("%d frames, %d cameras (%s), skeleton %s, %s fps", len(seq), len(seq.rig), ", ".join(seq.rig.names),
              seq.skeleton.name, f"{fps:g}" if fps else "unknown")
     rec, seconds = _run_reconstruct(seq, config, args.quiet, args)
@@ -617,7 +631,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--calibration-format", metavar="F", help="force a calibration format (toml, opencv, pmat, 4da, voxelpose, panoptic)")
     r.add_argument("--detections", metavar="PATH")
     r.add_argument("--format", metavar="F", help="force a detection format (openpose, coco, voxelpose, bottomup)")
-    r.add_argument("--skeleton", metavar="NAME", help="keypoint layout (body25, body25b, coco17, halpe26, coco133); guessed when unambiguous")
+    r.add_argument("--skeleton", metavar="NAME", help="keypoint layout (body25, body25b, coco17, halpe26, coco133, shelf14); guessed when unambiguous")
     r.add_argument("--config", metavar="FILE", help="TOML configuration (see `skeletrack config`)")
     r.add_argument("--frames", metavar="A:B", help="process frames A..B-1 only")
     r.add_argument("--no-refine", action="store_true", help="skip the factor-graph refinement: plain triangulation")

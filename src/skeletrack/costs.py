@@ -23,6 +23,7 @@ __all__ = [
     "pose_cost",
     "PoseViews",
     "pairwise_2d2d",
+    "check_pose_shapes",
 ]
 
 
@@ -122,6 +123,28 @@ def pose_cost(joint_costs: np.ndarray, cap_m: float | None = None,
     total = c.sum(axis=-1)
     cost = np.divide(total, shared, out=np.full(np.shape(total), np.inf), where=shared > 0)
     return cost, shared, agree
+
+
+def check_pose_shapes(rig, poses, num_joints: int, what: str = "poses") -> None:
+    """Check that ``poses`` holds one (D_c, J, 3) array per camera of ``rig`` (at most).
+
+    One shape test per camera, no pass over the joints: the values are the readers' and
+    :func:`skeletrack.structures.check_keypoints`' business. An empty array is a camera that saw
+    nobody, whatever its shape.
+
+    Raises
+    ------
+    ValueError
+        ``poses[cam_02] must be (D, 25, 3); got (3, 17, 3)``.
+    """
+    if len(poses) > len(rig):
+        raise ValueError(f"{what} has arrays for {len(poses)} cameras; the rig has {len(rig)}")
+    for c, kp in enumerate(poses):
+        shape = np.shape(kp)
+        if len(shape) != 3 or shape[1:] != (num_joints, 3):
+            if len(shape) >= 1 and shape[0] == 0:
+                continue
+            raise ValueError(f"{what}[{rig[c].name}] must be (D, {num_joints}, 3); got {shape}")
 
 
 class PoseViews:
@@ -274,23 +297,31 @@ class PoseViews:
         return int(len(self.cam))
 
     @classmethod
-    def from_frame(cls, rig, poses, num_joints: int, min_confidence: float = 0.0) -> "PoseViews":
+    def from_frame(cls, rig, poses, num_joints: int, min_confidence: float = 0.0, *,
+                   what: str = "poses") -> "PoseViews":
         """Build from per-camera keypoints.
 
         Parameters
         ----------
         rig : Rig
-        poses : sequence of (D_c, J', 3) float64 per camera (x px, y px, confidence); only the first
-            ``num_joints`` keypoints are used.
+        poses : sequence of (D_c, J, 3) float64 per camera in rig order (x px, y px, confidence),
+            J = ``num_joints``; an empty array is a camera that saw nobody.
         num_joints : int
         min_confidence : float
             Joints with a lower confidence count as undetected.
+        what : str
+            Name of ``poses`` in error messages.
+
+        Raises
+        ------
+        ValueError
+            More arrays than cameras, or an array that is not (D, J, 3), naming its camera.
         """
+        check_pose_shapes(rig, poses, num_joints, what)
         cams, dets, uvs, confs, xys = [], [], [], [], []
         for c, kp in enumerate(poses):
             if len(kp) == 0:
                 continue
-            kp = kp[:, :num_joints]
             conf = np.where(kp[..., 2] > min_confidence, kp[..., 2], 0.0)
             conf = np.where(np.all(np.isfinite(kp[..., :2]), axis=-1), conf, 0.0)
             uv = np.where((conf > 0)[..., None], kp[..., :2], np.nan)

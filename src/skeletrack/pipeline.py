@@ -116,6 +116,10 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     3
     """
     timings: dict[str, float] = {}
+    one_camera = len(detections.rig) < 2
+    if one_camera:
+        log.warning("the rig has one camera (%s): a single camera cannot triangulate: the output will be empty",
+                    detections.rig.names[0])
     fps = detections.fps or config.tracking.fps
     tracking = config.tracking.enabled
     tracker = IncrementalTracker(config.tracking, fps, release=False) if tracking else None
@@ -157,6 +161,10 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
                            result.swapped))
     if chunked:
         timings["associate"] = time.perf_counter() - t_start - t_track  # wall time, all workers together
+    with_poses = {c for _, per_cam, _ in labels for c, lab in enumerate(per_cam) if len(lab)}
+    if not one_camera and len(with_poses) == 1:
+        log.warning("only camera %s has detections: a single camera cannot triangulate: the output will be empty",
+                    detections.rig.names[with_poses.pop()])
     if tracker is not None:
         t0 = time.perf_counter()
         tracks, membership = tracker.finish()

@@ -121,8 +121,9 @@ class RefinementResult:
     ----------
     track_id : int
     status : str
-        ``"converged"``, ``"max_iterations"`` (some window stopped at the limit) or ``"failed"``
-        (the solver raised; the track keeps its initial joints).
+        ``"converged"``, ``"max_iterations"`` (some window stopped at the limit), ``"failed"``
+        (the solver raised; the track keeps its initial joints) or ``"skipped"`` (not solved, the
+        reason in ``message``: ``"no observations"``; the track keeps its initial joints).
     initial_error, final_error : float
         Sum over windows of the graph's error (half the sum of squared whitened residuals).
     iterations : int
@@ -163,7 +164,9 @@ class TrackProblem:
     obs_conf : (T, J, C) float32
     K, R, t : (C, 3, 3), (C, 3, 3), (C, 3), the cameras
     bones : (B, 2) int; flip : (J,) int, each joint's mirror (symmetric bones)
-    fps : float
+    fps : float, > 0
+
+    :meth:`check` tells whether the arrays agree; :func:`refine_track` calls it first.
     """
 
     track_id: int
@@ -177,6 +180,48 @@ class TrackProblem:
     bones: np.ndarray
     flip: np.ndarray
     fps: float
+
+    def check(self) -> None:
+        """Check that the arrays agree with each other (T frames, J joints, C cameras) and that
+        ``fps`` is a frame rate.
+
+        Not run on construction: a problem is built by the pipeline or edited with
+        ``dataclasses.replace`` and checked where it is solved, by :func:`refine_track`.
+
+        Raises
+        ------
+        ValueError
+            Naming the first array that disagrees, what it should be and what it is:
+            ``track 3: obs_px must be (T, J, C, 2) = (4, 17, 4, 2) ...; got (4, 25, 4, 2)``.
+        """
+        what = f"track {self.track_id}"
+        fps = self.fps
+        if isinstance(fps, (bool, np.bool_)) or not isinstance(fps, (int, float, np.number)) or not 0 < fps < np.inf:
+            raise ValueError(f"{what}: fps must be a positive number of frames per second; got {fps!r}")
+        frames = np.shape(self.frames)
+        if len(frames) != 1:
+            raise ValueError(f"{what}: frames must be (T,); got {frames}")
+        T = frames[0]
+        initial = np.shape(self.initial)
+        if len(initial) != 3 or initial[0] != T or initial[2] != 3:
+            raise ValueError(f"{what}: initial must be (T, J, 3) with T = {T} (frames); got {initial}")
+        J = initial[1]
+        K = np.shape(self.K)
+        if len(K) != 3 or K[1:] != (3, 3):
+            raise ValueError(f"{what}: K must be (C, 3, 3); got {K}")
+        C = K[0]
+        expected = [("R", "(C, 3, 3)", (C, 3, 3)), ("t", "(C, 3)", (C, 3)), ("obs_px", "(T, J, C, 2)", (T, J, C, 2)),
+                    ("obs_conf", "(T, J, C)", (T, J, C)), ("flip", "(J,)", (J,))]
+        for name, letters, want in expected:
+            got = np.shape(getattr(self, name))
+            if got != want:
+                raise ValueError(f"{what}: {name} must be {letters} = {want} for T = {T}, J = {J} (initial) and "
+                                 f"C = {C} (K); got {got}")
+        bones = np.asarray(self.bones)
+        if bones.ndim != 2 or bones.shape[1] != 2:
+            raise ValueError(f"{what}: bones must be (B, 2); got {bones.shape}")
+        if bones.size and (bones.dtype.kind not in "iu" or bones.min() < 0 or bones.max() >= J):
+            raise ValueError(f"{what}: bones must hold joint indices in [0, {J}) (J of initial)")
 
 
 def bone_lengths(points: np.ndarray, bones: np.ndarray, flip: np.ndarray | None = None) -> np.ndarray:
@@ -300,14 +345,35 @@ def refine_track(problem: TrackProblem, params: RefinementParams = RefinementPar
     points : (T, J, 3) float64, metres
     result : RefinementResult
     covariance : (T, J, 3, 3) float64 or None (with ``params.covariance``)
+
+    Raises
+    ------
+    ValueError
+        An inconsistent problem (:meth:`TrackProblem.check`).
+
+    Notes
+    -----
+    A track without a single usable observation (every ``obs_conf`` 0, or no finite ``obs_px``
+    at a joint that has a value) is not solved: smoothness and bone factors alone do not fix the
+    track in space, so LM would move it anywhere. It keeps its initial joints, with status
+    ``"skipped"`` and message ``"no observations"`` (logged at INFO).
     """
+    problem.check()
     t0, c0 = time.perf_counter(), time.process_time()
     init = _separate_coincident(problem.initial, problem.bones)
     T = len(problem.frames)
-    res = RefinementResult(problem.track_id, "converged", variables=int(np.all(np.isfinite(init), axis=-1).sum()))
+    present = np.all(np.isfinite(init), axis=-1)
+    res = RefinementResult(problem.track_id, "converged", variables=int(present.sum()))
     if T == 0 or res.variables == 0:
         res.status = "converged"
         return init.copy(), res, None
+    observed = (problem.obs_conf > 0) & np.all(np.isfinite(problem.obs_px), axis=-1) & present[..., None]
+    if not np.any(observed):
+        res.status, res.message = "skipped", "no observations"
+        log.info("refinement of track %d skipped: no observations; keeping its initial joints", problem.track_id)
+        res.seconds = time.perf_counter() - t0
+        res.cpu_seconds = time.process_time() - c0
+        return problem.initial.copy(), res, None
     cameras = make_cameras(problem.K, problem.R, problem.t)
     dt = 1.0 / problem.fps
     flip = problem.flip if params.symmetric_bones else None

@@ -356,8 +356,20 @@ def track(results: list[FrameResult], params: TrackingParams = TrackingParams(),
     -------
     tracks : list of Track, ids in the order of their first skeleton
     membership : dict (frame, skeleton index) -> track id, for the skeletons of kept tracks
+
+    Raises
+    ------
+    ValueError
+        ``fps`` is not a positive finite number, or a frame number appears twice in ``results``.
     """
+    if fps is not None and (isinstance(fps, (bool, np.bool_)) or not isinstance(fps, (int, float, np.number))
+                            or not 0 < fps < np.inf):
+        raise ValueError(f"fps must be a positive number of frames per second (or None for params.fps); got {fps!r}")
     frames = [r.frame for r in results]
+    if len(set(frames)) != len(frames):
+        numbers, counts = np.unique(frames, return_counts=True)
+        repeated, times = numbers[counts > 1][0], counts[counts > 1][0]
+        raise ValueError(f"results hold frame {repeated} {times} times; each frame must appear once")
     points = [r.points for r in results]
     succ, pred = link_offline(frames, points, params, fps)
     tracks, membership = [], {}

@@ -227,10 +227,12 @@ def triangulate_views(dirs: np.ndarray, w: np.ndarray, centers: np.ndarray, foca
     (the midpoint of the common perpendicular of its two rays), scored by MSAC over all its views
     (squared ray distance, truncated at ``inlier_m``); the best one's inliers are kept
     (``NO_CONSENSUS`` with fewer than two). The inliers are intersected by
-    :func:`triangulate_rays` (least squares reweighted to pixels). Then: two views that disagree
-    beyond the gate are ``NO_CONSENSUS`` (neither outvotes the other), a point behind an inlier
-    camera is ``BEHIND_CAMERA``, inlier rays spanning less than ``min_ray_angle_deg`` (or a
-    singular system) are ``DEGENERATE``. Compiled in one pass (:mod:`skeletrack._ransac`).
+    :func:`triangulate_rays` (least squares reweighted to pixels). Then: a point behind an inlier
+    camera is ``BEHIND_CAMERA`` (also when the reweighting, which gives that camera weight 0, left
+    a singular system: the last finite iterate is behind it), two views that disagree beyond the
+    gate are ``NO_CONSENSUS`` (neither outvotes the other), inlier rays spanning less than
+    ``min_ray_angle_deg`` (or another singular system) are ``DEGENERATE``. Compiled in one pass
+    (:mod:`skeletrack._ransac`).
 
     Parameters
     ----------
@@ -334,6 +336,11 @@ def triangulate_poses(rig: Rig, skeleton: Skeleton, poses: dict[int, np.ndarray]
     -------
     GroupTriangulation, bone-length outliers rejected when ``params.reject_bones``.
 
+    Raises
+    ------
+    ValueError
+        A key that is not a camera index of ``rig``, or a pose that is not (J, 3).
+
     Example
     -------
     >>> result = triangulate_poses(rig, get_skeleton("body25"), {0: pose_cam0, 2: pose_cam2})
@@ -344,6 +351,10 @@ def triangulate_poses(rig: Rig, skeleton: Skeleton, poses: dict[int, np.ndarray]
     dirs = np.full((J, C, 3), np.nan)
     w = np.zeros((J, C))
     for c, pose in poses.items():
+        if isinstance(c, (bool, np.bool_)) or not isinstance(c, (int, np.integer)):
+            raise ValueError(f"poses must be keyed by camera index; got the key {c!r}")
+        if not 0 <= c < C:
+            raise ValueError(f"camera index {c} in poses is out of range: the rig has {C} cameras (0 to {C - 1})")
         pose = np.asarray(pose, dtype=float)
         if pose.ndim != 2 or pose.shape[0] < J or pose.shape[1] != 3:
             raise ValueError(f"pose of camera {rig[c].name} must be ({J}, 3); got {pose.shape}")
