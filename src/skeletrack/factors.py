@@ -174,16 +174,16 @@ def add_reprojection_factors(graph, cameras: list, obs_px: np.ndarray, obs_conf:
                                 initial - np.asarray(c.pose().translation())) for c in cameras], axis=-1)
     sigma = reprojection_sigmas(f, depth, obs_conf, noise)
     seen = (obs_conf > 0) & np.all(np.isfinite(obs_px), axis=-1) & present[..., None] & np.isfinite(sigma)
-    models = {}
-    count = 0
-    for t, j, c in zip(*np.nonzero(seen)):
-        s = float(sigma[t, j, c])
-        if s not in models:
-            models[s] = robust_model(noise, s)
-        graph.add(gtsam.TriangulationFactorCal3_S2(cameras[c], obs_px[t, j, c].astype(float), models[s],
-                                                   joint_key(t, j, J), False))
-        count += 1
-    return count
+    tt, jj, cc = np.nonzero(seen)
+    # Everything per factor prepared in bulk; the loop only constructs and adds (it is the cost).
+    keys = (tt * J + jj).tolist()  # joint_key, vectorised
+    points = obs_px[tt, jj, cc].astype(float)
+    levels, which = np.unique(sigma[tt, jj, cc], return_inverse=True)
+    models = [robust_model(noise, float(s)) for s in levels]
+    add = graph.add
+    for key, c, uv, m in zip(keys, cc.tolist(), points, which.tolist()):
+        add(gtsam.TriangulationFactorCal3_S2(cameras[c], uv, models[m], key, False))
+    return len(keys)
 
 
 def add_smoothness_factors(graph, present: np.ndarray, dt: float, noise: FactorNoise) -> int:
