@@ -203,17 +203,19 @@ def add_smoothness_factors(graph, present: np.ndarray, dt: float, noise: FactorN
     model = gtsam.noiseModel.Isotropic.Sigma(3, noise.acceleration_sigma_mps2 * dt * dt)
     I3 = np.eye(3)
     zero = np.zeros(3)
-    count = 0
     triple = present[:-2] & present[1:-1] & present[2:] if T >= 3 else np.zeros((0, J), bool)
-    for t, j in zip(*np.nonzero(triple)):
-        k0, k1, k2 = joint_key(t, j, J), joint_key(t + 1, j, J), joint_key(t + 2, j, J)
-        lin = gtsam.Values()
-        for k in (k0, k1, k2):
-            lin.insertPoint3(k, zero)
-        jf = gtsam.JacobianFactor(k0, I3, k1, -2.0 * I3, k2, I3, zero, model)
-        graph.add(gtsam.LinearContainerFactor(jf, lin))
-        count += 1
-    return count
+    tt, jj = np.nonzero(triple)
+    first = (tt * J + jj).tolist()  # joint_key(t, j), vectorised; the next frames are + J, + 2 J
+    # The factor is linear, so its linearisation point is zero; one Values holding every key
+    # serves all of them (each factor copies the entries of its own three keys).
+    lin = gtsam.Values()
+    for k in sorted(set(first) | {k + J for k in first} | {k + 2 * J for k in first}):
+        lin.insertPoint3(k, zero)
+    add, minus2 = graph.add, -2.0 * I3
+    for k0 in first:
+        add(gtsam.LinearContainerFactor(gtsam.JacobianFactor(k0, I3, k0 + J, minus2, k0 + 2 * J, I3, zero, model),
+                                        lin))
+    return len(first)
 
 
 def add_bone_factors(graph, present: np.ndarray, bones: np.ndarray, lengths_m: np.ndarray,

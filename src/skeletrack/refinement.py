@@ -317,8 +317,8 @@ def _solve_window(base, n_base, init, bones, lengths, params, max_iterations, wi
         values.insertPoint3(joint_key(t, j, J), init[t, j])
     if values.size() == 0:
         return init.copy(), 0.0, 0.0, 0, 0, None
-    e0 = graph.error(values)
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, _lm_params(params, max_iterations))
+    e0 = opt.error()  # the optimizer evaluated it on construction
     result = opt.optimize()
     out = np.full_like(init, np.nan)
     # Values iterate in key order, t * J + j: the row-major order of ``present``.
@@ -329,7 +329,7 @@ def _solve_window(base, n_base, init, bones, lengths, params, max_iterations, wi
         marg = gtsam.Marginals(graph, result)
         for t, j in zip(*np.nonzero(present)):
             cov[t, j] = marg.marginalCovariance(joint_key(t, j, J))
-    return out, e0, graph.error(result), opt.iterations(), n, cov
+    return out, e0, opt.error(), opt.iterations(), n, cov
 
 
 def refine_track(problem: TrackProblem, params: RefinementParams = RefinementParams()):
