@@ -80,6 +80,7 @@ import numpy as np
 from _common import machine
 from skeletrack.association import associate_frame
 from skeletrack.config import Config
+from skeletrack.pipeline import frame_observations, track_problems
 from skeletrack.refinement import RefinementParams, TrackProblem, refine_track
 from skeletrack.structures import FrameDetections
 from skeletrack.synthetic import make_scene
@@ -149,34 +150,15 @@ def skeletrack_side(scene, kp: np.ndarray, config: Config):
     results = [associate_frame(rig, sk, d, config.association, config.triangulation, config.correction) for d in dets]
     seconds_frames = time.perf_counter() - t0
     raw = np.full((T, J, 3), np.nan)
-    at = {f: i for i, f in enumerate(frames)}
     skeletons = []
     for i, r in enumerate(results):
         skeletons.append(r.num_skeletons)
         if r.num_skeletons:
             k = int(np.argmax(np.isfinite(r.points[..., 0]).sum(axis=1)))
             raw[i] = r.points[k]
-    # pipeline._refine: the tracker's tracks, the raw triangulation where it has a joint.
+    # As the pipeline refines: the tracker's tracks, the raw triangulation where it has a joint.
     tracks, membership = track(results, config.tracking, scene.fps)
-    by_track: dict[int, dict[int, int]] = {}
-    for (f, k), tid in membership.items():
-        by_track.setdefault(tid, {})[f] = k
-    K = np.stack([c.K for c in rig])
-    problems = []
-    for tr in tracks:
-        n = len(tr.frames)
-        init = tr.points.copy()
-        obs_px = np.full((n, J, C, 2), np.nan, dtype=np.float32)
-        obs_conf = np.zeros((n, J, C), dtype=np.float32)
-        for i, f in enumerate(tr.frames.tolist()):
-            k = by_track.get(tr.id, {}).get(f)
-            if k is None:
-                continue
-            res = results[at[f]]
-            init[i] = np.where(np.isfinite(res.points[k]), res.points[k], init[i])
-            obs_px[i], obs_conf[i] = res.obs_px[k], res.obs_conf[k]
-        problems.append(TrackProblem(tr.id, tr.frames, init, obs_px, obs_conf, K, rig.rotations,
-                                     rig.translations, sk.bone_array, sk.flip_index, float(scene.fps)))
+    problems = track_problems(tracks, membership, frame_observations(results), rig, sk, float(scene.fps))
     info = {"tracks": len(tracks), "track_frames": [len(p.frames) for p in problems],
             "frames_with_skeleton": int(np.sum(np.array(skeletons) > 0)),
             "frames_with_2_skeletons": int(np.sum(np.array(skeletons) > 1))}

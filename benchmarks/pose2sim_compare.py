@@ -80,7 +80,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import add_config_args, config_from_args, machine
+from _common import add_config_args, config_from_args, machine, source_state
 from _pose2sim_trc import read_pose3d
 from skeletrack.evaluation import evaluate_scene
 from skeletrack.io import read_calibration, read_detections
@@ -97,23 +97,6 @@ GATE_M = 0.5
 POSE2SIM_JOINTS = ("Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist", "MidHip",
                    "RHip", "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "LBigToe", "LSmallToe", "LHeel",
                    "RBigToe", "RSmallToe", "RHeel")
-
-
-def source_state() -> str:
-    """The library's git commit, and the files of src/ changed since (others may be editing them)."""
-    import subprocess
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parent.parent
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
-                             check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "src"], cwd=root, capture_output=True,
-                               text=True, check=True).stdout.split("\n")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown (not a git checkout)"
-    changed = [ln[3:] for ln in dirty if ln.strip()]
-    return f"commit {rev}" + (f" + uncommitted changes in {', '.join(changed)}" if changed else " (clean)")
 
 
 def default_python() -> str:

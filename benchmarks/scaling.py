@@ -76,7 +76,7 @@ import warnings
 import networkx as nx
 import numpy as np
 
-from _common import add_config_args, config_from_args, machine
+from _common import add_config_args, config_from_args, machine, source_state
 from skeletrack.association import adopt_orphans, associate_frame, run_algorithm1, triangulate_groups
 from skeletrack.correction import correct_swaps, exchange_limbs, swaps_against_skeletons
 from skeletrack.costs import PoseViews
@@ -98,23 +98,6 @@ GRID = {"cameras": (2, 4, 8, 12, 16, 24, 32), "people": (2, 5, 10, 20, 40)}
 QUICK_GRID = {"cameras": (2, 4, 8, 16), "people": (2, 5, 10, 20)}
 
 clock = time.perf_counter
-
-
-def source_state() -> str:
-    """The library's git commit, and the files of src/ changed since (others may be editing them)."""
-    import subprocess
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parent.parent
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
-                             check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "src"], cwd=root, capture_output=True,
-                               text=True, check=True).stdout.split("\n")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown (not a git checkout)"
-    changed = [ln[3:] for ln in dirty if ln.strip()]
-    return f"commit {rev}" + (f" + uncommitted changes in {', '.join(changed)}" if changed else " (clean)")
 
 
 class _Sections:

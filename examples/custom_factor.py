@@ -20,28 +20,12 @@ import numpy as np
 
 from skeletrack import factors
 from skeletrack.config import Config
-from skeletrack.pipeline import per_frame
-from skeletrack.refinement import TrackProblem, bone_lengths, refine_track
+from skeletrack.pipeline import frame_observations, per_frame, track_problems
+from skeletrack.refinement import bone_lengths, refine_track
 from skeletrack.synthetic import make_scene
 from skeletrack.tracking import track
 
 SOLE_M = 0.015  # foot keypoints sit about 1.5 cm above the sole
-
-
-def track_problem(person, results, membership, rig, skeleton, fps) -> TrackProblem:
-    """One track's data for the graph, as the pipeline builds it: initial joints (T, J, 3) from the
-    robust per-frame triangulation (the tracker's where it had none) and the 2D joints behind them."""
-    T, J, C = len(person.frames), skeleton.num_joints, len(rig)
-    initial = person.points.copy()
-    obs_px, obs_conf = np.full((T, J, C, 2), np.nan, np.float32), np.zeros((T, J, C), np.float32)
-    by_frame = {r.frame: r for r in results}
-    for (frame, k), track_id in membership.items():
-        if track_id == person.id:
-            t, r = int(np.searchsorted(person.frames, frame)), by_frame[frame]
-            initial[t] = np.where(np.isfinite(r.points[k]), r.points[k], initial[t])
-            obs_px[t], obs_conf[t] = r.obs_px[k], r.obs_conf[k]  # undistorted pixels, confidences
-    return TrackProblem(person.id, person.frames, initial, obs_px, obs_conf, np.stack([c.K for c in rig]),
-                        rig.rotations, rig.translations, skeleton.bone_array, skeleton.flip_index, fps)
 
 
 def add_floor_factors(graph, points: np.ndarray, feet: list[int], height_m: float, sigma_m: float = 0.01) -> int:
@@ -72,7 +56,9 @@ def main(out_dir: Path) -> None:
     results = list(per_frame(scene.detections, config))
     tracks, membership = track(results, config.tracking, scene.fps)
     person = max(tracks, key=len)
-    problem = track_problem(person, results, membership, scene.rig, skeleton, scene.fps)
+    # The track's data for the graph, as the pipeline builds it: initial joints from the robust
+    # per-frame triangulation (the tracker's where it had none) and the 2D joints behind them.
+    problem = track_problems([person], membership, frame_observations(results), scene.rig, skeleton, scene.fps)[0]
     truth = scene.truth.points[np.searchsorted(scene.truth.frames, person.frames), 0]  # (T, J, 3)
     feet = [j for j, name in enumerate(skeleton.joints) if name.endswith(("BigToe", "SmallToe", "Heel"))]
 

@@ -18,7 +18,7 @@ from .refinement import TrackProblem, refine_tracks
 from .structures import DetectionSequence, FrameResult, Reconstruction, Track
 from .tracking import IncrementalTracker, ReleasedFrame
 
-__all__ = ["reconstruct", "per_frame", "stream"]
+__all__ = ["reconstruct", "per_frame", "stream", "track_problems", "frame_observations"]
 
 log = logging.getLogger(__name__)
 
@@ -285,10 +285,31 @@ def stream(detections: DetectionSequence, config: Config = Config(),
             yield emit(waiting.popleft())
 
 
-def _refine(tracks, membership, measured, detections, config, fps, on_track=None, executor=None):
-    """Refine every track: the refined tracks, their RefinementResults, and the mean distance (px)
-    of the refined joints' projections to the detections they came from."""
-    rig, skeleton = detections.rig, detections.skeleton
+def frame_observations(results) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """What :func:`track_problems` needs of per-frame results: for each ``(frame, skeleton)`` its
+    robust triangulation ``(J, 3)``, undistorted 2D joints ``(J, C, 2)`` and confidences ``(J, C)``."""
+    return {(r.frame, k): (r.points[k], r.obs_px[k], r.obs_conf[k]) for r in results for k in range(r.num_skeletons)}
+
+
+def track_problems(tracks: list[Track], membership: dict[tuple[int, int], int], measured: dict, rig,
+                   skeleton, fps: float) -> list[TrackProblem]:
+    """One :class:`~skeletrack.refinement.TrackProblem` per track, as the pipeline refines them.
+
+    Parameters
+    ----------
+    tracks : list of Track
+        From the tracker (``tracking.track`` or ``IncrementalTracker.finish``).
+    membership : dict (frame, skeleton index) -> track id
+    measured : dict (frame, skeleton index) -> (points, obs_px, obs_conf), see :func:`frame_observations`
+    rig : Rig
+    skeleton : Skeleton
+    fps : float
+
+    Returns
+    -------
+    list of TrackProblem: initial joints from the robust per-frame triangulation (the tracker's
+    values where it had none: interpolated joints and frames), and the 2D joints behind them.
+    """
     J, C = skeleton.num_joints, len(rig)
     K = np.stack([c.K for c in rig])
     R, t = rig.rotations, rig.translations
@@ -301,17 +322,24 @@ def _refine(tracks, membership, measured, detections, config, fps, on_track=None
         init = tr.points.copy()
         obs_px = np.full((T, J, C, 2), np.nan, dtype=np.float32)
         obs_conf = np.zeros((T, J, C), dtype=np.float32)
+        mine = by_track.get(tr.id, {})
         for i, f in enumerate(tr.frames.tolist()):
-            k = by_track.get(tr.id, {}).get(f)
+            k = mine.get(f)
             if k is None:
                 continue
             raw, px, conf = measured[(f, k)]
-            # The robust per-frame triangulation is the starting point; the tracker's values stand
-            # in where it had no joint (interpolated joints and frames).
             init[i] = np.where(np.isfinite(raw), raw, init[i])
             obs_px[i], obs_conf[i] = px, conf
         problems.append(TrackProblem(tr.id, tr.frames, init, obs_px, obs_conf, K, R, t, skeleton.bone_array,
                                      skeleton.flip_index, float(fps)))
+    return problems
+
+
+def _refine(tracks, membership, measured, detections, config, fps, on_track=None, executor=None):
+    """Refine every track: the refined tracks, their RefinementResults, and the mean distance (px)
+    of the refined joints' projections to the detections they came from."""
+    rig, skeleton = detections.rig, detections.skeleton
+    problems = track_problems(tracks, membership, measured, rig, skeleton, fps)
     out = refine_tracks(problems, config.refinement, on_track, executor)
     refined_tracks = [Track(tr.id, tr.frames, pts) for tr, (pts, _, _) in zip(tracks, out)]
     results = [r for _, r, _ in out]
@@ -320,9 +348,9 @@ def _refine(tracks, membership, measured, detections, config, fps, on_track=None
         log.warning("refinement failed for %d of %d tracks (kept their plain triangulation)", failed, len(results))
     total, count = 0.0, 0
     for prob, (pts, _, _) in zip(problems, out):
-        cam = np.einsum("cik,tjk->tjci", R, pts) + t  # (T, J, C, 3), camera frames
+        cam = np.einsum("cik,tjk->tjci", prob.R, pts) + prob.t  # (T, J, C, 3), camera frames
         with np.errstate(invalid="ignore", divide="ignore"):
-            px = np.einsum("cik,tjck->tjci", K[:, :2, :2], cam[..., :2] / cam[..., 2:3]) + K[:, :2, 2]
+            px = np.einsum("cik,tjck->tjci", prob.K[:, :2, :2], cam[..., :2] / cam[..., 2:3]) + prob.K[:, :2, 2]
         d = np.linalg.norm(px - prob.obs_px, axis=-1)
         seen = (prob.obs_conf > 0) & np.isfinite(d)
         total += float(d[seen].sum())

@@ -690,16 +690,10 @@ def write_csv(
     """
     fps = _check_fps(fps, required=False)
     table = point_table(rec, fps)
-    joints = table.joints
-    with _atomic_file(path, binary=False) as f:
-        f.write("frame,time,track,joint,x,y,z\n" if fps else "frame,track,joint,x,y,z\n")
+    with CsvStream(path, table.joints, fps, decimals=decimals) as out:
         for t, frame in enumerate(table.frames.tolist()):
-            lead = f"{frame},{frame / fps:.{_TIME_DECIMALS}f}," if fps else f"{frame},"
-            for k in np.flatnonzero(table.present[t]).tolist():
-                track = int(table.track_ids[k])
-                values = _fmt(table.points[t, k].reshape(-1), decimals)
-                f.write("".join(f"{lead}{track},{j},{values[3 * i]},{values[3 * i + 1]},{values[3 * i + 2]}\n"
-                                for i, j in enumerate(joints)))
+            k = np.flatnonzero(table.present[t])
+            out.write_frame(frame, table.track_ids[k], table.points[t, k])
     return Path(path)
 
 
