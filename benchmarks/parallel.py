@@ -120,6 +120,14 @@ def main(argv=None) -> int:
     for size, n, total, warm, rest in overheads:
         print(f"{size:6d} {n:6d} {total * 1e3:9.1f} {warm * 1e3:8.1f} {rest * 1e3:8.1f}")
     print(f"(serial: {per_frame_s * 1e3:.2f} ms per frame)")
+    if len(overheads) >= 2:
+        n = np.array([o[1] for o in overheads], dtype=float)
+        extra = np.array([o[2] * o[1] for o in overheads])  # wall - serial wall, s
+        slope, fixed = np.polyfit(n, extra, 1)
+        print(f"least squares over the chunk sizes: wall - serial = {fixed:.2f} s + {slope * 1e3:.0f} ms x chunks "
+              f"(warm-up alone: {ChunkParams().warmup_frames * per_frame_s * 1e3:.0f} ms per chunk); the fixed part is "
+              f"per frame, not per chunk: shipping {len(det)} frames' detections and results, "
+              f"{fixed / len(det) * 1e3:.2f} ms per frame")
     return 0
 
 
