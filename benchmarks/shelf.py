@@ -28,7 +28,7 @@ from skeletrack.association import associate_frame
 from skeletrack.io import read_calibration, read_detections
 from skeletrack.io.shelf import read_shelf_gt
 from skeletrack.metrics import PART_JOINTS, PART_NAMES, evaluate_pcp
-from skeletrack.skeleton import HeadModel, to_shelf14
+from skeletrack.skeleton import HEAD_MODELS, to_shelf14
 from skeletrack.structures import JointStatus
 
 SHELF_JOINTS_FROM_BODY25 = {  # Shelf joint -> BODY_25 joint, for looking at the 2D detections
@@ -182,7 +182,7 @@ def main(argv=None) -> int:
     }
     for name, run in variants.items():
         results, times, rec = run()
-        head = HeadModel() if args.head == "facing" else HeadModel(style="axis", top_up_m=0.12)
+        head = HEAD_MODELS[args.head]
         preds = [to_shelf14(r.points, seq.skeleton, head) for _, r in results]
         report = evaluate_pcp(preds, gt_frames)
         n = len(results)

@@ -331,3 +331,27 @@ def test_shelf_identity_of_a_partial_run_counts_only_its_frames():
     ident = evaluate_shelf(rec, shelf / "gt.txt").identity_annotated
     assert ident.num_frames == 100
     assert ident.num_misses < 0.05 * ident.num_objects  # before the fix: 332 misses of 510 objects
+
+
+def test_cli_evaluate_takes_the_head_model(tmp_path):
+    import sys as _sys
+    from pathlib import Path as _Path
+
+    _sys.path.insert(0, str(_Path(__file__).parent))
+    from helpers import data_dir
+
+    root = data_dir()
+    if root is None or not (root / "shelf" / "4da").is_dir():
+        pytest.skip("Shelf data not present")
+    shelf = root / "shelf" / "4da"
+    out = tmp_path / "shelf.json"
+    run = lambda *a: subprocess.run([sys.executable, "-m", "skeletrack", *a], capture_output=True, text=True)
+    r = run("reconstruct", "--calibration", str(shelf / "calibration.json"), "--detections", str(shelf / "detection"),
+            "--frames", "0:60", "--no-refine", "-o", str(out), "-q")
+    assert r.returncode == 0, r.stderr
+    facing = run("evaluate", str(out), "--truth", str(shelf / "gt.txt"))
+    axis = run("evaluate", str(out), "--truth", str(shelf / "gt.txt"), "--head", "axis")
+    assert facing.returncode == axis.returncode == 0, facing.stderr + axis.stderr
+    heads = [[ln for ln in r.stdout.splitlines() if ln.startswith("Head")] for r in (facing, axis)]
+    assert heads[0] and len(heads[0]) == len(heads[1])
+    assert heads[0] != heads[1]  # the head model changes the head's PCP

@@ -335,8 +335,9 @@ def _write_exports(rec, seq, args, fps, pose3d: bool) -> list[Path]:
 
 def cmd_evaluate(args) -> int:
     from .evaluation import evaluate_files
+    from .skeleton import HEAD_MODELS
 
-    report = evaluate_files(args.reconstruction, args.truth, frame_offset=args.frame_offset)
+    report = evaluate_files(args.reconstruction, args.truth, frame_offset=args.frame_offset, head=HEAD_MODELS[args.head])
     print(_report_text(report))
     return 0
 
@@ -686,6 +687,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--truth", required=True, metavar="TRUTH")
     e.add_argument("--frame-offset", type=int, default=0, metavar="N",
                    help="truth frame = reconstruction frame + N (300 for actorsGT.mat with 4D Association's detections)")
+    e.add_argument("--head", choices=("facing", "axis"), default="facing",
+                   help="Shelf/Campus head model (skeletrack.skeleton.HeadModel): 'facing' (the field's, default) or 'axis'")
     e.set_defaults(func=cmd_evaluate)
 
     s = sub.add_parser("synth", parents=[common], help="write a synthetic scene (Pose2Sim layout + truth)",

@@ -22,7 +22,7 @@ import numpy as np
 from .errors import InputError
 from .metrics import AssociationScores, association_scores, evaluate_pcp, mpjpe, pool
 from .metrics.pcp import PCPReport
-from .skeleton import to_shelf14
+from .skeleton import HEAD_MODEL, HeadModel, to_shelf14
 from .structures import Reconstruction
 
 __all__ = ["SceneReport", "ShelfReport", "evaluate_scene", "evaluate_shelf", "evaluate_files", "shelf_identity"]
@@ -179,7 +179,8 @@ class ShelfReport:
         return out
 
 
-def shelf_identity(rec: Reconstruction, truth, gate_m: float = MATCH_GATE_M, frame_offset: int = 0):
+def shelf_identity(rec: Reconstruction, truth, gate_m: float = MATCH_GATE_M, frame_offset: int = 0,
+                   head: HeadModel = HEAD_MODEL):
     """Identity metrics of tracks against Shelf/Campus actor ids, on the 14 Shelf joints.
 
     Returns ``(annotated, every)``, over the frames the reconstruction processed. The ground truth does not annotate every visible person (nor
@@ -196,7 +197,7 @@ def shelf_identity(rec: Reconstruction, truth, gate_m: float = MATCH_GATE_M, fra
     from .metrics.matching import pose_distance_matrix
 
     by_frame = rec.by_frame()
-    pred = {f: (ids, to_shelf14(pts, rec.skeleton)) for f, (ids, pts) in by_frame.items()}
+    pred = {f: (ids, to_shelf14(pts, rec.skeleton, head)) for f, (ids, pts) in by_frame.items()}
     # Only the frames the reconstruction processed: a partial run is not charged with the others.
     processed = {int(f) for f in rec.frames}
     true = {int(f) - frame_offset: (truth.person_ids[i], truth.joints[i]) for i, f in enumerate(truth.frames)
@@ -211,7 +212,7 @@ def shelf_identity(rec: Reconstruction, truth, gate_m: float = MATCH_GATE_M, fra
 
 
 def evaluate_shelf(rec: Reconstruction, gt_path: str | os.PathLike, frame_offset: int = 0,
-                   actors=(0, 1, 2)) -> ShelfReport:
+                   actors=(0, 1, 2), head: HeadModel = HEAD_MODEL) -> ShelfReport:
     """PCP of a reconstruction on Shelf/Campus with the field's protocol.
 
     Parameters
@@ -222,6 +223,10 @@ def evaluate_shelf(rec: Reconstruction, gt_path: str | os.PathLike, frame_offset
     frame_offset : int
         Truth frame = reconstruction frame + offset (0 for gt.txt with 4D Association's detections,
         whose frames are both numbered 0..300; 300 for actorsGT.mat with those detections).
+    actors : the actors averaged in the headline figures (0-based; the protocol's 1-3 by default)
+    head : HeadModel
+        How the Shelf head joints are made from the skeleton's face joints (the field's 'facing'
+        model by default; ``HeadModel(style="axis", top_up_m=0.12)`` the alternative).
     """
     from .io.shelf import read_actors_gt_mat, read_shelf_gt
 
@@ -238,13 +243,14 @@ def evaluate_shelf(rec: Reconstruction, gt_path: str | os.PathLike, frame_offset
         if f_rec not in by_frame:
             continue
         _, pts = by_frame[f_rec]
-        preds.append(to_shelf14(pts, rec.skeleton))
+        preds.append(to_shelf14(pts, rec.skeleton, head))
         gts.append((truth.person_ids[i], truth.joints[i]))
     if not preds:
         raise InputError("no frame of the reconstruction is in the ground truth (check --frame-offset)", gt_path)
     report = ShelfReport(evaluate_pcp(preds, gts, actors=actors))
     try:
-        report.identity_annotated, report.identity_all = shelf_identity(rec, truth, frame_offset=frame_offset)
+        report.identity_annotated, report.identity_all = shelf_identity(rec, truth, frame_offset=frame_offset,
+                                                                        head=head)
     except ImportError as exc:
         report.note = f"identity metrics skipped: {exc}"
     return report
@@ -261,12 +267,15 @@ def _is_shelf_truth(path: Path) -> bool:
     return len(head) >= 2 and head[0].isdigit() and head[1].isdigit()
 
 
-def evaluate_files(reconstruction: str | os.PathLike, truth: str | os.PathLike, frame_offset: int = 0):
-    """Score ``OUT.json`` against a truth file; returns a report whose ``str`` is a readable table."""
+def evaluate_files(reconstruction: str | os.PathLike, truth: str | os.PathLike, frame_offset: int = 0,
+                   head: HeadModel = HEAD_MODEL):
+    """Score ``OUT.json`` against a truth file; returns a report whose ``str`` is a readable table.
+
+    ``head`` is the Shelf/Campus head model (:func:`evaluate_shelf`); synthetic truth ignores it."""
     from .io.reconstruction import read_reconstruction
 
     rec = read_reconstruction(reconstruction)
     truth = Path(truth)
     if _is_shelf_truth(truth):
-        return evaluate_shelf(rec, truth, frame_offset)
+        return evaluate_shelf(rec, truth, frame_offset, head=head)
     return evaluate_scene(rec, read_reconstruction(truth))

@@ -28,6 +28,7 @@ __all__ = [
     "convert",
     "to_shelf14",
     "HEAD_MODEL",
+    "HEAD_MODELS",
 ]
 
 # Reference body in metres, z up, facing +x, left side at +y (a 1.75 m adult, arms hanging).
@@ -408,6 +409,9 @@ class HeadModel:
 
 
 HEAD_MODEL = HeadModel()
+
+#: The head models by name, as ``skeletrack evaluate --head`` and ``benchmarks/shelf.py --head`` offer them.
+HEAD_MODELS = {"facing": HEAD_MODEL, "axis": HeadModel(style="axis", top_up_m=0.12)}
 
 
 def _facing(points: np.ndarray, skel: Skeleton, centre: np.ndarray) -> np.ndarray:
