@@ -304,6 +304,9 @@ def cmd_reconstruct(args) -> int:
     written += _write_exports(rec, seq, args, fps, pose3d)
     for line in _summary_lines(rec, seconds):
         print(line)
+    if fps is None and config.tracking.enabled:
+        print(f"frame rate: not given by the input; tracking and refinement assumed {config.tracking.fps:g} Hz "
+              "(tracking.fps; --fps HZ sets it)")
     for path in written:
         print(f"wrote {path}")
     return 0

@@ -23,6 +23,16 @@ __all__ = ["reconstruct", "per_frame", "stream", "track_problems", "frame_observ
 log = logging.getLogger(__name__)
 
 
+def _frame_rate(detections: DetectionSequence, config: Config) -> float:
+    """The input's frame rate, else ``tracking.fps``, saying so: tracking's thresholds are speeds."""
+    if detections.fps:
+        return float(detections.fps)
+    if config.tracking.enabled:
+        log.info("the input states no frame rate: tracking and refinement assume tracking.fps = %g Hz "
+                 "(give --fps, or set tracking.fps)", config.tracking.fps)
+    return float(config.tracking.fps)
+
+
 def per_frame(detections: DetectionSequence, config: Config = Config(),
               on_frame: Callable[[FrameResult], None] | None = None,
               timings: dict[str, float] | None = None,
@@ -120,7 +130,7 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     if one_camera:
         log.warning("the rig has one camera (%s): a single camera cannot triangulate: the output will be empty",
                     detections.rig.names[0])
-    fps = detections.fps or config.tracking.fps
+    fps = _frame_rate(detections, config)
     tracking = config.tracking.enabled
     tracker = IncrementalTracker(config.tracking, fps, release=False) if tracking else None
     guided = tracking and config.tracking.guide_association
@@ -242,7 +252,7 @@ def stream(detections: DetectionSequence, config: Config = Config(),
         log.info("streaming: the output is the tracked and filtered triangulation (refinement needs whole tracks)")
     stats = {} if stats is None else stats
     stats.update(frames=0, released=0, tracks_kept=0, tracks_culled=0, reprojection_px=float("nan"))
-    fps = detections.fps or config.tracking.fps
+    fps = _frame_rate(detections, config)
     tracking = config.tracking.enabled
     tracker = IncrementalTracker(config.tracking, fps, release=True, bounded=True) if tracking else None
     predict = (lambda f: tracker.predict(f)[1]) if tracking and config.tracking.guide_association else None
