@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..skeleton import Skeleton, get_skeleton
 
 __all__ = [
     "read_bytes",
@@ -235,3 +236,14 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
             pass
         raise
     return path
+
+
+def resolve_skeleton(skeleton: "Skeleton | str | None", path: Path, guess) -> Skeleton:
+    """The layout asked for (an unknown name is an :class:`InputError` naming ``path``), or
+    ``guess()`` when none was."""
+    if skeleton is None:
+        return guess()
+    try:
+        return get_skeleton(skeleton)
+    except ValueError as e:
+        raise InputError(str(e), path) from None

@@ -78,7 +78,7 @@ from ..camera import Rig
 from ..errors import InputError
 from ..skeleton import Skeleton, get_skeleton, guess_skeleton
 from ..structures import DetectionSequence, FrameDetections, check_keypoints
-from ._util import frame_number, load_json, numeric_array, short_repr
+from ._util import frame_number, load_json, numeric_array, resolve_skeleton, short_repr
 from .matching import match_folders
 
 __all__ = ["read_coco", "is_coco", "FRAME_KEYS"]
@@ -582,13 +582,7 @@ def read_coco(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | None
             first = next(f for f in frames if f not in cam.frames)
             logger.info("camera %s: no detections for %d of %d frames (first: %d); read as no detection",
                         cam.name, missing, len(frames), first)
-    if skeleton is not None:
-        try:
-            skel = get_skeleton(skeleton)
-        except ValueError as e:
-            raise InputError(str(e), root) from None
-    else:
-        skel = _guess(cameras, frames, root)
+    skel = resolve_skeleton(skeleton, root, lambda: _guess(cameras, frames, root))
     for cam in cameras:
         if cam.sequence is not None:
             cam.poses = {f: _poses(inst.items, inst.where, inst.path, skel) for f, inst in cam.sequence.items()}

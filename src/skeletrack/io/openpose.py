@@ -27,7 +27,7 @@ from ..camera import Rig
 from ..errors import InputError
 from ..skeleton import Skeleton, get_skeleton, guess_skeleton
 from ..structures import DetectionSequence, FrameDetections, check_keypoints
-from ._util import atomic_write_text, frame_number, load_json, short_repr
+from ._util import atomic_write_text, frame_number, load_json, resolve_skeleton, short_repr
 from .matching import match_folders
 
 __all__ = ["read_openpose", "write_openpose", "camera_folders"]
@@ -243,13 +243,7 @@ def read_openpose(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | 
             first = next(f for f in frames if f not in per_camera)
             logger.info("camera %s: no file for %d of %d frames (first: %d); read as no detection",
                         name, missing, len(frames), first)
-    if skeleton is not None:
-        try:
-            skel = get_skeleton(skeleton)
-        except ValueError as e:
-            raise InputError(str(e), root) from None
-    else:
-        skel = _guess(files, frames, root)
+    skel = resolve_skeleton(skeleton, root, lambda: _guess(files, frames, root))
     return DetectionSequence(sub_rig, skel, frames, _Loader(root, files, skel, frames), source=str(root))
 
 
