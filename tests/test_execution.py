@@ -147,3 +147,16 @@ def test_killed_run_leaves_the_previous_output_and_resumes_to_the_same_result(tm
     a, b = json.loads(full.read_text()), json.loads(out.read_text())
     assert a["tracks"] == b["tracks"] and a["assignments"] == b["assignments"]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.json")]
+
+
+@pytest.mark.parametrize("flags, what", [(["--chunk-frames", "0"], "--chunk-frames"), (["--workers", "-1"], "--workers"),
+                                         (["--dask-local", "0"], "--dask-local"),
+                                         (["--dask-local", "1", "--scheduler", "tcp://127.0.0.1:1"], "not both")])
+def test_cli_rejects_bad_execution_flags(tmp_path, flags, what):
+    project = tmp_path / "p"
+    subprocess.run(_cli("synth", "--preset", "demo", "--frames", "10", "--out", str(project)), check=True,
+                   capture_output=True)
+    r = subprocess.run(_cli("reconstruct", str(project), "-q", "-o", str(tmp_path / "o.json"), *flags),
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and what in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not (tmp_path / "o.json").exists()

@@ -153,9 +153,9 @@ def _executor(args):
 
     scheduler, local = getattr(args, "scheduler", None), getattr(args, "dask_local", None)
     workers = getattr(args, "workers", None)
-    if scheduler and local:
+    if scheduler and local is not None:
         raise InputError("give --scheduler or --dask-local, not both")
-    if scheduler or local:
+    if scheduler or local is not None:
         if local is not None and local < 1:
             raise InputError(f"--dask-local needs at least 1 worker; got {local}")
         ex = DaskExecutor(scheduler=scheduler, local_workers=local)
@@ -184,9 +184,12 @@ def _run_reconstruct(seq, config, quiet: bool, args=None):
         bars[-1].update(1)
 
     t0 = time.perf_counter()
-    executor, workers = _executor(args) if args is not None else (None, 1)
+    chunk_frames = getattr(args, "chunk_frames", None)
+    if chunk_frames is not None and chunk_frames < 1:
+        raise InputError(f"--chunk-frames must be at least 1; got {chunk_frames}")
+    chunks = ChunkParams(chunk_frames=chunk_frames) if chunk_frames else None
     checkpoint = getattr(args, "checkpoint", None)
-    chunks = ChunkParams(chunk_frames=args.chunk_frames) if getattr(args, "chunk_frames", None) else None
+    executor, workers = _executor(args) if args is not None else (None, 1)
     try:
         rec = reconstruct(seq, config, on_frame=lambda _: bar.update(1), on_track=on_track, executor=executor,
                           workers=workers, chunks=chunks, checkpoint=checkpoint)
