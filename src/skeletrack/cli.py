@@ -270,6 +270,9 @@ def _stream_reconstruct(args, config, seq, fps) -> int:
     print(f"frames: {stats['frames']}   tracks: {stats['tracks_kept']} ({stats['tracks_culled']} culled)   "
           f"mean reprojection: {stats['reprojection_px']:.2f} px   time: {seconds:.1f} s "
           f"({stats['frames'] / max(seconds, 1e-9):.0f} frames/s)")
+    if fps is None and config.tracking.enabled:
+        print(f"frame rate: not given by the input; tracking assumed {config.tracking.fps:g} Hz "
+              "(tracking.fps; --fps HZ sets it)")
     print(f"wrote {out} ({csv.rows} rows)")
     return 0
 
