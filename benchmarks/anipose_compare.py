@@ -30,6 +30,8 @@ Methods (rows), each started as the tool does it:
   the confidences; "optim s" is the timed ``triangulate_optim`` call minus its DLT init.
   ``--anipose-ransac`` adds a row with ``init_ransac=True`` (its per-point RANSAC is a Python loop:
   about 2.5 minutes per 300 frames);
+- ``--skeletrack-params KEY=VALUE ...`` adds a skeletrack row with those :class:`RefinementParams`
+  fields changed (e.g. ``adaptive_smoothness=True``);
 - ``--skeletrack-noise KEY=VALUE ...`` adds a skeletrack row with those :class:`FactorNoise` fields
   changed (e.g. ``acceleration_sigma_mps2=5``).
 
@@ -57,7 +59,7 @@ Usage (from the repository root, in skeletrack's environment)::
 
     python benchmarks/anipose_compare.py [--seeds 5] [--frames 300] [--preset lab]
         [--conditions detector outliers] [--anipose-python /work/anipose-venv/bin/python]
-        [--threads 1] [--anipose-ransac] [--skeletrack-noise KEY=VALUE ...] [--per-seed] [--json out.json]
+        [--threads 1] [--anipose-ransac] [--skeletrack-params KEY=VALUE ...] [--skeletrack-noise KEY=VALUE ...] [--per-seed] [--json out.json]
 
 ``--anipose-python`` defaults to ``$ANIPOSE_PYTHON`` or ``/work/anipose-venv/bin/python``.
 """
@@ -358,6 +360,8 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1,
                     help="BLAS/OpenMP/numba threads of the aniposelib process (0: leave the environment as it is)")
     ap.add_argument("--anipose-ransac", action="store_true", help="also run triangulate_optim(init_ransac=True)")
+    ap.add_argument("--skeletrack-params", nargs="+", metavar="KEY=VALUE", default=[],
+                    help="add a skeletrack row with these RefinementParams fields changed, e.g. adaptive_smoothness=True")
     ap.add_argument("--skeletrack-noise", nargs="+", metavar="KEY=VALUE", default=[],
                     help="add a skeletrack row with these FactorNoise fields changed, "
                          "e.g. acceleration_sigma_mps2=5")
@@ -386,6 +390,22 @@ def main(argv=None) -> int:
             return 2
         label = ", ".join(f"{k}={v!r}" for k, v in changes.items())
         params[f"skeletrack refine ({label})"] = dataclasses.replace(default, noise=noise)
+    if args.skeletrack_params:
+        changes = {}
+        for item in args.skeletrack_params:
+            key, _, value = item.partition("=")
+            try:
+                changes[key] = ast.literal_eval(value)
+            except (ValueError, SyntaxError):
+                changes[key] = value
+        try:
+            changed = dataclasses.replace(default, **changes)
+        except (TypeError, ValueError) as exc:
+            fields = ", ".join(f.name for f in dataclasses.fields(default) if f.name != "noise")
+            print(f"error: --skeletrack-params: {exc} (fields: {fields})", file=sys.stderr)
+            return 2
+        label = ", ".join(f"{k}={v!r}" for k, v in changes.items())
+        params[f"skeletrack refine ({label})"] = changed
     t_start = time.perf_counter()
     cases = []
     for seed in range(args.seeds):

@@ -814,3 +814,39 @@ def test_refine_track_makes_progress_from_coincident_joints(walking):
     assert result.final_error < 1e-3 * result.initial_error
     assert np.linalg.norm(points - X, axis=-1).max() < 0.005
     assert np.linalg.norm(points[7, b] - X[7, b]) < 0.005
+
+
+def test_adaptive_acceleration_sigma_is_the_tracks_own_mean_acceleration_clipped():
+    from skeletrack.refinement import adaptive_acceleration_sigma
+
+    params = RefinementParams(adaptive_smoothness=True)
+    fps = 30.0
+    t = np.arange(10) / fps
+    still = np.zeros((10, 2, 3))
+    assert adaptive_acceleration_sigma(still, fps, params) == params.adaptive_min_mps2
+    # Constant acceleration a on every joint: the mean second difference * fps^2 is a.
+    for a, want in ((12.0, 12.0), (500.0, params.adaptive_max_mps2)):
+        moving = np.zeros((10, 2, 3))
+        moving[..., 0] = 0.5 * a * t[:, None] ** 2
+        assert adaptive_acceleration_sigma(moving, fps, params) == pytest.approx(want)
+    moving[3, 0] = np.nan  # missing joints are left out, not spread
+    assert adaptive_acceleration_sigma(moving, fps, params) == pytest.approx(params.adaptive_max_mps2)
+    assert adaptive_acceleration_sigma(np.full((10, 2, 3), np.nan), fps, params) == params.noise.acceleration_sigma_mps2
+    with pytest.raises(ValueError, match="adaptive_min_mps2"):
+        RefinementParams(adaptive_min_mps2=10.0, adaptive_max_mps2=5.0)
+
+
+def test_adaptive_smoothness_tightens_a_slow_walkers_prior(walking):
+    X, problem = walking
+    rng = np.random.default_rng(2)
+    initial = X + rng.normal(scale=0.02, size=X.shape)
+    base = problem(initial)
+    # A walker (accelerations up to 3 m/s^2) seen through 3 px of detector noise: the default
+    # sigma (20 m/s^2) lets the noise through, the track's own acceleration does not.
+    noisy = dataclasses.replace(base, obs_px=(base.obs_px + rng.normal(scale=3.0, size=base.obs_px.shape)).astype(np.float32))
+    fixed, _, _ = refine_track(noisy, RefinementParams())
+    adapted, result, _ = refine_track(noisy, RefinementParams(adaptive_smoothness=True))
+    assert result.status == "converged"
+    assert not np.array_equal(fixed, adapted)  # the second solve used another sigma
+    err = lambda P: float(np.linalg.norm(P - X, axis=-1).mean())
+    assert err(adapted) < err(fixed)

@@ -18,6 +18,7 @@ wheel holds the GIL). Factor details and defaults: ``factors/`` and :mod:`skelet
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import time
@@ -69,6 +70,14 @@ class RefinementParams:
     first_pass_iterations : int
         Iterations of that first solve: it only has to smooth the joints enough to measure the
         bones (more changed nothing measurable on the synthetic presets).
+    adaptive_smoothness : bool
+        After the first solve, set the smoothness factors' acceleration sigma of the second solve to
+        the track's own mean joint acceleration measured on the first solve, clipped to
+        ``[adaptive_min_mps2, adaptive_max_mps2]``: tight for people standing or walking, loose for
+        sprints (beyond the paper; needs ``reestimate_bones``, whose two solves it uses; off by
+        default until the whole benchmark set is rerun with it: BENCHMARKS.md).
+    adaptive_min_mps2, adaptive_max_mps2 : float
+        Bounds of that sigma, m/s^2.
     relative_error_tol, absolute_error_tol : float
         LM stops when an iteration lowers the error by less than this fraction of it, or by less
         than this absolute amount (GTSAM's relative and absolute decrease tolerances).
@@ -94,6 +103,9 @@ class RefinementParams:
     reestimate_bones: bool = True
     max_iterations: int = 30
     first_pass_iterations: int = 2
+    adaptive_smoothness: bool = False
+    adaptive_min_mps2: float = 5.0
+    adaptive_max_mps2: float = 40.0
     relative_error_tol: float = 1e-3
     absolute_error_tol: float = 1e-6
     window_frames: int = 300
@@ -111,6 +123,9 @@ class RefinementParams:
             raise ValueError(f"overlap_frames must be in [0, window_frames / 2); got {self.overlap_frames}")
         if self.workers < 0:
             raise ValueError(f"workers must be >= 0 (0: automatic); got {self.workers}")
+        if not 0 < self.adaptive_min_mps2 <= self.adaptive_max_mps2:
+            raise ValueError("adaptive_min_mps2 and adaptive_max_mps2 must satisfy 0 < min <= max; got "
+                             f"{self.adaptive_min_mps2} and {self.adaptive_max_mps2}")
 
 
 @dataclass
@@ -222,6 +237,28 @@ class TrackProblem:
             raise ValueError(f"{what}: bones must be (B, 2); got {bones.shape}")
         if bones.size and (bones.dtype.kind not in "iu" or bones.min() < 0 or bones.max() >= J):
             raise ValueError(f"{what}: bones must hold joint indices in [0, {J}) (J of initial)")
+
+
+def adaptive_acceleration_sigma(points: np.ndarray, fps: float, params: RefinementParams) -> float:
+    """The acceleration sigma for a track's second solve: its mean joint acceleration, m/s^2.
+
+    ``|x[t-1] - 2 x[t] + x[t+1]| * fps^2`` over every joint and consecutive frames where all
+    three exist, averaged, then clipped to ``[adaptive_min_mps2, adaptive_max_mps2]``; the
+    configured ``acceleration_sigma_mps2`` when no such triple exists.
+
+    Parameters
+    ----------
+    points : (T, J, 3) float64, metres (NaN where missing): the first solve's result
+    fps : float
+    params : RefinementParams
+    """
+    if len(points) < 3:
+        return params.noise.acceleration_sigma_mps2
+    acc = np.linalg.norm(points[:-2] - 2 * points[1:-1] + points[2:], axis=-1) * fps ** 2
+    ok = np.isfinite(acc)
+    if not ok.any():
+        return params.noise.acceleration_sigma_mps2
+    return float(np.clip(acc[ok].mean(), params.adaptive_min_mps2, params.adaptive_max_mps2))
 
 
 def bone_lengths(points: np.ndarray, bones: np.ndarray, flip: np.ndarray | None = None) -> np.ndarray:
@@ -423,6 +460,11 @@ def refine_track(problem: TrackProblem, params: RefinementParams = RefinementPar
             current = out
             if not last:
                 lengths = bone_lengths(current, problem.bones, flip)
+                if params.adaptive_smoothness and params.smoothness:
+                    sigma = adaptive_acceleration_sigma(current, problem.fps, params)
+                    params = dataclasses.replace(params, noise=dataclasses.replace(params.noise,
+                                                                                  acceleration_sigma_mps2=sigma))
+                    kept = None  # the smoothness factors change: rebuild the base graph
     except RuntimeError as exc:  # GTSAM raises on indeterminant systems
         res.status = "failed"
         res.message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
