@@ -50,3 +50,18 @@ def source_state() -> str:
         return "unknown (not a git checkout)"
     changed = [ln[3:] for ln in dirty if ln.strip()]
     return f"commit {rev}" + (f" + uncommitted changes in {', '.join(changed)}" if changed else " (clean)")
+
+
+def parse_assignments(items) -> dict:
+    """``["key=value", ...]`` to a dict, each value read as a Python literal when it is one
+    (``3``, ``0.5``, ``True``, ``(3.0, 4.0)``), else kept as the string."""
+    import ast
+
+    out = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        try:
+            out[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            out[key] = value
+    return out

@@ -67,7 +67,6 @@ Usage (from the repository root, in skeletrack's environment)::
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
 import json
 import os
@@ -79,7 +78,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import machine
+from _common import machine, parse_assignments
 from skeletrack.association import associate_frame
 from skeletrack.config import Config
 from skeletrack.pipeline import frame_observations, track_problems
@@ -375,13 +374,7 @@ def main(argv=None) -> int:
     config, default = Config(), RefinementParams()
     params = {"skeletrack refine": default}
     if args.skeletrack_noise:
-        changes = {}
-        for item in args.skeletrack_noise:
-            key, _, value = item.partition("=")
-            try:
-                changes[key] = ast.literal_eval(value)
-            except (ValueError, SyntaxError):
-                changes[key] = value
+        changes = parse_assignments(args.skeletrack_noise)
         try:
             noise = dataclasses.replace(default.noise, **changes)
         except TypeError as exc:
@@ -391,13 +384,7 @@ def main(argv=None) -> int:
         label = ", ".join(f"{k}={v!r}" for k, v in changes.items())
         params[f"skeletrack refine ({label})"] = dataclasses.replace(default, noise=noise)
     if args.skeletrack_params:
-        changes = {}
-        for item in args.skeletrack_params:
-            key, _, value = item.partition("=")
-            try:
-                changes[key] = ast.literal_eval(value)
-            except (ValueError, SyntaxError):
-                changes[key] = value
+        changes = parse_assignments(args.skeletrack_params)
         try:
             changed = dataclasses.replace(default, **changes)
         except (TypeError, ValueError) as exc:

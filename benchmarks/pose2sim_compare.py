@@ -65,7 +65,6 @@ single-threaded); ``--threads 0`` leaves the environment as it is.
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
 import json
 import os
@@ -80,7 +79,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import add_config_args, config_from_args, machine, source_state
+from _common import add_config_args, config_from_args, machine, parse_assignments, source_state
 from _pose2sim_trc import read_pose3d
 from skeletrack.evaluation import evaluate_scene
 from skeletrack.io import read_calibration, read_detections
@@ -249,12 +248,7 @@ def main(argv=None) -> int:
         tmp = tempfile.TemporaryDirectory(prefix="skeletrack-p2s-")
         root = Path(tmp.name)
     overrides = {} if args.keep_distortion else {"distorted_fraction": 0.0}
-    for item in args.scene_set:
-        key, _, value = item.partition("=")
-        try:
-            overrides[key] = ast.literal_eval(value)
-        except (ValueError, SyntaxError):
-            overrides[key] = value
+    overrides.update(parse_assignments(args.scene_set))
     print(f"# {machine()}")
     print(f"# skeletrack source: {source_state()}")
     print(f"# Pose2Sim {version.stdout.strip()} ({args.pose2sim_python}, {args.threads or 'default'} thread(s)); "
