@@ -218,3 +218,19 @@ def test_plot_makes_every_kind_of_picture(demo_project):
         assert 0.3 < white < 0.995, kind                   # a drawn plot on a white page
     r = run("plot", "parts", str(out), "-o", str(root / "p.png"))
     assert r.returncode == 2 and "--truth" in r.stderr
+
+
+def test_overrides_are_checked_against_the_configuration_they_change():
+    from skeletrack.config import Config, apply_overrides, update_config
+    from skeletrack.errors import InputError
+
+    # Checked against the loaded configuration, not the defaults: valid there, so accepted...
+    loaded = update_config(Config(), tracking={"max_gap_frames": 20})
+    assert apply_overrides(loaded, ["tracking.joint_gap_frames=9"]).tracking.joint_gap_frames == 9
+    # ...and invalid there, so one InputError (it used to pass the check and fail later).
+    loaded = update_config(Config(), tracking={"joint_gap_frames": 3})
+    with pytest.raises(InputError, match="max_gap_frames must be at least"):
+        apply_overrides(loaded, ["tracking.max_gap_frames=4"])
+    # Values are converted as a file's would be.
+    c = apply_overrides(Config(), ["association.tau_m=1", "triangulation.bone_ratio=[0.4, 1.7]"])
+    assert isinstance(c.association.tau_m, float) and c.triangulation.bone_ratio == (0.4, 1.7)

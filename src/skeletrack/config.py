@@ -175,20 +175,24 @@ def apply_overrides(config: Config, items: list[str]) -> Config:
         node[name] = parsed
     if not data:
         return config
+    # The overrides go into the configuration as a file would hold it, and the whole result is
+    # built and checked once: names (with suggestions for typos), types and the stages' own
+    # checks see the values as they will be, not the overrides against the defaults.
+    merged = tomllib.loads(config_to_toml(config))
+    _deep_update(merged, data)
     try:
-        config_from_dict(data)  # validates names, types and values, with suggestions for typos
+        return config_from_dict(merged)
     except ValueError as exc:
         raise InputError(f"--set: {exc}") from None
-    return _merge(config, data)
 
 
-def _merge(obj, changes: dict):
-    """A copy of the dataclass ``obj`` with nested ``changes`` applied."""
-    kwargs = {}
+def _deep_update(target: dict, changes: dict) -> None:
+    """Apply nested ``changes`` to the nested dict ``target`` in place."""
     for name, value in changes.items():
-        current = getattr(obj, name)
-        kwargs[name] = _merge(current, value) if isinstance(value, dict) and dataclasses.is_dataclass(current) else value
-    return dataclasses.replace(obj, **kwargs)
+        if isinstance(value, dict) and isinstance(target.get(name), dict):
+            _deep_update(target[name], value)
+        else:
+            target[name] = value
 
 
 def _toml_value(value) -> str:
