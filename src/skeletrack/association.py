@@ -369,7 +369,7 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
         _, owner = guide_seeds(views, predicted, guide_gate_m, params.min_shared_joints, params.joint_cost_cap_m,
                                skeleton.limb_pairs)
         views = views.only_pairs_within(owner)
-    swap = correct_swaps(views, skeleton, len(rig), correction)
+    swap = correct_swaps(views, skeleton, len(rig), correction, params.joint_cost_cap_m)
     views, flipped = swap.views, swap.flipped
     seeds = None
     if guided:  # the seeds: the match again, on the corrected poses

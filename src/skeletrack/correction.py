@@ -107,7 +107,7 @@ def _mean(x: np.ndarray) -> np.ndarray:
 
 
 def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
-                tau_m_match: float) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+                tau_m_match: float, cap_m: float | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """L(p) of every pose's limb pairs as detected and swapped (Eq. 8-10).
 
     For pose p and camera b, the matching pose q*(p, b) is the one of least 2D-2D pose cost
@@ -116,6 +116,10 @@ def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
     the pose is the same either way and would only dilute the comparison (with both pairs swapped,
     the other pair's error would hide this one's).
 
+    ``cap_m`` does not change the scores (they use the plain mean over shared joints); it is the
+    association's per-joint cap, so that the pair summary computed here is the one Algorithm 1
+    asks for next (:meth:`PoseViews.pair_summary` caches it per cap).
+
     Returns
     -------
     dict group -> (original, swapped), each (N,) float64, metres (inf where no view counts).
@@ -123,7 +127,7 @@ def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
     n, J = views.conf.shape
     groups = skeleton.limb_pairs
     out = {g: (np.full(n, np.inf), np.full(n, np.inf)) for g in groups}
-    i, k, mean, _, _, _ = views.pair_summary()
+    i, k, mean, _, _, _ = views.pair_summary(cap_m)
     if len(i) == 0:
         return out
     full = np.full((n, n), np.inf)
@@ -167,7 +171,7 @@ def exchange_limbs(views: PoseViews, rows: np.ndarray, pairs: np.ndarray) -> Non
 
 
 def correct_swaps(views: PoseViews, skeleton: Skeleton, num_cameras: int,
-                  params: CorrectionParams = CorrectionParams()) -> SwapResult:
+                  params: CorrectionParams = CorrectionParams(), cap_m: float | None = None) -> SwapResult:
     """Repair left/right limb swaps of one frame's poses (Eq. 7-10).
 
     Parameters
@@ -178,19 +182,22 @@ def correct_swaps(views: PoseViews, skeleton: Skeleton, num_cameras: int,
         Gives the left/right limb groups (:attr:`Skeleton.limb_pairs`).
     num_cameras : int
     params : CorrectionParams
+    cap_m : float, optional
+        The association's per-joint cost cap (see :func:`swap_scores`).
 
     Returns
     -------
     SwapResult
+        Its ``views`` share the pair distances computed here (updated for the exchanged poses).
     """
     groups = tuple(skeleton.limb_pairs)
     n = len(views)
-    out = views.copy()
     flipped = np.zeros((n, len(groups)), dtype=bool)
     score = np.full(n, np.inf)
     if not params.swaps or n < 2:
-        return SwapResult(out, flipped, groups, score)
-    scores = swap_scores(views, skeleton, num_cameras, params.tau_m_match)
+        return SwapResult(views.copy(), flipped, groups, score)
+    scores = swap_scores(views, skeleton, num_cameras, params.tau_m_match, cap_m)
+    out = views.copy()  # after the scores: the copy shares their pair distances and summary
     for g, name in enumerate(groups):
         original, swapped = scores[name]
         with np.errstate(invalid="ignore", divide="ignore"):
