@@ -104,14 +104,12 @@ def _frame_range(text: str, available: list[int]) -> list[int]:
 
 
 def _config(args):
-    import dataclasses
-
-    from .config import Config, apply_overrides, load_config
+    from .config import Config, apply_overrides, load_config, update_config
 
     config = load_config(args.config) if getattr(args, "config", None) else Config()
     config = apply_overrides(config, getattr(args, "set", None) or [])
     if getattr(args, "no_refine", False):
-        config = dataclasses.replace(config, refinement=dataclasses.replace(config.refinement, enabled=False))
+        config = update_config(config, refinement={"enabled": False})
     return config
 
 
@@ -255,8 +253,6 @@ def _stream_reconstruct(args, config, seq, fps) -> int:
         others.append("--workers")
     if others:
         raise InputError(f"--stream writes only the CSV, in one process; drop {', '.join(others)}")
-    if config.refinement.enabled:
-        log.info("--stream: tracked and filtered triangulation, no refinement (it needs whole tracks)")
     bar = _progress(len(seq), "stream", args.quiet)
     stats: dict = {}
     t0 = time.perf_counter()
@@ -447,8 +443,7 @@ def _track_stats(rec) -> dict:
 
 
 def cmd_compare(args) -> int:
-    import dataclasses
-
+    from .config import update_config
     from .evaluation import evaluate_scene, evaluate_shelf
     from .io.reconstruction import read_reconstruction, write_reconstruction
 
@@ -456,7 +451,7 @@ def cmd_compare(args) -> int:
     seq = _load_inputs(args)
     runs = {}
     for name, enabled in (("plain triangulation", False), ("refined", True)):
-        cfg = dataclasses.replace(config, refinement=dataclasses.replace(config.refinement, enabled=enabled))
+        cfg = update_config(config, refinement={"enabled": enabled})
         rec, seconds = _run_reconstruct(seq, cfg, args.quiet, args)
         runs[name] = (rec, seconds)
         if args.output_dir:

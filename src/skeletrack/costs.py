@@ -163,7 +163,7 @@ class PoseViews:
     centers : (N, 3) float64, metres, the centre of each pose's camera
     """
 
-    __slots__ = ("cam", "det", "uv", "conf", "xy", "dirs", "centers", "valid", "_normal", "_pairs", "_summary",
+    __slots__ = ("cam", "det", "uv", "conf", "xy", "dirs", "centers", "valid", "_pairs", "_summary",
                  "_people")
 
     def __init__(self, cam, det, uv, conf, xy, dirs, centers):
@@ -175,7 +175,6 @@ class PoseViews:
         self.dirs = dirs
         self.centers = centers
         self.valid = conf > 0
-        self._normal = None
         self._pairs = None
         self._summary = {}
         self._people = None
@@ -212,7 +211,6 @@ class PoseViews:
 
     def reset_cache(self, rows: np.ndarray | None = None) -> None:
         """Update derived arrays after the poses ``rows`` (default: all) were edited in place."""
-        self._normal = None
         self._summary = {}
         if self._pairs is None:
             return
@@ -274,24 +272,6 @@ class PoseViews:
                 agree = shared
             self._summary[key] = (i, k, mean, cost, shared, agree)
         return self._summary[key]
-
-    def normal_equations(self) -> tuple[np.ndarray, np.ndarray]:
-        """Each joint ray's share of a least-squares ray intersection.
-
-        Returns
-        -------
-        M : (N, J, 3, 3) float64, ``w (I - d d^T)``
-        b : (N, J, 3) float64, ``w (I - d d^T) o``
-            with ``w`` the confidence (0 where undetected). Summing them over the poses of a group
-            and solving ``M X = b`` gives the point closest to all its rays.
-        """
-        if self._normal is None:
-            d = np.where(self.valid[..., None], self.dirs, 0.0)
-            w = self.conf[..., None, None]
-            M = w * (np.eye(3) - d[..., :, None] * d[..., None, :])
-            b = np.einsum("njik,nk->nji", M, self.centers)
-            self._normal = (M, b)
-        return self._normal
 
     def __len__(self) -> int:
         return int(len(self.cam))

@@ -29,7 +29,6 @@ import json
 import logging
 import os
 import pickle
-import tempfile
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -42,6 +41,7 @@ from . import __version__
 from .association import associate_frame
 from .config import Config, config_to_toml
 from .errors import InputError
+from .io.export import atomic_write_bytes
 from .structures import DetectionSequence, FrameDetections, FrameResult
 from .tracking import IncrementalTracker
 
@@ -146,7 +146,7 @@ class _Checkpoint:
                 raise InputError("this checkpoint belongs to another run (other input, configuration or version); "
                                  "give an empty folder or remove it", self.folder)
         else:
-            _atomic_write(manifest, json.dumps(doc).encode())
+            atomic_write_bytes(manifest, json.dumps(doc).encode())
 
     def path(self, k: int) -> Path:
         return self.folder / f"chunk-{k:05d}.pkl"
@@ -163,40 +163,21 @@ class _Checkpoint:
             return None
 
     def save(self, k: int, out: ChunkOutput) -> None:
-        _atomic_write(self.path(k), pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL))
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+        atomic_write_bytes(self.path(k), pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL))
 
 
 def _chunks_of(detections: DetectionSequence, size: int, warmup: int) -> Iterator[tuple[list[FrameDetections], int]]:
     """Read the frames in order; yield each chunk's frames (warm-up first) and its warm-up count."""
-    tail: deque[FrameDetections] = deque(maxlen=max(warmup, 0) or None)
+    tail: deque[FrameDetections] = deque(maxlen=warmup)  # the last ``warmup`` frames read
     chunk: list[FrameDetections] = []
     for frame in detections:
         chunk.append(frame)
         if len(chunk) == size:
-            warm = list(tail) if warmup else []
-            yield warm + chunk, len(warm)
-            if warmup:
-                tail.extend(chunk[-warmup:])
+            yield list(tail) + chunk, len(tail)
+            tail.extend(chunk)
             chunk = []
     if chunk:
-        warm = list(tail) if warmup else []
-        yield warm + chunk, len(warm)
+        yield list(tail) + chunk, len(tail)
 
 
 def chunked_per_frame(detections: DetectionSequence, config: Config, executor, params: ChunkParams = ChunkParams(),
@@ -251,9 +232,7 @@ def chunked_per_frame(detections: DetectionSequence, config: Config, executor, p
             saved = store.load(k_next) if store is not None else None
             if saved is not None:
                 pending.append((k_next, _Done(saved), frames, first, True))
-            elif k_next == 0 or not guided:
-                pending.append((k_next, submit(frames[first:], 0), frames, 0, False))
-            else:
+            else:  # (the first chunk, and every chunk of an unguided run, has no warm-up)
                 pending.append((k_next, submit(frames, first), frames, first, False))
             k_next += 1
         k_, future, frames, first, from_store = pending.popleft()

@@ -156,8 +156,7 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
         reproj_sum += float(result.reproj_px[ok].sum())
         reproj_n += int(ok.sum())
         if refine:
-            for k in range(result.num_skeletons):
-                measured[(result.frame, k)] = (result.points[k], result.obs_px[k], result.obs_conf[k])
+            measured.update(frame_observations([result]))
         if tracker is not None:
             t0 = time.perf_counter()
             tracker.push(result)
@@ -358,9 +357,7 @@ def _refine(tracks, membership, measured, detections, config, fps, on_track=None
         log.warning("refinement failed for %d of %d tracks (kept their plain triangulation)", failed, len(results))
     total, count = 0.0, 0
     for prob, (pts, _, _) in zip(problems, out):
-        cam = np.einsum("cik,tjk->tjci", prob.R, pts) + prob.t  # (T, J, C, 3), camera frames
-        with np.errstate(invalid="ignore", divide="ignore"):
-            px = np.einsum("cik,tjck->tjci", prob.K[:, :2, :2], cam[..., :2] / cam[..., 2:3]) + prob.K[:, :2, 2]
+        px = np.moveaxis(rig.project(pts, distort=False), 0, 2)  # (T, J, C, 2), undistorted as obs_px
         d = np.linalg.norm(px - prob.obs_px, axis=-1)
         seen = (prob.obs_conf > 0) & np.isfinite(d)
         total += float(d[seen].sum())

@@ -149,9 +149,11 @@ def export_openpose(rec: Reconstruction, detections, folder: str | os.PathLike) 
     person_ids = {key: [t for _, t in sorted(v)] for key, v in ids.items()}
     skeleton = detections.skeleton
 
+    processed = set(rec.frames)
+
     def corrected():
         for frame in detections:
-            if frame.frame not in rec.frames:
+            if frame.frame not in processed:
                 continue
             poses = []
             for c, kp in enumerate(frame.poses):

@@ -37,7 +37,6 @@ from .factors import (
     joint_key,
     make_cameras,
 )
-from .skeleton import Skeleton
 
 __all__ = ["RefinementParams", "RefinementResult", "TrackProblem", "bone_lengths", "refine_track", "refine_tracks"]
 
@@ -499,6 +498,7 @@ def refine_tracks(problems: list[TrackProblem], params: RefinementParams = Refin
     list of (points, RefinementResult, covariance) in the order of ``problems``.
     """
     if executor is not None:
+        # Longest tracks first keeps the workers busy until the end.
         order = sorted(range(len(problems)), key=lambda i: -len(problems[i].frames))
         futures = {i: executor.submit(_refine_job, (problems[i], params)) for i in order}
         done = {}
@@ -520,11 +520,4 @@ def refine_tracks(problems: list[TrackProblem], params: RefinementParams = Refin
                 on_track(out[-1][1])
         return out
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        # Longest tracks first keeps the processes busy until the end.
-        order = sorted(range(len(problems)), key=lambda i: -len(problems[i].frames))
-        done = {}
-        for i, res in zip(order, pool.map(_refine_job, [(problems[i], params) for i in order])):
-            done[i] = res
-            if on_track is not None:
-                on_track(res[1])
-    return [done[i] for i in range(len(problems))]
+        return refine_tracks(problems, params, on_track, executor=pool)

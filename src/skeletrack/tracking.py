@@ -200,13 +200,19 @@ def link_offline(frames: list[int], points: list[np.ndarray], params: TrackingPa
             g = f + gap
             if g not in index:
                 continue
-            A, B = points[index[f]], points[index[g]]
-            free_a = np.array([(f, k) not in succ for k in range(len(A))], dtype=bool)
-            free_b = np.array([(g, k) not in pred for k in range(len(B))], dtype=bool)
-            for a, b in _link_pair(A, B, free_a, free_b, tau):
-                succ[(f, a)] = (g, b)
-                pred[(g, b)] = (f, a)
+            _link_frames(succ, pred, f, points[index[f]], g, points[index[g]], tau)
     return succ, pred
+
+
+def _link_frames(succ: dict, pred: dict, s: int, A: np.ndarray, f: int, B: np.ndarray, tau: float) -> None:
+    """Link the skeletons ``A`` of frame ``s`` to ``B`` of a later frame ``f`` (greedy, Eq. 12),
+    among those without a successor or predecessor yet; ``succ`` and ``pred`` are updated.
+    The offline and incremental trackers share it, so that they make the same links."""
+    free_a = np.array([(s, k) not in succ for k in range(len(A))], dtype=bool)
+    free_b = np.array([(f, k) not in pred for k in range(len(B))], dtype=bool)
+    for a, b in _link_pair(A, B, free_a, free_b, tau):
+        succ[(s, a)] = (f, b)
+        pred[(f, b)] = (s, a)
 
 
 def _chains(frames: list[int], points: list[np.ndarray], pred: dict, succ: dict) -> list[list[tuple[int, int]]]:
@@ -478,12 +484,8 @@ class IncrementalTracker:
             s = f - gap
             if s not in self._points:
                 continue
-            A, B = self._points[s], result.points
-            free_a = np.array([(s, k) not in self._succ for k in range(len(A))], dtype=bool)
-            free_b = np.array([(f, k) not in self._pred for k in range(len(B))], dtype=bool)
-            for a, b in _link_pair(A, B, free_a, free_b, float(self.p.tau_s(gap, self.fps))):
-                self._succ[(s, a)] = (f, b)
-                self._pred[(f, b)] = (s, a)
+            _link_frames(self._succ, self._pred, s, self._points[s], f, result.points,
+                         float(self.p.tau_s(gap, self.fps)))
         for k in range(len(result.points)):
             key = (f, k)
             if key in self._pred:
@@ -632,9 +634,6 @@ class IncrementalTracker:
                                      joint_sum=int(sum(np.isfinite(x[:, 0]).sum() for x in t.raw[-n:])))
             for key in t.keys[-n:]:
                 out._tid.setdefault(key, tid)
-        for tid in set(out._tid.values()) - set(out._tracks):
-            t = self._tracks[tid]
-            out._tracks[tid] = _Open(tid, t.frames[-2:], t.raw[-2:], t.keys[-2:], count=len(t.frames[-2:]))
         out._open = set(self._open)
         out._next_id = self._next_id
         return out
