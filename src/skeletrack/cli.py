@@ -56,23 +56,16 @@ def _progress(total: int | None, desc: str, quiet: bool, unit: str = "frame"):
 # ----- reconstruct ---------------------------------------------------------------------------
 
 def _load_inputs(args):
-    import difflib
-
     from .io import read_calibration, read_detections
     from .project import find_project_inputs
-    from .skeleton import _ALIASES, SKELETONS, get_skeleton
+    from .skeleton import get_skeleton
 
     skeleton = None
     if args.skeleton:  # before any file is read: a typo costs nothing
         try:
             skeleton = get_skeleton(args.skeleton)
-        except ValueError:
-            typed = str(args.skeleton).strip().lower().replace("-", "_")
-            matches = difflib.get_close_matches(typed, sorted(SKELETONS) + sorted(_ALIASES), n=4, cutoff=0.6)
-            near = list(dict.fromkeys(_ALIASES.get(m, m) for m in matches))[:3]  # aliases as their layout
-            hint = f"did you mean {' or '.join(repr(n) for n in near)}? " if near else ""
-            raise InputError(f"--skeleton: unknown skeleton {args.skeleton!r}; {hint}"
-                             f"known: {', '.join(sorted(SKELETONS))}") from None
+        except ValueError as exc:
+            raise InputError(f"--skeleton: {exc}") from None
     calibration, detections = args.calibration, args.detections
     if args.project:
         calib_p, pose_p = find_project_inputs(args.project)

@@ -296,14 +296,17 @@ def get_skeleton(name: str | Skeleton) -> Skeleton:
     Raises
     ------
     ValueError
-        If the name is unknown; the message lists the known names.
+        If the name is unknown; the message suggests the nearest names and lists the known ones.
     """
     if isinstance(name, Skeleton):
         return name
-    key = str(name).strip().lower().replace("-", "_")
-    key = _ALIASES.get(key, key)
+    typed = str(name).strip().lower().replace("-", "_")
+    key = _ALIASES.get(typed, typed)
     if key not in SKELETONS:
-        raise ValueError(f"unknown skeleton {name!r}; known: {', '.join(sorted(SKELETONS))}")
+        matches = difflib.get_close_matches(typed, sorted(SKELETONS) + sorted(_ALIASES), n=4, cutoff=0.6)
+        near = list(dict.fromkeys(_ALIASES.get(m, m) for m in matches))[:3]  # aliases as their layout
+        hint = f"did you mean {' or '.join(repr(n) for n in near)}? " if near else ""
+        raise ValueError(f"unknown skeleton {name!r}; {hint}known: {', '.join(sorted(SKELETONS))}")
     return SKELETONS[key]
 
 

@@ -36,7 +36,7 @@ from types import ModuleType
 
 from ..camera import Rig
 from ..errors import InputError
-from ..skeleton import Skeleton, get_skeleton
+from ..skeleton import Skeleton
 from ..structures import DetectionSequence
 from .calibration import CALIBRATION_FORMATS, read_calibration, write_calibration_toml
 from .coco import is_coco, read_coco
@@ -52,6 +52,7 @@ from .export import (
     write_trc,
     write_trc_files,
 )
+from ._util import named_skeleton
 from .matching import match_folders, name_tokens
 from .openpose import read_openpose, write_openpose
 from .voxelpose import read_voxelpose_pkl
@@ -200,10 +201,7 @@ def read_detections(
     """
     path = Path(path)
     if skeleton is not None:
-        try:
-            skeleton = get_skeleton(skeleton)
-        except ValueError as e:
-            raise InputError(str(e), path) from None
+        skeleton = named_skeleton(skeleton, path)
     if format is None:
         fmt = detection_format(path)
     else:

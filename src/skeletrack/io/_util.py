@@ -238,12 +238,14 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     return path
 
 
-def resolve_skeleton(skeleton: "Skeleton | str | None", path: Path, guess) -> Skeleton:
-    """The layout asked for (an unknown name is an :class:`InputError` naming ``path``), or
-    ``guess()`` when none was."""
-    if skeleton is None:
-        return guess()
+def named_skeleton(skeleton: "Skeleton | str", path: Path) -> Skeleton:
+    """The layout of that name; an unknown name is an :class:`InputError` naming ``path``."""
     try:
         return get_skeleton(skeleton)
     except ValueError as e:
         raise InputError(str(e), path) from None
+
+
+def resolve_skeleton(skeleton: "Skeleton | str | None", path: Path, guess) -> Skeleton:
+    """The layout asked for (:func:`named_skeleton`), or ``guess()`` when none was."""
+    return guess() if skeleton is None else named_skeleton(skeleton, path)

@@ -26,9 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..skeleton import Skeleton, get_skeleton
 from ..structures import SWAP_BITS, Reconstruction, Track
-from ._util import atomic_write_text, load_json, short_repr
+from ._util import atomic_write_text, load_json, named_skeleton, short_repr
 
 __all__ = ["SCHEMA", "reconstruction_to_dict", "write_reconstruction", "read_reconstruction"]
 
@@ -131,11 +130,7 @@ def read_reconstruction(path: str | os.PathLike) -> Reconstruction:
     if schema != SCHEMA:
         raise InputError(f"schema must be {SCHEMA!r}; got {schema!r}", path)
     sk_doc = _need(doc, "skeleton", dict, path)
-    name = _need(sk_doc, "name", str, path, "skeleton.")
-    try:
-        skeleton: Skeleton = get_skeleton(name)
-    except ValueError as exc:
-        raise InputError(str(exc), path) from None
+    skeleton = named_skeleton(_need(sk_doc, "name", str, path, "skeleton."), path)
     cameras = tuple(str(c) for c in _need(doc, "cameras", list, path))
     frames = _int_list(doc, "frames", path)
     J = skeleton.num_joints
