@@ -13,7 +13,8 @@ import os
 import re
 import tempfile
 from pathlib import Path
-from typing import Any
+from contextlib import contextmanager
+from typing import IO, Any, Iterator
 
 import numpy as np
 
@@ -206,36 +207,79 @@ def _umask() -> int:
     return mask
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write a text file atomically: a temporary file in the same folder, then ``os.replace``.
+def replace_file(tmp: str | os.PathLike, path: str | os.PathLike) -> None:
+    """Move the finished temporary file ``tmp`` onto ``path``: an overwritten file keeps its
+    permissions, a new one gets those of the umask (``mkstemp`` gives 0600)."""
+    path = Path(path)
+    mode = path.stat().st_mode & 0o777 if path.exists() else 0o666 & ~_umask()
+    os.chmod(tmp, mode)
+    os.replace(tmp, path)
 
-    An interrupted write leaves either the old file or none, never a partial one. The parent
-    folder is created when missing.
+
+def discard_file(tmp: str | os.PathLike) -> None:
+    """Remove a temporary file, if it is still there."""
+    try:
+        os.unlink(tmp)
+    except FileNotFoundError:
+        pass
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[str]:
+    """The name of a new temporary file beside ``path``, moved onto it when the block ends.
+
+    For writers that take a file name (matplotlib, ezc3d, Rerun). An interrupted write leaves
+    either the old file or none, never a partial one (the temporary file is removed, also on
+    KeyboardInterrupt). The parent folder is created when missing.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        yield tmp
+        replace_file(tmp, path)
+    except BaseException:
+        discard_file(tmp)
+        raise
+
+
+@contextmanager
+def atomic_file(path: str | os.PathLike, *, binary: bool = False) -> Iterator[IO]:
+    """An open temporary file beside ``path`` (UTF-8 text, ``\\n`` newlines, unless ``binary``),
+    synced and moved onto ``path`` when the block ends (see :func:`atomic_path`)."""
+    with atomic_path(path) as tmp:
+        kwargs = {} if binary else {"encoding": "utf-8", "newline": "\n"}
+        with open(tmp, "wb" if binary else "w", **kwargs) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write a text file atomically (:func:`atomic_file`).
 
     Returns
     -------
     Path
         The written file.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        mode = path.stat().st_mode & 0o777 if path.exists() else 0o666 & ~_umask()
-        os.chmod(tmp, mode)
-        os.replace(tmp, path)
-    except BaseException:
-        # Also on KeyboardInterrupt: never leave the temporary file behind.
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+    with atomic_file(path) as f:
+        f.write(text)
+    return Path(path)
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write a binary file atomically (:func:`atomic_file`).
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    with atomic_file(path, binary=True) as f:
+        f.write(data)
+    return Path(path)
 
 
 def named_skeleton(skeleton: "Skeleton | str", path: Path) -> Skeleton:

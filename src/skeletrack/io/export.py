@@ -61,18 +61,16 @@ import io
 import logging
 import math
 import os
-import tempfile
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Iterator, Mapping, Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
 from ..errors import InputError
 from ..skeleton import Skeleton, get_skeleton
 from ..structures import Reconstruction, Track
-from ._util import _umask, read_text
+from ._util import atomic_file, atomic_path, atomic_write_bytes, read_text
 
 __all__ = [
     "TRC_FROM_WORLD",
@@ -135,51 +133,6 @@ def _check_fps(fps, *, required: bool) -> float | None:
 
 def _rate_str(fps: float) -> str:
     return str(int(fps)) if float(fps).is_integer() else repr(float(fps))
-
-
-@contextmanager
-def _atomic_file(path: str | os.PathLike, *, binary: bool) -> Iterator[IO]:
-    """An open temporary file beside ``path``, moved onto it (``os.replace``) when the block ends."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        kwargs = {} if binary else {"encoding": "utf-8", "newline": "\n"}
-        with os.fdopen(fd, "wb" if binary else "w", **kwargs) as f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
-        _replace(tmp, path)
-    except BaseException:
-        # Also on KeyboardInterrupt: never leave the temporary file behind.
-        _unlink(tmp)
-        raise
-
-
-def _replace(tmp: str, path: Path) -> None:
-    mode = path.stat().st_mode & 0o777 if path.exists() else 0o666 & ~_umask()
-    os.chmod(tmp, mode)
-    os.replace(tmp, path)
-
-
-def _unlink(tmp: str) -> None:
-    try:
-        os.unlink(tmp)
-    except FileNotFoundError:
-        pass
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write a binary file atomically (as :func:`~skeletrack.io._util.atomic_write_text` does text).
-
-    Returns
-    -------
-    Path
-        The written file.
-    """
-    with _atomic_file(path, binary=True) as f:
-        f.write(data)
-    return Path(path)
 
 
 def _check_track(track: Track, num_joints: int) -> tuple[np.ndarray, np.ndarray]:
@@ -371,7 +324,7 @@ def write_trc(
         "\t\t" + "".join(f"X{i}\tY{i}\tZ{i}\t" for i in range(1, M + 1)),
         "",
     ]
-    with _atomic_file(path, binary=False) as f:
+    with atomic_file(path) as f:
         f.write("\n".join(header) + "\n")
         for r in range(n_rows):
             time = f"{(first + r) / fps:.{_TIME_DECIMALS}f}"
@@ -606,15 +559,8 @@ def write_c3d(rec: Reconstruction, path: str | os.PathLike, fps: float) -> Path:
         first = 0
     c3d["header"]["points"]["first_frame"] = first  # ezc3d's 0-based first frame: C3D frame first + 1
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.c3d", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".tmp.c3d") as tmp:
         c3d.write(tmp)  # ezc3d writes to a path (it would append .c3d to any other suffix)
-        _replace(tmp, path)
-    except BaseException:
-        _unlink(tmp)
-        raise
     return path
 
 
@@ -721,7 +667,7 @@ class CsvStream:
         self._f = None
 
     def __enter__(self) -> "CsvStream":
-        self._cm = _atomic_file(self.path, binary=False)
+        self._cm = atomic_file(self.path)
         self._f = self._cm.__enter__()
         self._f.write("frame,time,track,joint,x,y,z\n" if self.fps else "frame,track,joint,x,y,z\n")
         return self

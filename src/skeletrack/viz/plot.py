@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import warnings
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -23,7 +22,8 @@ from ..camera import Rig
 from ..errors import InputError
 from ..skeleton import Skeleton
 from ..structures import Reconstruction
-from .render import _check_frames, _file_mode, _left_bones, track_color
+from ..io._util import atomic_path
+from .render import _check_frames, _left_bones, track_color
 
 __all__ = ["track_roots", "plot_skeletons_3d", "plot_trajectories", "plot_timeline", "plot_part_errors"]
 
@@ -67,19 +67,8 @@ def _check_path(path: str | os.PathLike) -> Path:
 
 def _save(fig, path: Path, dpi: float) -> Path:
     """Write the figure atomically (a temporary file in the same folder, then ``os.replace``)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=path.suffix) as tmp:
         fig.savefig(tmp, dpi=dpi, format=path.suffix.lower()[1:], facecolor="white")
-        os.chmod(tmp, _file_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
     return path
 
 

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..camera import Camera, Rig
 from ..errors import InputError
+from ..io._util import discard_file, replace_file
 from ..io.matching import match_folders
 from ..skeleton import Skeleton
 from ..structures import Reconstruction
@@ -536,11 +537,6 @@ def _entries(root: Path) -> list[Path]:
 
 
 # ----- sequences ------------------------------------------------------------------------------
-def _file_mode() -> int:
-    """Permissions of a new file under the current umask (``mkstemp`` gives 0600)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
 
 
 class _Sink:
@@ -589,14 +585,10 @@ class _Sink:
             self._writer = None
         if self._tmp is not None:
             if ok:
-                os.chmod(self._tmp, _file_mode())
-                os.replace(self._tmp, self.out)
+                replace_file(self._tmp, self.out)
                 self.written.append(self.out)
             else:
-                try:
-                    os.unlink(self._tmp)
-                except FileNotFoundError:
-                    pass
+                discard_file(self._tmp)
             self._tmp = None
         return self.written
 

@@ -20,14 +20,14 @@ frustum is the undistorted model.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..camera import Rig
 from ..structures import DetectionSequence, Reconstruction
-from .render import _check_frames, _file_mode, track_color
+from ..io._util import atomic_path
+from .render import _check_frames, track_color
 
 __all__ = ["record_rerun"]
 
@@ -96,23 +96,12 @@ def record_rerun(rec: Reconstruction, rig: Rig, path: str | os.PathLike, *,
     if path.suffix.lower() != ".rrd":
         raise ValueError(f"path must end in .rrd; got {str(path)!r}")
     frames = _check_frames(rec, frames)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".rrd", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".rrd") as tmp:
         stream = rr.RecordingStream(application_id)
         stream.save(tmp)
         _log(rr, stream, rec, rig, detections, frames, up)
         stream.flush()
         stream.disconnect()
-        os.chmod(tmp, _file_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
     return path
 
 
