@@ -318,11 +318,14 @@ def render_frame(rec: Reconstruction, rig: Rig, frame: int, camera: str | int, i
     >>> render_frame(rec, scene.rig, 0, "cam_01").shape
     (1080, 1920, 3)
     """
-    return _render(rec, rig, _check_frame(rec, frame), _check_camera(rig, camera), image, width)
+    frame = _check_frame(rec, frame)
+    return _render(rec, cam=_check_camera(rig, camera), skeletons=rec.frame_points(frame), image=image, width=width)
 
 
-def _render(rec: Reconstruction, rig: Rig, frame: int, cam: Camera, image, width, label: str | None = None):
-    """:func:`render_frame` of checked arguments; ``label`` names the picture in its top-left corner."""
+def _render(rec: Reconstruction, cam: Camera, skeletons: tuple[np.ndarray, np.ndarray], image, width,
+            label: str | None = None):
+    """:func:`render_frame` of checked arguments and the frame's ``skeletons`` (ids (K,), points
+    (K, J, 3)); ``label`` names the picture in its top-left corner."""
     img = None if image is None else _check_image(image, f"image of camera {cam.name!r}")
     size = _camera_size(cam, img)
     out_w, out_h = _output_size(size, width)
@@ -334,7 +337,7 @@ def _render(rec: Reconstruction, rig: Rig, frame: int, cam: Camera, image, width
         canvas = cv2.resize(img, (out_w, out_h), interpolation=interp)
     else:
         canvas = img.copy()
-    ids, points = rec.frame_points(frame)
+    ids, points = skeletons
     if len(ids):
         uv = _project(cam, points, size)
         # Pixel centres are at integer coordinates: scale about the corner, not the first centre.
@@ -393,14 +396,19 @@ def render_grid(rec: Reconstruction, rig: Rig, frame: int, images: Mapping[str, 
     unknown = sorted(set(images) - set(rig.names))
     if unknown:
         raise InputError(f"images given for cameras not in the calibration: {unknown}; cameras: {', '.join(rig.names)}")
-    n = len(rig)
-    columns = int(columns) if columns else int(math.ceil(math.sqrt(n)))
+    columns = int(columns) if columns else int(math.ceil(math.sqrt(len(rig))))
     if columns <= 0:
         raise ValueError(f"columns must be positive; got {columns}")
+    return _grid(rec, rig, frame, rec.frame_points(frame), images, width, columns)
+
+
+def _grid(rec: Reconstruction, rig: Rig, frame: int, skeletons, images: Mapping, width: int, columns: int):
+    """:func:`render_grid` of checked arguments and the frame's ``skeletons``."""
+    n = len(rig)
     tiles = []
     for cam in rig:
         name = f"camera {cam.name}" if cam.name.isdigit() else cam.name
-        tile = _render(rec, rig, frame, cam, images.get(cam.name), width, label=f"{name}   frame {frame}")
+        tile = _render(rec, cam, skeletons, images.get(cam.name), width, label=f"{name}   frame {frame}")
         cv2.rectangle(tile, (0, 0), (tile.shape[1] - 1, tile.shape[0] - 1), (0, 0, 0), 1)
         tiles.append(tile)
     rows = []
@@ -673,15 +681,18 @@ def render_sequence(rec: Reconstruction, rig: Rig, out: str | os.PathLike, frame
     targets = _outputs(out, views if per_camera else None)
     sinks = [_Sink(t, fps) for t in targets]
     ok = False
+    skeletons = rec.by_frame()  # frames and cameras are checked above, once
+    cams = {name: _check_camera(rig, name) for name in views}
+    columns = int(math.ceil(math.sqrt(len(rig))))
     try:
         for f in frames:
             if camera is None and grid:
-                imgs = backgrounds.at(f, views) if backgrounds is not None else None
-                sinks[0].write(f, render_grid(rec, rig, f, imgs, width=width or 640))
+                imgs = backgrounds.at(f, views) if backgrounds is not None else None  # keyed by rig names
+                sinks[0].write(f, _grid(rec, rig, f, skeletons[f], dict(imgs or {}), width or 640, columns))
             else:
                 for sink, name in zip(sinks, views):
                     bg = backgrounds.get(name, f) if backgrounds is not None else None
-                    sink.write(f, render_frame(rec, rig, f, name, bg, width=width))
+                    sink.write(f, _render(rec, cams[name], skeletons[f], bg, width))
             if on_frame is not None:
                 on_frame(f)
         ok = True
