@@ -143,10 +143,6 @@ class Camera:
         return self.K @ np.hstack([self.R, self.t[:, None]])
 
     @cached_property
-    def K_inv(self) -> np.ndarray:
-        return np.linalg.inv(self.K)
-
-    @cached_property
     def _pixel_to_normalised(self) -> np.ndarray:
         """(2, 2): ``inv(K[:2, :2]).T``, the linear part of pixels to distorted normalised coordinates."""
         return np.linalg.inv(self.K[:2, :2]).T

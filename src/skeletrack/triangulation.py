@@ -261,18 +261,23 @@ def triangulate_views(dirs: np.ndarray, w: np.ndarray, centers: np.ndarray, foca
     return GroupTriangulation(X, status, inliers)
 
 
-def implausible_bones(points: np.ndarray, skeleton: Skeleton,
-                      params: TriangulationParams = TriangulationParams()) -> np.ndarray:
-    """Whether any bone is implausibly short or long, for (..., J, 3) skeletons: (...,) bool."""
+def _bone_bounds(skeleton: Skeleton, params: TriangulationParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The bones of known length, (B, 2), and their plausible lengths' bounds lo, hi (B,), metres."""
     bones = skeleton.bone_array
     nominal = skeleton.nominal_bone_lengths_m
     known = np.isfinite(nominal)
     bones, nominal = bones[known], nominal[known]
+    return (bones, params.bone_ratio[0] * nominal - params.bone_slack_m,
+            params.bone_ratio[1] * nominal + params.bone_slack_m)
+
+
+def implausible_bones(points: np.ndarray, skeleton: Skeleton,
+                      params: TriangulationParams = TriangulationParams()) -> np.ndarray:
+    """Whether any bone is implausibly short or long, for (..., J, 3) skeletons: (...,) bool."""
+    bones, lo, hi = _bone_bounds(skeleton, params)
     if len(bones) == 0:
         return np.zeros(points.shape[:-2], dtype=bool)
     length = np.linalg.norm(points[..., bones[:, 0], :] - points[..., bones[:, 1], :], axis=-1)
-    lo = params.bone_ratio[0] * nominal - params.bone_slack_m
-    hi = params.bone_ratio[1] * nominal + params.bone_slack_m
     with np.errstate(invalid="ignore"):
         return np.any((length < lo) | (length > hi), axis=-1)
 
@@ -296,14 +301,9 @@ def reject_bone_outliers(points: np.ndarray, status: np.ndarray, skeleton: Skele
     """
     points = points.copy()
     status = status.copy()
-    bones = skeleton.bone_array
-    nominal = skeleton.nominal_bone_lengths_m
-    known = np.isfinite(nominal)
-    bones, nominal = bones[known], nominal[known]
+    bones, lo, hi = _bone_bounds(skeleton, params)
     if len(bones) == 0:
         return points, status
-    lo = params.bone_ratio[0] * nominal - params.bone_slack_m
-    hi = params.bone_ratio[1] * nominal + params.bone_slack_m
     J = len(points)
     for _ in range(J):
         length = np.linalg.norm(points[bones[:, 0]] - points[bones[:, 1]], axis=1)

@@ -129,7 +129,7 @@ def _limits(points: np.ndarray, pad_m: float) -> tuple[np.ndarray, np.ndarray]:
     return lo - grow, hi + grow
 
 
-def _draw_skeleton_3d(ax, skeleton: Skeleton, track_id: int, X: np.ndarray, *, label: bool = True) -> None:
+def _draw_skeleton_3d(ax, skeleton: Skeleton, track_id: int, X: np.ndarray) -> None:
     left = _left_bones(skeleton)
     color, light = _rgb(track_id), _rgb(track_id, 0.45)
     for (a, b), is_left in zip(skeleton.bone_array.tolist(), left.tolist()):
@@ -138,10 +138,9 @@ def _draw_skeleton_3d(ax, skeleton: Skeleton, track_id: int, X: np.ndarray, *, l
     ok = np.all(np.isfinite(X), axis=1)
     if ok.any():
         ax.scatter(*X[ok].T, color=color, s=8, depthshade=False, edgecolors="none")
-        if label:
-            top = X[ok][np.argmax(X[ok][:, 2])]
-            ax.text(top[0], top[1], top[2] + 0.12, str(track_id), color=color, fontsize=10,
-                    fontweight="bold", ha="center", va="bottom")
+        top = X[ok][np.argmax(X[ok][:, 2])]
+        ax.text(top[0], top[1], top[2] + 0.12, str(track_id), color=color, fontsize=10,
+                fontweight="bold", ha="center", va="bottom")
 
 
 def plot_skeletons_3d(rec: Reconstruction, frames: int | Iterable[int], path: str | os.PathLike, *,

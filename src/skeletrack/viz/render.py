@@ -669,8 +669,8 @@ def render_sequence(rec: Reconstruction, rig: Rig, out: str | os.PathLike, frame
         views = list(rig.names)
     per_camera = camera is None and not grid
     fps = float(fps or rec.fps or 30.0)
-    if fps <= 0:
-        raise ValueError(f"fps must be positive; got {fps}")
+    if not (fps > 0 and math.isfinite(fps)):
+        raise ValueError(f"fps must be a positive number of frames per second; got {fps}")
     own = not isinstance(images, Backgrounds) and images is not None
     if images is None or isinstance(images, Backgrounds):
         backgrounds = images
