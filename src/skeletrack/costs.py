@@ -163,7 +163,7 @@ class PoseViews:
     centers : (N, 3) float64, metres, the centre of each pose's camera
     """
 
-    __slots__ = ("cam", "det", "uv", "conf", "xy", "dirs", "centers", "valid", "_pairs", "_summary",
+    __slots__ = ("cam", "det", "uv", "conf", "xy", "dirs", "centers", "valid", "_pairs", "_stale", "_summary",
                  "_people")
 
     def __init__(self, cam, det, uv, conf, xy, dirs, centers):
@@ -176,6 +176,7 @@ class PoseViews:
         self.centers = centers
         self.valid = conf > 0
         self._pairs = None
+        self._stale = None  # poses edited since _pairs was computed (recomputed when next asked for)
         self._summary = {}
         self._people = None
 
@@ -184,6 +185,7 @@ class PoseViews:
         out = PoseViews(self.cam.copy(), self.det.copy(), self.uv.copy(), self.conf.copy(), self.xy.copy(),
                         self.dirs.copy(), self.centers.copy())
         out._pairs = self._pairs
+        out._stale = self._stale
         out._summary = dict(self._summary)
         out._people = self._people
         return out
@@ -210,19 +212,19 @@ class PoseViews:
         return out
 
     def reset_cache(self, rows: np.ndarray | None = None) -> None:
-        """Update derived arrays after the poses ``rows`` (default: all) were edited in place."""
+        """Note that the poses ``rows`` (default: all) were edited in place.
+
+        The pair distances of those poses are recomputed when next asked for (often never: the
+        edits after the association are read by no pair cost), the others kept.
+        """
         self._summary = {}
         if self._pairs is None:
             return
         if rows is None:
-            self._pairs = None
+            self._pairs = self._stale = None
             return
-        i, k, d = self._pairs
-        touched = np.flatnonzero(np.isin(i, rows) | np.isin(k, rows))
-        if len(touched):
-            d = d.copy()
-            d[touched] = self._joint_distances(i[touched], k[touched])
-            self._pairs = (i, k, d)
+        rows = np.asarray(rows, dtype=np.intp)
+        self._stale = rows if self._stale is None else np.union1d(self._stale, rows)
 
     def _joint_distances(self, i: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Eq. 1 for every joint of the pose pairs (i, k): (P, J), NaN where either lacks it."""
@@ -248,6 +250,14 @@ class PoseViews:
                 keep &= (pi < 0) | (pk < 0) | (pi == pk)
             i, k = i[keep], k[keep]
             self._pairs = (i, k, self._joint_distances(i, k))
+        elif self._stale is not None:
+            i, k, d = self._pairs
+            touched = np.flatnonzero(np.isin(i, self._stale) | np.isin(k, self._stale))
+            if len(touched):
+                d = d.copy()  # the array may be shared with a copy of these views
+                d[touched] = self._joint_distances(i[touched], k[touched])
+                self._pairs = (i, k, d)
+        self._stale = None
         return self._pairs
 
     def pair_summary(self, cap_m: float | None = None, agree_m: float | None = None
