@@ -79,3 +79,21 @@ def test_rig_access():
     assert rig.projections.shape == (2, 3, 4) and rig.project(points(5)).shape == (2, 5, 2)
     with pytest.raises(KeyError, match="no camera named 'c'"):
         rig["c"]
+
+
+def test_rig_normalize_equals_each_cameras_own():
+    """The rig-wide undistortion (one batch for the frame's poses) gives each camera's own values,
+    NaN rows included, for plain, distorted, skewed and fisheye cameras."""
+    cams = [Camera("plain", K, R, T), Camera("dist", K * [[1, 0, 1], [1, 1, 1], [1, 1, 1]], R, T, dist=[-0.2, 0.05, 0.001, -0.002]),
+            Camera("skew", K, R, T, dist=[-0.1, 0.01, 0, 0, 0]),
+            Camera("fish", K * [[1, 0, 1], [1, 1, 1], [1, 1, 1]], R, T, dist=[0.1, -0.05, 0.01, -0.002], fisheye=True)]
+    rig = Rig(cams)
+    rng = np.random.default_rng(3)
+    cam = rng.integers(0, len(cams), 30)
+    uv = np.stack([cams[c].project(points(7, seed=i)) for i, c in enumerate(cam)])  # (30, 7, 2)
+    uv[rng.random((30, 7)) < 0.2] = np.nan
+    got = rig.normalize(uv, cam)
+    want = np.stack([cams[c].normalize(uv[i]) for i, c in enumerate(cam)])
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    assert np.isnan(want).any() and rig.normalize(np.zeros((0, 7, 2)), np.zeros(0, int)).shape == (0, 7, 2)

@@ -222,14 +222,16 @@ class Camera:
         if np.any(ok):
             # Distorted normalised coordinates first, so that a skewed K is handled exactly
             # (OpenCV's point functions ignore K[0, 1]).
-            xd = (flat[ok] - self.K[:2, 2]) @ self._pixel_to_normalised
-            if not self.has_distortion:
-                out[ok] = xd
-            else:
-                pts = np.ascontiguousarray(xd).reshape(-1, 1, 2)
-                undistort = cv2.fisheye.undistortPoints if self.fisheye else cv2.undistortPoints
-                out[ok] = undistort(pts, np.eye(3), self.dist, criteria=_UNDISTORT_CRITERIA).reshape(-1, 2)
+            out[ok] = self._undistort_normalised((flat[ok] - self.K[:2, 2]) @ self._pixel_to_normalised)
         return out.reshape(shape)
+
+    def _undistort_normalised(self, xd: np.ndarray) -> np.ndarray:
+        """(M, 2) distorted normalised coordinates (finite) to undistorted ones."""
+        if not self.has_distortion:
+            return xd
+        pts = np.ascontiguousarray(xd).reshape(-1, 1, 2)
+        undistort = cv2.fisheye.undistortPoints if self.fisheye else cv2.undistortPoints
+        return undistort(pts, np.eye(3), self.dist, criteria=_UNDISTORT_CRITERIA).reshape(-1, 2)
 
     def undistort(self, uv: np.ndarray) -> np.ndarray:
         """(..., 2) distorted pixels to undistorted pixels of the same ``K``."""
@@ -356,6 +358,54 @@ class Rig(Sequence[Camera]):
     def focal_px(self) -> np.ndarray:
         """(C,) float64: mean focal length of each camera, px."""
         return np.array([c.focal_px for c in self._cameras])
+
+    @cached_property
+    def principal_points(self) -> np.ndarray:
+        """(C, 2) float64, ``K[:2, 2]`` of each camera, px."""
+        return np.stack([c.K[:2, 2] for c in self._cameras])
+
+    @cached_property
+    def intrinsics_2x2(self) -> np.ndarray:
+        """(C, 2, 2) float64, ``K[:2, :2]`` of each camera (focal lengths and skew), px."""
+        return np.stack([c.K[:2, :2] for c in self._cameras])
+
+    @cached_property
+    def _pixel_to_normalised(self) -> np.ndarray:
+        """(C, 2, 2) float64, :attr:`Camera._pixel_to_normalised` of each camera."""
+        return np.stack([c._pixel_to_normalised for c in self._cameras])
+
+    @cached_property
+    def _distorted(self) -> tuple[int, ...]:
+        """Indices of the cameras with lens distortion."""
+        return tuple(i for i, c in enumerate(self._cameras) if c.has_distortion)
+
+    def normalize(self, uv: np.ndarray, cam: np.ndarray) -> np.ndarray:
+        """:meth:`Camera.normalize` of the points of many cameras at once.
+
+        Parameters
+        ----------
+        uv : (N, ..., 2) float64, px; NaN rows stay NaN.
+        cam : (N,) int, the camera (index into the rig) of each row of ``uv``.
+
+        Returns
+        -------
+        (N, ..., 2) float64, undistorted normalised coordinates, the same values as the cameras'
+        own :meth:`Camera.normalize`.
+        """
+        uv = np.asarray(uv, dtype=float)
+        cam = np.asarray(cam, dtype=np.intp)
+        flat = uv.reshape(len(uv), int(np.prod(uv.shape[1:-1], dtype=np.intp)), 2)
+        xy = np.matmul(flat - self.principal_points[cam][:, None], self._pixel_to_normalised[cam]).reshape(uv.shape)
+        for c in self._distorted:
+            rows = cam == c
+            if not rows.any():
+                continue
+            sub = xy[rows].reshape(-1, 2)
+            ok = np.all(np.isfinite(sub), axis=1)
+            if ok.any():
+                sub[ok] = self._cameras[c]._undistort_normalised(sub[ok])
+            xy[rows] = sub.reshape(xy[rows].shape)
+        return xy
 
     def project(self, X: np.ndarray, distort: bool = True) -> np.ndarray:
         """(..., 3) world points to (C, ..., 2) pixels in every camera (NaN behind a camera)."""

@@ -12,6 +12,8 @@ Everything is vectorised over leading axes; metres throughout.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from skeletrack import _algorithm1
@@ -147,6 +149,14 @@ def check_pose_shapes(rig, poses, num_joints: int, what: str = "poses") -> None:
             raise ValueError(f"{what}[{rig[c].name}] must be (D, {num_joints}, 3); got {shape}")
 
 
+@lru_cache(maxsize=256)
+def _upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.triu_indices(n, 1)``, cached (read-only): every frame asks for the same few sizes."""
+    i, k = np.triu_indices(n, 1)
+    i.flags.writeable = k.flags.writeable = False
+    return i, k
+
+
 class PoseViews:
     """All 2D poses of one frame, flattened over cameras, as rays.
 
@@ -242,8 +252,7 @@ class PoseViews:
         d : (P, J) float64, metres; NaN where either pose lacks the joint.
         """
         if self._pairs is None:
-            n = len(self)
-            i, k = np.triu_indices(n, 1)
+            i, k = _upper_pairs(len(self))
             keep = self.cam[i] != self.cam[k]
             if self._people is not None:
                 pi, pk = self._people[i], self._people[k]
@@ -252,7 +261,9 @@ class PoseViews:
             self._pairs = (i, k, self._joint_distances(i, k))
         elif self._stale is not None:
             i, k, d = self._pairs
-            touched = np.flatnonzero(np.isin(i, self._stale) | np.isin(k, self._stale))
+            stale = np.zeros(len(self), dtype=bool)
+            stale[self._stale] = True
+            touched = np.flatnonzero(stale[i] | stale[k])
             if len(touched):
                 d = d.copy()  # the array may be shared with a copy of these views
                 d[touched] = self._joint_distances(i[touched], k[touched])
@@ -308,29 +319,22 @@ class PoseViews:
             More arrays than cameras, or an array that is not (D, J, 3), naming its camera.
         """
         check_pose_shapes(rig, poses, num_joints, what)
-        cams, dets, uvs, confs, xys = [], [], [], [], []
-        for c, kp in enumerate(poses):
-            if len(kp) == 0:
-                continue
-            conf = np.where(kp[..., 2] > min_confidence, kp[..., 2], 0.0)
-            conf = np.where(np.all(np.isfinite(kp[..., :2]), axis=-1), conf, 0.0)
-            uv = np.where((conf > 0)[..., None], kp[..., :2], np.nan)
-            cams.append(np.full(len(kp), c, dtype=np.intp))
-            dets.append(np.arange(len(kp), dtype=np.intp))
-            uvs.append(uv)
-            confs.append(conf)
-            xys.append(rig[c].normalize(uv))
-        if not cams:
+        seen = [c for c, kp in enumerate(poses) if len(kp)]
+        if not seen:
             e = np.zeros((0, num_joints))
             return cls(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros((0, num_joints, 2)), e,
                        np.zeros((0, num_joints, 2)), np.zeros((0, num_joints, 3)), np.zeros((0, 3)))
-        cam = np.concatenate(cams)
-        xy = np.concatenate(xys)
+        kp = np.concatenate([np.asarray(poses[c], dtype=float) for c in seen])
+        cam = np.concatenate([np.full(len(poses[c]), c, dtype=np.intp) for c in seen])
+        det = np.concatenate([np.arange(len(poses[c]), dtype=np.intp) for c in seen])
+        conf = np.where((kp[..., 2] > min_confidence) & np.isfinite(kp[..., 0]) & np.isfinite(kp[..., 1]),
+                        kp[..., 2], 0.0)
+        uv = np.where((conf > 0)[..., None], kp[..., :2], np.nan)
+        xy = rig.normalize(uv, cam)
         xy1 = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
         dirs = np.einsum("nji,nik->njk", xy1, rig.rotations[cam])
         dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
-        return cls(cam, np.concatenate(dets), np.concatenate(uvs), np.concatenate(confs), xy, dirs,
-                   rig.centers[cam])
+        return cls(cam, det, uv, conf, xy, dirs, rig.centers[cam])
 
 
 def pairwise_2d2d(views: PoseViews, cap_m: float | None = None,
