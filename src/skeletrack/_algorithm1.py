@@ -129,6 +129,60 @@ def skeleton_costs(centers, dirs, valid, points, cap):
 
 
 @njit(cache=True)
+def guide_match(cost_all, shared_all, variant, cam, num_cameras, gate, min_shared):
+    """Gate the pose-to-skeleton costs of the track guidance and match the easy cameras.
+
+    Parameters
+    ----------
+    cost_all, shared_all : (N, V, K), :func:`skeleton_costs` of each pose against each skeleton
+        in V orientations
+    variant : (N,) int64, the orientation to use for each pose, -1 for its best (least cost, the
+        first on ties)
+    cam : (N,) int64
+    num_cameras : int
+    gate : float, metres; min_shared : int
+
+    Returns
+    -------
+    cost : (N, K) float64, the gated costs (inf where above ``gate`` or sharing too few joints)
+    matched : (N,) int64, each pose's skeleton (-1 if none) in the cameras not in ``conflict``
+    conflict : (C,) bool, cameras where two poses have the same least-cost skeleton: there the
+        one-to-one matching needs the Hungarian algorithm. Elsewhere every pose with a finite cost
+        takes its least-cost skeleton, which is that matching's unique optimum.
+    """
+    N, V, K = cost_all.shape
+    cost = np.full((N, K), np.inf)
+    best = np.full(N, -1, np.int64)
+    for n in range(N):
+        v = variant[n]
+        for k in range(K):
+            if v < 0:
+                c, s = cost_all[n, 0, k], shared_all[n, 0, k]
+                for u in range(1, V):
+                    if cost_all[n, u, k] < c:
+                        c, s = cost_all[n, u, k], shared_all[n, u, k]
+            else:
+                c, s = cost_all[n, v, k], shared_all[n, v, k]
+            if s >= min_shared and c < gate:
+                cost[n, k] = c
+                if best[n] < 0 or c < cost[n, best[n]]:
+                    best[n] = k
+    conflict = np.zeros(num_cameras, np.bool_)
+    owner = np.full((num_cameras, K), -1, np.int64)
+    for n in range(N):
+        k = best[n]
+        if k >= 0:
+            if owner[cam[n], k] >= 0:
+                conflict[cam[n]] = True
+            owner[cam[n], k] = n
+    matched = np.full(N, -1, np.int64)
+    for n in range(N):
+        if not conflict[cam[n]]:
+            matched[n] = best[n]
+    return cost, matched, conflict
+
+
+@njit(cache=True)
 def gather_groups(cam, conf, dirs, xy, members, offsets, num_cameras):
     """Observations of groups of poses, camera by camera (see ``association.group_observations``).
 
@@ -770,3 +824,5 @@ def warm_up() -> None:
     skeleton_costs(f((n, 3)), np.ones((n, J, 3)) / np.sqrt(3.0), np.ones((n, J), np.bool_), f((1, J, 3)), 0.15)
     gather_groups(np.array([0, 1], np.intp), np.ones((n, J)), np.ones((n, J, 3)), f((n, J, 2)),
                   np.array([0, 1], np.intp), np.array([0, 2], np.intp), 2)
+    guide_match(np.ones((n, 1, 1)), np.ones((n, 1, 1), np.int64), np.full(n, -1, np.int64), np.array([0, 1], np.int64),
+                2, 0.1, 1)

@@ -47,18 +47,18 @@ def best_inliers(dirs, seen, centers, pairs, gate):
             a, b = pairs[h, 0], pairs[h, 1]
             if not (seen[m, a] and seen[m, b]):
                 continue
-            d1, d2 = dirs[m, a], dirs[m, b]
+            # Scalars, not views dirs[m, a]: a view per hypothesis cost more than its arithmetic.
             w0x, w0y, w0z = centers[a, 0] - centers[b, 0], centers[a, 1] - centers[b, 1], centers[a, 2] - centers[b, 2]
-            bb = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
-            dd = d1[0] * w0x + d1[1] * w0y + d1[2] * w0z
-            ee = d2[0] * w0x + d2[1] * w0y + d2[2] * w0z
+            bb = dirs[m, a, 0] * dirs[m, b, 0] + dirs[m, a, 1] * dirs[m, b, 1] + dirs[m, a, 2] * dirs[m, b, 2]
+            dd = dirs[m, a, 0] * w0x + dirs[m, a, 1] * w0y + dirs[m, a, 2] * w0z
+            ee = dirs[m, b, 0] * w0x + dirs[m, b, 1] * w0y + dirs[m, b, 2] * w0z
             denom = 1.0 - bb * bb
             if not denom > 1e-12:
                 continue
             s = (bb * ee - dd) / denom
             t = (ee - bb * dd) / denom
             for i in range(3):
-                X[i] = 0.5 * (centers[a, i] + s * d1[i] + centers[b, i] + t * d2[i])
+                X[i] = 0.5 * (centers[a, i] + s * dirs[m, a, i] + centers[b, i] + t * dirs[m, b, i])
             if not (np.isfinite(X[0]) and np.isfinite(X[1]) and np.isfinite(X[2])):
                 continue
             score = 0.0
@@ -323,10 +323,51 @@ def triangulate_joints(dirs, w, centers, f2, pairs, gate, ransac, iterations, co
     return X, status, inliers
 
 
+@njit(cache=True)
+def reprojection(R, t, focal, K2, c2, points, inliers, xy):
+    """Reprojection errors of triangulated joints, and their observations in undistorted pixels.
+
+    Parameters
+    ----------
+    R : (C, 3, 3), t : (C, 3), focal : (C,) px, K2 : (C, 2, 2) px, c2 : (C, 2) px, the cameras
+    points : (M, 3) float64, metres (NaN where not triangulated)
+    inliers : (M, C) bool, the views each joint used
+    xy : (M, C, 2) float64, undistorted normalised coordinates of the observations (NaN unseen)
+
+    Returns
+    -------
+    err : (M,) float64, px, the mean distance over the inlier views of each projected point to its
+        observation (NaN for joints without inliers)
+    obs_px : (M, C, 2) float64, ``K2 @ xy + c2``, px
+    """
+    M, C = inliers.shape
+    err = np.full(M, np.nan)
+    obs = np.empty((M, C, 2))
+    for m in range(M):
+        tot, n = 0.0, 0
+        for c in range(C):
+            x, y = xy[m, c, 0], xy[m, c, 1]
+            obs[m, c, 0] = K2[c, 0, 0] * x + K2[c, 0, 1] * y + c2[c, 0]
+            obs[m, c, 1] = K2[c, 1, 0] * x + K2[c, 1, 1] * y + c2[c, 1]
+            if inliers[m, c]:
+                px, py, pz = points[m, 0], points[m, 1], points[m, 2]
+                u = R[c, 0, 0] * px + R[c, 0, 1] * py + R[c, 0, 2] * pz + t[c, 0]
+                v = R[c, 1, 0] * px + R[c, 1, 1] * py + R[c, 1, 2] * pz + t[c, 1]
+                z = R[c, 2, 0] * px + R[c, 2, 1] * py + R[c, 2, 2] * pz + t[c, 2]
+                du, dv = u / z - x, v / z - y
+                tot += np.sqrt(du * du + dv * dv) * focal[c]
+                n += 1
+        if n > 0:
+            err[m] = tot / n
+    return err, obs
+
+
 def warm_up() -> None:
-    """Compile :func:`best_inliers` for the argument types the pipeline passes (cached on disk)."""
+    """Compile the kernels for the argument types the pipeline passes (cached on disk)."""
     best_inliers(np.ones((1, 2, 3)) / np.sqrt(3.0), np.ones((1, 2), np.bool_), np.zeros((2, 3)),
                  np.array([[0, 1]], np.intp), 0.1)
     triangulate_rays(np.zeros((2, 3)), np.ones((1, 2, 3)) / np.sqrt(3.0), np.ones((1, 2)), np.ones(2), 2)
     triangulate_joints(np.ones((1, 2, 3)) / np.sqrt(3.0), np.ones((1, 2)), np.zeros((2, 3)), np.ones(2),
                        np.array([[0, 1]], np.intp), 0.1, True, 2, 0.99)
+    reprojection(np.ones((2, 3, 3)), np.zeros((2, 3)), np.ones(2), np.ones((2, 2, 2)), np.zeros((2, 2)),
+                 np.ones((1, 3)), np.ones((1, 2), np.bool_), np.ones((1, 2, 2)))

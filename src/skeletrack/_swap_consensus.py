@@ -11,23 +11,25 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._algorithm1 import _point_ray
+from ._algorithm1 import _point_ray, _ray_ray3
 
 
-@njit(cache=True)
-def _midpoint(o1, d1, o2, d2, out):
-    """Midpoint of the common perpendicular of two lines; False when they are parallel."""
-    w0x, w0y, w0z = o1[0] - o2[0], o1[1] - o2[1], o1[2] - o2[2]
-    b = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
-    d = d1[0] * w0x + d1[1] * w0y + d1[2] * w0z
-    e = d2[0] * w0x + d2[1] * w0y + d2[2] * w0z
-    denom = 1.0 - b * b
+@njit(cache=True, inline="always")
+def _midpoint(centers, dirs, a, ja, b, jb, out, side, p):
+    """Midpoint of the common perpendicular of the lines of joint ``ja`` of pose ``a`` and joint
+    ``jb`` of pose ``b``, written to ``out[side, p]``; False when they are parallel. Indices, not
+    array views: a view per call cost more than the arithmetic."""
+    w0x, w0y, w0z = centers[a, 0] - centers[b, 0], centers[a, 1] - centers[b, 1], centers[a, 2] - centers[b, 2]
+    b_ = dirs[a, ja, 0] * dirs[b, jb, 0] + dirs[a, ja, 1] * dirs[b, jb, 1] + dirs[a, ja, 2] * dirs[b, jb, 2]
+    d = dirs[a, ja, 0] * w0x + dirs[a, ja, 1] * w0y + dirs[a, ja, 2] * w0z
+    e = dirs[b, jb, 0] * w0x + dirs[b, jb, 1] * w0y + dirs[b, jb, 2] * w0z
+    denom = 1.0 - b_ * b_
     if not denom > 1e-12:
         return False
-    s = (b * e - d) / denom
-    t = (e - b * d) / denom
+    s = (b_ * e - d) / denom
+    t = (e - b_ * d) / denom
     for i in range(3):
-        out[i] = 0.5 * (o1[i] + s * d1[i] + o2[i] + t * d2[i])
+        out[side, p, i] = 0.5 * (centers[a, i] + s * dirs[a, ja, i] + centers[b, i] + t * dirs[b, jb, i])
     return True
 
 
@@ -79,19 +81,19 @@ def consensus(centers, dirs, valid, pairs, gate, ratio, max_poses=8):
                         jb = pairs[p, side if s == 0 else 1 - side]
                         X[side, p, 0] = np.nan
                         if valid[a, ja] and valid[b, jb]:
-                            if not _midpoint(centers[a], dirs[a, ja], centers[b], dirs[b, jb], X[side, p]):
+                            if not _midpoint(centers, dirs, a, ja, b, jb, X, side, p):
                                 X[side, p, 0] = np.nan
                 inliers = 0
                 trunc = 0.0
                 for m in range(M):
+                    cx, cy, cz = centers[m, 0], centers[m, 1], centers[m, 2]
                     for o in range(2):
                         tot, c = 0.0, 0
                         for side in range(2):
                             for p in range(P):
                                 j = pairs[p, side if o == 0 else 1 - side]
-                                x = X[side, p]
-                                if valid[m, j] and np.isfinite(x[0]):
-                                    tot += _point_ray(x[0], x[1], x[2], centers[m, 0], centers[m, 1], centers[m, 2],
+                                if valid[m, j] and np.isfinite(X[side, p, 0]):
+                                    tot += _point_ray(X[side, p, 0], X[side, p, 1], X[side, p, 2], cx, cy, cz,
                                                       dirs[m, j, 0], dirs[m, j, 1], dirs[m, j, 2])
                                     c += 1
                         cnt[m, o] = c
@@ -148,8 +150,75 @@ def consensus_groups(centers, dirs, valid, members, offsets, pairs, gate, ratio,
     return out
 
 
+@njit(cache=True)
+def swap_scores(centers, dirs, valid, cam, num_cameras, i, k, mean, tau_match, limb, swap):
+    """The 2D swap scores (Eq. 8-10, :func:`skeletrack.correction.swap_scores`) of one limb group.
+
+    Parameters
+    ----------
+    centers, dirs, valid : the poses (``PoseViews``)
+    cam : (N,) int64
+    i, k, mean : (P,) the pose pairs and their plain mean Eq. 1 cost (``PoseViews.pair_summary``)
+    tau_match : float, metres (Eq. 10)
+    limb, swap : (L,) int64, the group's joints, and the joint each faces when the group is exchanged
+
+    Returns
+    -------
+    original, swapped : (N,) float64, metres; inf where no view counts
+    """
+    N = valid.shape[0]
+    L = limb.shape[0]
+    # Eq. 9: the best pose of each other camera (the first on ties), Eq. 10: only good matches count.
+    best = np.full((N, num_cameras), -1, np.int64)
+    best_cost = np.full((N, num_cameras), np.inf)
+    for p in range(i.shape[0]):
+        a, b, c = i[p], k[p], mean[p]
+        for x, y in ((a, b), (b, a)):
+            cy = cam[y]
+            if c < best_cost[x, cy] or (c == best_cost[x, cy] and y < best[x, cy]):
+                best_cost[x, cy] = c
+                best[x, cy] = y
+    tot_o = np.zeros(N)
+    tot_s = np.zeros(N)
+    cnt = np.zeros(N)
+    for x in range(N):
+        ox, oy, oz = centers[x, 0], centers[x, 1], centers[x, 2]
+        for b in range(num_cameras):
+            y = best[x, b]
+            if y < 0 or not best_cost[x, b] < tau_match:
+                continue
+            px, py, pz = centers[y, 0], centers[y, 1], centers[y, 2]
+            so, no, ss, ns = 0.0, 0, 0.0, 0
+            for l in range(L):
+                u, w = limb[l], swap[l]
+                if valid[y, u]:
+                    if valid[x, u]:
+                        so += _ray_ray3(ox, oy, oz, dirs[x, u, 0], dirs[x, u, 1], dirs[x, u, 2],
+                                        px, py, pz, dirs[y, u, 0], dirs[y, u, 1], dirs[y, u, 2])
+                        no += 1
+                    if valid[x, w]:
+                        ss += _ray_ray3(ox, oy, oz, dirs[x, w, 0], dirs[x, w, 1], dirs[x, w, 2],
+                                        px, py, pz, dirs[y, u, 0], dirs[y, u, 1], dirs[y, u, 2])
+                        ns += 1
+            if no > 0 and ns > 0:  # both orientations measured over this view
+                tot_o[x] += so / no
+                tot_s[x] += ss / ns
+                cnt[x] += 1.0
+    original = np.full(N, np.inf)
+    swapped = np.full(N, np.inf)
+    for x in range(N):
+        if cnt[x] > 0:
+            original[x] = tot_o[x] / (cnt[x] * cnt[x])  # Eq. 8
+            swapped[x] = tot_s[x] / (cnt[x] * cnt[x])
+    return original, swapped
+
+
 def warm_up() -> None:
-    """Compile :func:`consensus_groups` for the argument types the pipeline passes (cached on disk)."""
+    """Compile the kernels for the argument types the pipeline passes (cached on disk)."""
     n, J = 3, 2
-    consensus_groups(np.zeros((n, 3)), np.ones((n, J, 3)) / np.sqrt(3.0), np.ones((n, J), np.bool_),
-                     np.arange(n, dtype=np.intp), np.array([0, n], np.intp), np.array([[0, 1]], np.int64), 0.1, 0.5, 8)
+    dirs, valid = np.ones((n, J, 3)) / np.sqrt(3.0), np.ones((n, J), np.bool_)
+    consensus_groups(np.zeros((n, 3)), dirs, valid, np.arange(n, dtype=np.intp), np.array([0, n], np.intp),
+                     np.array([[0, 1]], np.int64), 0.1, 0.5, 8)
+    pair = np.array([0], np.int64)
+    swap_scores(np.zeros((n, 3)), dirs, valid, np.arange(n, dtype=np.int64), n, pair, pair + 1, np.zeros(1), 0.3,
+                np.array([0, 1], np.int64), np.array([1, 0], np.int64))

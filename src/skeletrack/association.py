@@ -43,12 +43,12 @@ from .triangulation import (
     TriangulationParams,
     implausible_bones,
     reject_bone_outliers,
-    reprojection_errors,
+    reprojection_and_observations,
     triangulate_views,
 )
 
 __all__ = ["AssociationParams", "FrameAssociation", "associate", "associate_frame", "group_observations", "groups_observations",
-           "guide_seeds", "run_algorithm1", "triangulate_groups"]
+           "guide_costs", "guide_match", "guide_seeds", "run_algorithm1", "triangulate_groups"]
 
 log = logging.getLogger(__name__)
 
@@ -247,7 +247,7 @@ def run_algorithm1(views: PoseViews, num_cameras: int, skeleton: Skeleton,
 
 
 def guide_seeds(views: PoseViews, predicted: np.ndarray, gate_m: float, min_shared: int = 3,
-                cap_m: float | None = 0.15, limb_pairs: dict[str, np.ndarray] | None = None
+                cap_m: float | None = 0.15, orientations: np.ndarray | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Give tracked people their poses before the pairwise search (after Chen et al. 2020).
 
@@ -255,8 +255,8 @@ def guide_seeds(views: PoseViews, predicted: np.ndarray, gate_m: float, min_shar
     distance of their joint rays to the skeleton's joints (Hungarian, per camera); a pose joins a
     skeleton when that distance is below ``gate_m`` over at least ``min_shared`` joints.
 
-    With ``limb_pairs`` the poses are measured against each skeleton in every left/right
-    orientation of those limb groups, and count with the best, so that a pose whose limbs the
+    With ``orientations`` the poses are measured against each skeleton in every left/right
+    orientation of its limb groups, and count with the best, so that a pose whose limbs the
     detector swapped still finds its person before swap correction.
 
     Parameters
@@ -268,45 +268,74 @@ def guide_seeds(views: PoseViews, predicted: np.ndarray, gate_m: float, min_shar
     min_shared : int
     cap_m : float or None
         Per-joint cost cap (as in the association).
-    limb_pairs : dict name -> (P, 2) int, optional (``Skeleton.limb_pairs``)
+    orientations : (V, J) int, optional
+        Joint permutations, ``Skeleton.limb_orientations()``; None measures the poses as detected.
 
     Returns
     -------
     seeds : (S, 2) int, pose index pairs to associate (the poses of one skeleton, chained)
     matched : (N,) int, the predicted skeleton each pose was given, -1 if none
     """
+    if len(views) == 0 or len(predicted) == 0:
+        return np.zeros((0, 2), np.int64), np.full(len(views), -1, dtype=np.intp)
+    cost_all, shared_all = guide_costs(views, predicted, cap_m, orientations)
+    return guide_match(views, cost_all, shared_all, None, gate_m, min_shared)
+
+
+def guide_costs(views: PoseViews, predicted: np.ndarray, cap_m: float | None = 0.15,
+                orientations: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The costs of :func:`guide_seeds`: every pose against every predicted skeleton in every
+    orientation.
+
+    Returns
+    -------
+    cost : (N, V, K) float64, metres, the capped mean Eq. 2 distance (inf where no joint is shared)
+    shared : (N, V, K) int, the joints it is over
+        Orientation v is the skeleton's joints permuted by ``orientations[v]`` (as predicted
+        without ``orientations``: V = 1).
+    """
+    n, K = len(views), len(predicted)
+    perms = np.arange(views.valid.shape[1])[None] if orientations is None else np.asarray(orientations)
+    V = len(perms)
+    variants = np.asarray(predicted, dtype=float)[:, perms].transpose(1, 0, 2, 3).reshape(V * K, -1, 3)
+    cost, shared = _algorithm1.skeleton_costs(views.centers, views.dirs, views.valid, np.ascontiguousarray(variants),
+                                              np.inf if cap_m is None else float(cap_m))
+    return cost.reshape(n, V, K), shared.reshape(n, V, K)
+
+
+def guide_match(views: PoseViews, cost_all: np.ndarray, shared_all: np.ndarray, variant: np.ndarray | None,
+                gate_m: float, min_shared: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """The matching of :func:`guide_seeds` on costs from :func:`guide_costs`.
+
+    Parameters
+    ----------
+    variant : (N,) int, optional
+        The orientation (row of :func:`guide_costs`'s ``orientations``) each pose is measured in:
+        a pose whose limb groups were exchanged faces the skeleton permuted alike (with
+        ``Skeleton.limb_orientations``, bit g of the row for group g); None for each pose's best.
+
+    Returns
+    -------
+    seeds, matched : as :func:`guide_seeds`
+    """
     n = len(views)
-    matched = np.full(n, -1, dtype=np.intp)
-    if n == 0 or len(predicted) == 0:
-        return np.zeros((0, 2), np.int64), matched
-    K = len(predicted)
-    variants = [np.asarray(predicted, dtype=float)]
-    for pairs in (limb_pairs or {}).values():  # every combination of exchanged limb groups
-        for v in list(variants):
-            mirrored = v.copy()
-            mirrored[:, pairs[:, 0]], mirrored[:, pairs[:, 1]] = v[:, pairs[:, 1]], v[:, pairs[:, 0]]
-            variants.append(mirrored)
-    V = len(variants)
-    cost_all, shared_all = _algorithm1.skeleton_costs(views.centers, views.dirs, views.valid,
-                                                      np.ascontiguousarray(np.concatenate(variants)),
-                                                      np.inf if cap_m is None else float(cap_m))
-    cost_all, shared_all = cost_all.reshape(n, V, K), shared_all.reshape(n, V, K)
-    best = np.argmin(cost_all, axis=1)[:, None]  # (N, 1, K), the first (as detected) on ties
-    cost = np.take_along_axis(cost_all, best, axis=1)[:, 0]
-    shared = np.take_along_axis(shared_all, best, axis=1)[:, 0]
-    cost = np.where((shared >= min_shared) & (cost < gate_m), cost, np.inf)
-    for c in np.unique(views.cam):
+    cam = views.cam.astype(np.int64)
+    var = np.full(n, -1, np.int64) if variant is None else np.asarray(variant, dtype=np.int64)
+    num_cameras = int(cam.max()) + 1 if n else 0
+    cost, matched, conflict = _algorithm1.guide_match(np.ascontiguousarray(cost_all), np.ascontiguousarray(shared_all),
+                                                      var, cam, num_cameras, float(gate_m), int(min_shared))
+    matched = matched.astype(np.intp)
+    for c in np.flatnonzero(conflict):  # two poses of one camera want one skeleton: Hungarian
         rows = np.flatnonzero(views.cam == c)
         sub = cost[rows]
-        if not np.isfinite(sub).any():
-            continue
         r, k = linear_sum_assignment(np.where(np.isfinite(sub), sub, 1e6))
         ok = np.isfinite(sub[r, k])
         matched[rows[r[ok]]] = k[ok]
-    seeds = []
-    for k in np.unique(matched[matched >= 0]):
-        poses = np.flatnonzero(matched == k)
-        seeds += [(int(poses[0]), int(p)) for p in poses[1:]]
+    poses: dict[int, list[int]] = {}
+    for p, k in enumerate(matched.tolist()):
+        if k >= 0:
+            poses.setdefault(k, []).append(p)
+    seeds = [(m[0], p) for k in sorted(poses) for m in (poses[k],) for p in m[1:]]  # by skeleton, then pose
     return np.array(seeds, dtype=np.int64).reshape(-1, 2), matched
 
 
@@ -366,14 +395,16 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
         # A first match, in any left/right orientation, only tells which poses are whose: pairs
         # of poses of two different tracked people are then never compared (neither for swaps
         # nor by Algorithm 1), which is most pairs of a crowd.
-        _, owner = guide_seeds(views, predicted, guide_gate_m, params.min_shared_joints, params.joint_cost_cap_m,
-                               skeleton.limb_pairs)
+        cost_all, shared_all = guide_costs(views, predicted, params.joint_cost_cap_m, skeleton.limb_orientations())
+        _, owner = guide_match(views, cost_all, shared_all, None, guide_gate_m, params.min_shared_joints)
         views = views.only_pairs_within(owner)
     swap = correct_swaps(views, skeleton, len(rig), correction, params.joint_cost_cap_m)
     views, flipped = swap.views, swap.flipped
     seeds = None
-    if guided:  # the seeds: the match again, on the corrected poses
-        seeds, _ = guide_seeds(views, predicted, guide_gate_m, params.min_shared_joints, params.joint_cost_cap_m)
+    if guided:  # the seeds: the match again, on the corrected poses (a corrected pose's costs are
+        # those of the as-detected pose against the skeletons mirrored alike)
+        variant = flipped.astype(np.int64) @ (1 << np.arange(flipped.shape[1], dtype=np.int64))
+        seeds, _ = guide_match(views, cost_all, shared_all, variant, guide_gate_m, params.min_shared_joints)
     graph, stats = run_algorithm1(views, len(rig), skeleton, params, seeds)
     labels = np.arange(len(views), dtype=np.intp)
     groups = {}
@@ -432,25 +463,14 @@ def adopt_orphans(views: PoseViews, groups: dict[int, np.ndarray], tris: dict[in
     roots = [r for r in tris if np.isfinite(tris[r].points[:, 0]).sum() >= params.min_skeleton_joints]
     if not single or not roots:
         return [], turn
-    J = skeleton.num_joints
-    # Orientations: as detected, then every combination of exchanged limb groups.
-    combos = [np.zeros(len(swap_groups), dtype=bool)]
-    for mask in range(1, 2 ** len(swap_groups)):
-        combos.append(np.array([(mask >> g) & 1 for g in range(len(swap_groups))], dtype=bool))
-    perms = []
-    for c in combos:
-        perm = np.arange(J)
-        for g, name in enumerate(swap_groups):
-            if c[g]:
-                pairs = skeleton.limb_pairs[name]
-                perm[pairs[:, 0]], perm[pairs[:, 1]] = pairs[:, 1], pairs[:, 0]
-        perms.append(perm)
+    # Orientations: as detected, then every combination of exchanged limb groups (bit g: group g).
+    perms = skeleton.limb_orientations(swap_groups)
     S = np.stack([tris[r].points for r in roots])  # (R, J, 3)
     sp = np.asarray(single)
     R = len(roots)
     # In orientation o the pose's joint perm[j] faces the skeleton's joint j: measure the poses as
     # detected against the skeletons with their joints permuted alike (perm is its own inverse).
-    mirrored = np.ascontiguousarray(np.concatenate([S[:, perm] for perm in perms]))  # (O R, J, 3)
+    mirrored = np.ascontiguousarray(S[:, perms].transpose(1, 0, 2, 3).reshape(-1, S.shape[1], 3))  # (O R, J, 3)
     cap = np.inf if params.joint_cost_cap_m is None else float(params.joint_cost_cap_m)
     cost_all, shared_all = _algorithm1.skeleton_costs(np.ascontiguousarray(views.centers[sp]),
                                                       np.ascontiguousarray(views.dirs[sp]),
@@ -472,7 +492,7 @@ def adopt_orphans(views: PoseViews, groups: dict[int, np.ndarray], tris: dict[in
         done.add(pose)
         taken.add((root, c))
         adopted.append((pose, root))
-        turn[pose] = combos[o]
+        turn[pose] = [(o >> g) & 1 for g in range(len(swap_groups))]
     return adopted, turn
 
 
@@ -531,9 +551,8 @@ def frame_result(rig: Rig, frame: int, poses, assoc: FrameAssociation, num_joint
         masks = (assoc.flipped.astype(np.uint8) * bits).sum(axis=1).astype(np.uint8)
         for n in np.flatnonzero(masks):
             swapped[int(v.cam[n])][int(v.det[n])] = masks[n]
-    K2, c2 = np.stack([c.K[:2, :2] for c in rig]), np.stack([c.K[:2, 2] for c in rig])
     kept = [root for root in sorted(assoc.triangulations)
-            if int((assoc.triangulations[root].status == JointStatus.OK).sum()) >= min_skeleton_joints]
+            if np.count_nonzero(assoc.triangulations[root].status == JointStatus.OK) >= min_skeleton_joints]
     J, C = num_joints, len(rig)
     if kept:
         _, w, xy = groups_observations(v, [assoc.groups[root] for root in kept], C)
@@ -543,9 +562,9 @@ def frame_result(rig: Rig, frame: int, poses, assoc: FrameAssociation, num_joint
         tris = [assoc.triangulations[root] for root in kept]
         pts = np.stack([t.points for t in tris])
         inliers = np.stack([t.inliers for t in tris])
-        obs_px = np.einsum("cik,gjck->gjci", K2, xy) + c2  # undistorted pixels
+        reproj, obs_px = reprojection_and_observations(rig, pts, inliers, xy)  # obs_px: undistorted pixels
         return FrameResult(frame, pts, np.stack([t.status for t in tris]).astype(np.int8), labels,
-                           reprojection_errors(rig, pts, inliers, xy), inliers.sum(axis=-1).astype(np.int16),
+                           reproj, inliers.sum(axis=-1).astype(np.int16),
                            swapped, obs_px.astype(np.float32), w.astype(np.float32))
     return FrameResult(frame, np.zeros((0, J, 3)), np.zeros((0, J), np.int8), labels,
                        np.zeros((0, J)), np.zeros((0, J), np.int16), swapped,

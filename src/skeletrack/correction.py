@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _algorithm1, _swap_consensus
+from . import _swap_consensus
 from .costs import PoseViews
 from .skeleton import Skeleton
 
@@ -99,13 +99,6 @@ class SwapResult:
     score: np.ndarray
 
 
-def _mean(x: np.ndarray) -> np.ndarray:
-    """Row means over finite entries of (P, J); inf where a row has none."""
-    ok = np.isfinite(x)
-    cnt = ok.sum(axis=1)
-    return np.divide(np.where(ok, x, 0.0).sum(axis=1), cnt, out=np.full(len(x), np.inf), where=cnt > 0)
-
-
 def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
                 tau_m_match: float, cap_m: float | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """L(p) of every pose's limb pairs as detected and swapped (Eq. 8-10).
@@ -123,39 +116,21 @@ def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
     Returns
     -------
     dict group -> (original, swapped), each (N,) float64, metres (inf where no view counts).
+        Compiled: :func:`skeletrack._swap_consensus.swap_scores`.
     """
-    n, J = views.conf.shape
+    n = len(views)
     groups = skeleton.limb_pairs
     out = {g: (np.full(n, np.inf), np.full(n, np.inf)) for g in groups}
     i, k, mean, _, _, _ = views.pair_summary(cap_m)
     if len(i) == 0:
         return out
-    full = np.full((n, n), np.inf)
-    full[i, k] = full[k, i] = mean  # Eq. 4 with Eq. 1 joint costs, as detected
-    # Eq. 9: the best pose of each other camera, Eq. 10: only views that match well count.
-    best = np.full((n, num_cameras), -1, dtype=np.intp)
-    for b in range(num_cameras):
-        cols = np.flatnonzero(views.cam == b)
-        if len(cols):
-            j = np.argmin(full[:, cols], axis=1)
-            ok = full[np.arange(n), cols[j]] < tau_m_match
-            best[:, b] = np.where(ok, cols[j], -1)
-    p_idx, b_idx = np.nonzero(best >= 0)
-    q_idx = best[p_idx, b_idx]
+    cam = views.cam.astype(np.int64)
     for g, pairs in groups.items():
-        limb = pairs.ravel().astype(np.intp)
-        swap = pairs[:, ::-1].ravel().astype(np.intp)  # each left joint faces the right one and vice versa
-        orig = _algorithm1.joint_distances(views.centers, views.dirs, views.valid, p_idx, q_idx, limb, limb)
-        flip = _algorithm1.joint_distances(views.centers, views.dirs, views.valid, p_idx, q_idx, swap, limb)
-        # Compare both orientations over the same views: those where both can be measured.
-        c_orig, c_flip = _mean(orig), _mean(flip)
-        usable = np.isfinite(c_orig) & np.isfinite(c_flip)
-        cnt = np.bincount(p_idx[usable], minlength=n).astype(float)
-        results = []
-        for c in (c_orig, c_flip):
-            total = np.bincount(p_idx[usable], weights=c[usable], minlength=n)
-            results.append(np.divide(total, cnt * cnt, out=np.full(n, np.inf), where=cnt > 0))  # Eq. 8
-        out[g] = (results[0], results[1])
+        limb = pairs.ravel().astype(np.int64)
+        swap = pairs[:, ::-1].ravel().astype(np.int64)  # each left joint faces the right one and vice versa
+        out[g] = _swap_consensus.swap_scores(views.centers, views.dirs, views.valid, cam, int(num_cameras),
+                                             i.astype(np.int64), k.astype(np.int64), np.ascontiguousarray(mean),
+                                             float(tau_m_match), limb, swap)
     return out
 
 
@@ -248,12 +223,12 @@ def swaps_against_skeletons(views: PoseViews, groups: list[np.ndarray], skeleton
     flipped = np.zeros((n, len(names)), dtype=bool)
     if not params.swaps_3d or n == 0:
         return flipped
-    groups = [np.asarray(m, dtype=np.intp) for m in groups]
-    groups = [m for m in groups if len(np.unique(views.cam[m])) >= 3]
+    cam = views.cam.tolist()
+    groups = [m for m in groups if len({cam[p] for p in m}) >= 3]
     if not groups:
         return flipped
-    offsets = np.concatenate([[0], np.cumsum([len(m) for m in groups])]).astype(np.intp)
-    members = np.concatenate(groups)
+    offsets = np.cumsum([0] + [len(m) for m in groups], dtype=np.intp)
+    members = np.concatenate(groups).astype(np.intp)
     for g, name in enumerate(names):
         flipped[:, g] = _swap_consensus.consensus_groups(
             views.centers, views.dirs, views.valid, members, offsets, skeleton.limb_pairs[name].astype(np.int64),

@@ -149,6 +149,35 @@ class Skeleton:
                 groups[label] = np.asarray(pairs, dtype=np.intp)
         return groups
 
+    def limb_orientations(self, groups: tuple[str, ...] | None = None) -> np.ndarray:
+        """Joint permutations exchanging every combination of left/right limb groups.
+
+        Parameters
+        ----------
+        groups : tuple of names of :attr:`limb_pairs`, default all of them in its order
+
+        Returns
+        -------
+        (2 ** G, J) int: row v maps each joint to the one it faces when the groups g whose bit
+        ``1 << g`` is set in v are exchanged (row 0 is the identity). Each row is its own inverse.
+        """
+        groups = tuple(self.limb_pairs) if groups is None else tuple(groups)
+        cache = self._orientations
+        if groups not in cache:
+            perms = np.tile(np.arange(self.num_joints, dtype=np.intp), (2 ** len(groups), 1))
+            for v in range(len(perms)):
+                for g, name in enumerate(groups):
+                    if (v >> g) & 1:
+                        pairs = self.limb_pairs[name]
+                        perms[v, pairs[:, 0]], perms[v, pairs[:, 1]] = pairs[:, 1], pairs[:, 0]
+            perms.flags.writeable = False
+            cache[groups] = perms
+        return cache[groups]
+
+    @cached_property
+    def _orientations(self) -> dict[tuple[str, ...], np.ndarray]:
+        return {}
+
     @cached_property
     def nominal_bone_lengths_m(self) -> np.ndarray:
         """(B,) float64, metres: each bone's length on :data:`REFERENCE_BODY_M`; NaN if unknown."""

@@ -13,6 +13,7 @@ every camera is a plain ``[R | t]`` here.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from itertools import combinations
 
 import numpy as np
@@ -30,6 +31,7 @@ __all__ = [
     "triangulate_views",
     "reject_bone_outliers",
     "triangulate_poses",
+    "reprojection_and_observations",
     "reprojection_errors",
 ]
 
@@ -79,6 +81,7 @@ class TriangulationParams:
         if self.refine_iterations < 0:
             raise ValueError(f"refine_iterations must be >= 0; got {self.refine_iterations}")
         lo, hi = self.bone_ratio
+        object.__setattr__(self, "bone_ratio", (float(lo), float(hi)))  # a list from a script: hashable like the rest
         if not 0 <= lo < hi:
             raise ValueError(f"bone_ratio must be (low, high) with 0 <= low < high; got {self.bone_ratio}")
         if self.bone_slack_m < 0:
@@ -252,7 +255,9 @@ def triangulate_views(dirs: np.ndarray, w: np.ndarray, centers: np.ndarray, foca
     """
     J, C = w.shape
     pairs = _view_pairs(C, params.max_hypotheses)
-    f2 = np.broadcast_to(np.asarray(focal_px, dtype=float) ** 2, (C,)).copy()
+    f2 = np.asarray(focal_px, dtype=float) ** 2
+    if f2.shape != (C,):
+        f2 = np.broadcast_to(f2, (C,)).copy()
     cos_min = np.cos(np.radians(params.min_ray_angle_deg)) if params.min_ray_angle_deg > 0 else 2.0
     X, status, inliers = _ransac.triangulate_joints(
         np.ascontiguousarray(dirs, dtype=float), np.ascontiguousarray(w, dtype=float),
@@ -261,14 +266,19 @@ def triangulate_views(dirs: np.ndarray, w: np.ndarray, centers: np.ndarray, foca
     return GroupTriangulation(X, status, inliers)
 
 
+@lru_cache(maxsize=64)
 def _bone_bounds(skeleton: Skeleton, params: TriangulationParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The bones of known length, (B, 2), and their plausible lengths' bounds lo, hi (B,), metres."""
+    """The bones of known length, (B, 2), and their plausible lengths' bounds lo, hi (B,), metres
+    (read-only: cached per skeleton and parameters)."""
     bones = skeleton.bone_array
     nominal = skeleton.nominal_bone_lengths_m
     known = np.isfinite(nominal)
     bones, nominal = bones[known], nominal[known]
-    return (bones, params.bone_ratio[0] * nominal - params.bone_slack_m,
-            params.bone_ratio[1] * nominal + params.bone_slack_m)
+    out = (bones, params.bone_ratio[0] * nominal - params.bone_slack_m,
+           params.bone_ratio[1] * nominal + params.bone_slack_m)
+    for a in out:
+        a.flags.writeable = False
+    return out
 
 
 def implausible_bones(points: np.ndarray, skeleton: Skeleton,
@@ -383,8 +393,18 @@ def reprojection_errors(rig: Rig, points: np.ndarray, inliers: np.ndarray, xy: n
     -------
     (..., J) float64, px; NaN for joints without views.
     """
-    cam = np.einsum("cik,...jk->...jci", rig.rotations, points) + rig.translations
-    with np.errstate(invalid="ignore", divide="ignore"):
-        err = np.linalg.norm(cam[..., :2] / cam[..., 2:3] - xy, axis=-1) * rig.focal_px
-        n = inliers.sum(axis=-1)
-        return np.where(n > 0, np.where(inliers, err, 0.0).sum(axis=-1) / n, np.nan)
+    return reprojection_and_observations(rig, points, inliers, xy)[0]
+
+
+def reprojection_and_observations(rig: Rig, points: np.ndarray, inliers: np.ndarray, xy: np.ndarray
+                                  ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`reprojection_errors`, and the observations in undistorted pixels (..., J, C, 2), in
+    one compiled pass (:func:`skeletrack._ransac.reprojection`)."""
+    C = len(rig)
+    shape = np.shape(points)[:-1]
+    err, obs = _ransac.reprojection(rig.rotations, rig.translations, rig.focal_px, rig.intrinsics_2x2,
+                                    rig.principal_points,
+                                    np.ascontiguousarray(points, dtype=float).reshape(-1, 3),
+                                    np.ascontiguousarray(inliers, dtype=np.bool_).reshape(-1, C),
+                                    np.ascontiguousarray(xy, dtype=float).reshape(-1, C, 2))
+    return err.reshape(shape), obs.reshape(shape + (C, 2))
