@@ -149,3 +149,57 @@ def test_group_observations_keep_the_more_confident_part_of_a_split():
     batch = groups_observations(views, [members, np.array([1, 5])], 3)
     np.testing.assert_array_equal(batch[1][0], w)
     assert batch[0].shape == (2, J, 3, 3) and np.all(batch[1][1][:, 1] == 0)
+
+
+def test_guide_match_is_the_per_camera_hungarian_matching():
+    """The compiled shortcut (each pose its least-cost track where no two poses of a camera want
+    the same one) gives the one-to-one matching of minimum total cost, on costs with conflicts."""
+    from scipy.optimize import linear_sum_assignment
+
+    from skeletrack.association import guide_match
+
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        n, K, C = int(rng.integers(1, 12)), int(rng.integers(1, 6)), int(rng.integers(1, 4))
+        cam = np.sort(rng.integers(0, C, n))
+        views = PoseViews(cam, np.arange(n), np.zeros((n, 1, 2)), np.ones((n, 1)), np.zeros((n, 1, 2)),
+                          np.zeros((n, 1, 3)), np.zeros((n, 3)))
+        cost = rng.uniform(0, 0.2, (n, 2, K))
+        cost[rng.random((n, 2, K)) < 0.3] = np.inf
+        shared = rng.integers(0, 6, (n, 2, K))
+        _, got = guide_match(views, cost, shared, None, 0.1, 3)
+        best = np.argmin(cost, axis=1)[:, None]
+        c = np.take_along_axis(cost, best, 1)[:, 0]
+        s = np.take_along_axis(shared, best, 1)[:, 0]
+        c = np.where((s >= 3) & (c < 0.1), c, np.inf)
+        want = np.full(n, -1)
+        for b in np.unique(cam):
+            rows = np.flatnonzero(cam == b)
+            r, k = linear_sum_assignment(np.where(np.isfinite(c[rows]), c[rows], 1e6))
+            ok = np.isfinite(c[rows][r, k])
+            want[rows[r[ok]]] = k[ok]
+        np.testing.assert_array_equal(got, want, err_msg=f"trial {trial}")
+
+
+def test_guide_costs_of_corrected_poses_are_the_mirrored_costs():
+    """A pose whose limbs swap correction exchanged costs against a track what the pose as
+    detected costs against the track mirrored alike (how associate reuses the first match's costs)."""
+    from skeletrack.association import guide_costs
+    from skeletrack.correction import exchange_limbs
+    from skeletrack.synthetic import make_scene
+
+    scene = make_scene("lab", seed=1, frames=3)
+    frame, truth = scene.detections[2], scene.truth[2]
+    views = PoseViews.from_frame(scene.rig, frame.poses, 25)
+    orientations = SK.limb_orientations()
+    cost_all, shared_all = guide_costs(views, truth.points, 0.15, orientations)
+    rng = np.random.default_rng(0)
+    variant = rng.integers(0, len(orientations), len(views))
+    corrected = views.copy()
+    for g, name in enumerate(SK.limb_pairs):
+        exchange_limbs(corrected, np.flatnonzero((variant >> g) & 1), SK.limb_pairs[name])
+    cost, shared = guide_costs(corrected, truth.points, 0.15)
+    rows = np.arange(len(views))
+    np.testing.assert_array_equal(shared[:, 0], shared_all[rows, variant])
+    np.testing.assert_allclose(cost[:, 0], cost_all[rows, variant], rtol=1e-12)
+    assert np.isfinite(cost).sum() > 10 and (variant > 0).sum() > 3

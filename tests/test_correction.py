@@ -1,3 +1,5 @@
+import warnings
+
 import numpy as np
 import pytest
 
@@ -153,3 +155,52 @@ def test_compiled_consensus_matches_its_numpy_specification(preset, frames, max_
                 np.testing.assert_array_equal(got, want)
                 checked += 1
     assert checked > 100
+
+
+def _reference_swap_scores(views, num_cameras, tau):
+    """NumPy transcription of Eq. 8-10 (the specification of the compiled swap scores)."""
+    from skeletrack.costs import pairwise_2d2d, ray_ray_distance
+
+    n = len(views)
+    _, shared, _ = pairwise_2d2d(views)
+    i, k, mean, _, _, _ = views.pair_summary()
+    full = np.full((n, n), np.inf)
+    full[i, k] = full[k, i] = mean
+    out = {}
+    for name, pairs in SK.limb_pairs.items():
+        limb, swap = pairs.ravel(), pairs[:, ::-1].ravel()
+        tot, cnt = np.zeros((2, n)), np.zeros(n)
+        for p in range(n):
+            for b in range(num_cameras):
+                cols = np.flatnonzero(views.cam == b)
+                if not len(cols) or not full[p, cols].min() < tau:
+                    continue
+                q = cols[np.argmin(full[p, cols])]
+                with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)  # a view without the limb: NaN
+                    c = [np.nanmean(np.where(views.valid[p, ja] & views.valid[q, limb],
+                                             ray_ray_distance(views.centers[p], views.dirs[p, ja], views.centers[q],
+                                                              views.dirs[q, limb]), np.nan)) for ja in (limb, swap)]
+                if np.all(np.isfinite(c)):
+                    tot[:, p] += c
+                    cnt[p] += 1
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out[name] = tuple(np.where(cnt > 0, t / cnt ** 2, np.inf) for t in tot)
+    return out
+
+
+def test_compiled_swap_scores_match_their_numpy_specification():
+    from skeletrack.correction import swap_scores
+
+    scene = make_scene("lab", seed=2, frames=12)
+    checked = 0
+    for frame in scene.detections:
+        views = PoseViews.from_frame(scene.rig, frame.poses, 25)
+        got = swap_scores(views, SK, len(scene.rig), 0.3)
+        want = _reference_swap_scores(views, len(scene.rig), 0.3)
+        for name in SK.limb_pairs:
+            for g, w in zip(got[name], want[name]):
+                np.testing.assert_array_equal(np.isinf(g), np.isinf(w))
+                np.testing.assert_allclose(g[np.isfinite(g)], w[np.isfinite(w)], rtol=1e-12, atol=1e-15)
+                checked += int(np.isfinite(g).sum())
+    assert checked > 500
