@@ -203,3 +203,20 @@ def test_guide_costs_of_corrected_poses_are_the_mirrored_costs():
     np.testing.assert_array_equal(shared[:, 0], shared_all[rows, variant])
     np.testing.assert_allclose(cost[:, 0], cost_all[rows, variant], rtol=1e-12)
     assert np.isfinite(cost).sum() > 10 and (variant > 0).sum() > 3
+
+
+def test_guided_association_on_a_large_rig_with_bounded_partners():
+    """20 cameras: each tracked person's poses are compared with 12 others each, yet every pose
+    lands with its person."""
+    from skeletrack.metrics import association_scores
+    from skeletrack.synthetic import make_scene
+
+    scene = make_scene("lab", seed=0, cameras=20, people=3, frames=3, swap_rate=0.0, split_rate=0.0,
+                       fuse_rate=0.0, fp_rate=0.0)
+    frame, truth = scene.detections[2], scene.truth[2]
+    views = PoseViews.from_frame(scene.rig, frame.poses, 25)
+    result = associate(scene.rig, SK, views, AssociationParams(), predicted=truth.points)
+    scores = association_scores(result.labels, truth.flat_labels)
+    assert scores.f1 == 1.0
+    assert len(result.views.pair_distances()[0]) < 0.7 * len(views.only_pairs_within(np.zeros(len(views), int))
+                                                           .pair_distances()[0])

@@ -80,3 +80,46 @@ def test_pose_views_ignores_low_confidence_and_missing():
     views = PoseViews.from_frame(rig, poses, 25, min_confidence=0.1)
     assert not views.valid[0, 3] and not views.valid[1, 4]
     assert views.valid.sum() == 48
+
+
+def test_partner_offsets_spread_each_pose_over_a_bounded_number_of_others():
+    from skeletrack.costs import partner_offsets
+
+    table = partner_offsets(40, 12)
+    for m in range(2, 41):
+        row = table[m, :m]
+        assert not row[0]
+        np.testing.assert_array_equal(row[1:], row[1:][::-1])  # offsets d and m - d: symmetric pairs
+        if m <= 13:
+            assert row[1:].all()
+        else:
+            assert 12 <= row.sum() <= 14
+
+
+def test_only_pairs_within_keeps_a_persons_pairs_up_to_its_partners():
+    from skeletrack.costs import PoseViews
+
+    rng = np.random.default_rng(0)
+    n, J = 40, 4
+    cam = np.concatenate([np.arange(20), np.arange(20)])  # two people seen by 20 cameras each
+    dirs = rng.normal(size=(n, J, 3))
+    dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
+    views = PoseViews(cam, np.zeros(n, int), np.zeros((n, J, 2)), np.ones((n, J)), np.zeros((n, J, 2)), dirs,
+                      rng.normal(size=(n, 3)))
+    people = np.repeat([0, 1], 20)
+    people[[5, 25]] = -1  # poses no track took
+    every = views.only_pairs_within(people).pair_distances()[0]
+    bounded = views.only_pairs_within(people, 12)
+    i, k, _ = bounded.pair_distances()
+    same = people[i] == people[k]
+    partners = np.bincount(np.concatenate([i[same], k[same]]), minlength=n)
+    assert partners[people >= 0].max() <= 14 and partners[people >= 0].min() >= 10
+    lone = (people[i] < 0) | (people[k] < 0)
+    assert lone.sum() == ((people[every] < 0) | (people[views.only_pairs_within(people).pair_distances()[1]] < 0)).sum()
+    assert not np.any((people[i] >= 0) & (people[k] >= 0) & ~same)  # never two people's poses
+    # computed before the restriction, the same pairs are kept
+    late = views.copy()
+    late.pair_distances()
+    i2, k2, _ = late.only_pairs_within(people, 12).pair_distances()
+    np.testing.assert_array_equal(i, i2)
+    np.testing.assert_array_equal(k, k2)

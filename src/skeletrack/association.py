@@ -91,6 +91,12 @@ class AssociationParams:
     adopt_orphans : bool
         After the association, offer every pose left alone to the skeletons in all its left/right
         orientations (:func:`adopt_orphans`; beyond the paper).
+    guided_partner_views : int
+        With track guidance, each pose a track took is compared pair by pair (swap correction's
+        Eq. 7-10, Algorithm 1's 2D-2D costs) with at most this many other poses of its track,
+        spread over the track's cameras (:meth:`PoseViews.only_pairs_within`; 0: all of them).
+        Rigs of up to this many cameras plus one compare all; above, the per-frame cost grows
+        linearly with the cameras instead of as their square.
     confirm_seeds : bool
         Before two single poses start a group, look for a third view that agrees with their
         skeleton (a pose of another camera within ``tau_m``, Eq. 2). A seed that other cameras could
@@ -120,6 +126,7 @@ class AssociationParams:
     group_cost: str = "rays"
     confirm_seeds: bool = True
     adopt_orphans: bool = True
+    guided_partner_views: int = 12
 
     def __post_init__(self) -> None:
         if self.group_cost not in ("rays", "points"):
@@ -142,6 +149,8 @@ class AssociationParams:
             raise ValueError(f"min_agreement must be in [0, 1]; got {self.min_agreement}")
         if self.min_skeleton_joints < 1:
             raise ValueError(f"min_skeleton_joints must be >= 1; got {self.min_skeleton_joints}")
+        if self.guided_partner_views < 0:
+            raise ValueError(f"guided_partner_views must be >= 0 (0: all); got {self.guided_partner_views}")
 
 
 @dataclass
@@ -397,7 +406,7 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
         # nor by Algorithm 1), which is most pairs of a crowd.
         cost_all, shared_all = guide_costs(views, predicted, params.joint_cost_cap_m, skeleton.limb_orientations())
         _, owner = guide_match(views, cost_all, shared_all, None, guide_gate_m, params.min_shared_joints)
-        views = views.only_pairs_within(owner)
+        views = views.only_pairs_within(owner, params.guided_partner_views)
     swap = correct_swaps(views, skeleton, len(rig), correction, params.joint_cost_cap_m)
     views, flipped = swap.views, swap.flipped
     seeds = None

@@ -25,6 +25,7 @@ __all__ = [
     "pose_cost",
     "PoseViews",
     "pairwise_2d2d",
+    "partner_offsets",
     "check_pose_shapes",
 ]
 
@@ -157,6 +158,31 @@ def _upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     return i, k
 
 
+@lru_cache(maxsize=64)
+def partner_offsets(max_poses: int, partners: int) -> np.ndarray:
+    """Which other poses of a person each of its poses is compared with (see
+    :meth:`PoseViews.only_pairs_within`).
+
+    Returns
+    -------
+    (max_poses + 1, max_poses) bool, read-only: ``table[m, d]`` says whether, of a person's m poses
+    in camera order, pose ``a`` and pose ``(a + d) mod m`` form a pair. All pairs when ``m <=
+    partners + 1``; otherwise the offsets ``round(k m / (partners + 1))`` for k = 1..partners and
+    their negatives, i.e. ``partners`` others spread evenly around the rig (a few more where the
+    rounding is uneven).
+    """
+    table = np.zeros((max_poses + 1, max(max_poses, 1)), dtype=bool)
+    for m in range(2, max_poses + 1):
+        if m <= partners + 1:
+            table[m, 1:m] = True
+        else:
+            d = np.rint(np.arange(1, partners + 1) * m / (partners + 1)).astype(np.intp) % m
+            table[m, d] = table[m, (m - d) % m] = True
+            table[m, 0] = False
+    table.flags.writeable = False
+    return table
+
+
 class PoseViews:
     """All 2D poses of one frame, flattened over cameras, as rays.
 
@@ -174,7 +200,7 @@ class PoseViews:
     """
 
     __slots__ = ("cam", "det", "uv", "conf", "xy", "dirs", "centers", "valid", "_pairs", "_stale", "_summary",
-                 "_people")
+                 "_people", "_partners")
 
     def __init__(self, cam, det, uv, conf, xy, dirs, centers):
         self.cam = cam
@@ -189,6 +215,7 @@ class PoseViews:
         self._stale = None  # poses edited since _pairs was computed (recomputed when next asked for)
         self._summary = {}
         self._people = None
+        self._partners = 0
 
     def copy(self) -> "PoseViews":
         """An independent copy (arrays copied; cached pair distances shared until edited)."""
@@ -198,9 +225,10 @@ class PoseViews:
         out._stale = self._stale
         out._summary = dict(self._summary)
         out._people = self._people
+        out._partners = self._partners
         return out
 
-    def only_pairs_within(self, people: np.ndarray) -> "PoseViews":
+    def only_pairs_within(self, people: np.ndarray, max_partners: int = 0) -> "PoseViews":
         """A copy whose pairs skip poses already given to two different people.
 
         Parameters
@@ -211,15 +239,42 @@ class PoseViews:
             the others count as not sharing a joint (cost inf). With every pose of a crowd given
             to its track, this keeps the pairs that can still change an association and drops the
             rest, which are most of them.
+        max_partners : int
+            A person with more than ``max_partners + 1`` poses (a large rig) keeps, of the pairs of
+            its own poses, those of each pose with ``max_partners`` others spread evenly over the
+            person's poses in camera order (:func:`partner_offsets`); 0 keeps them all. Its
+            poses' pairs then grow linearly with the cameras instead of as their square.
         """
         out = self.copy()
         out._people = np.asarray(people, dtype=np.intp)
+        out._partners = int(max_partners)
         if self._pairs is not None:
             i, k, d = self._pairs
-            keep = (out._people[i] < 0) | (out._people[k] < 0) | (out._people[i] == out._people[k])
+            keep = out._pair_mask(i, k)
             out._pairs = (i[keep], k[keep], d[keep])
             out._summary = {}
         return out
+
+    def _pair_mask(self, i: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """Which pairs (i, k) of poses of different cameras :meth:`only_pairs_within` keeps."""
+        people = self._people
+        pi, pk = people[i], people[k]
+        keep = (pi < 0) | (pk < 0) | (pi == pk)
+        if self._partners <= 0 or len(i) == 0:
+            return keep
+        own = np.flatnonzero(people >= 0)
+        size = np.bincount(people[own], minlength=1)
+        if size.max() <= self._partners + 1:
+            return keep
+        order = own[np.argsort(people[own], kind="stable")]  # by person, then pose
+        pos = np.zeros(len(people), dtype=np.intp)
+        starts = np.cumsum(size) - size
+        pos[order] = np.arange(len(order)) - starts[people[order]]
+        same = np.flatnonzero((pi == pk) & (pi >= 0))
+        m = size[pi[same]]
+        table = partner_offsets(int(size.max()), self._partners)
+        keep[same] = table[m, (pos[k[same]] - pos[i[same]]) % m]
+        return keep
 
     def reset_cache(self, rows: np.ndarray | None = None) -> None:
         """Note that the poses ``rows`` (default: all) were edited in place.
@@ -255,8 +310,7 @@ class PoseViews:
             i, k = _upper_pairs(len(self))
             keep = self.cam[i] != self.cam[k]
             if self._people is not None:
-                pi, pk = self._people[i], self._people[k]
-                keep &= (pi < 0) | (pk < 0) | (pi == pk)
+                keep[keep] = self._pair_mask(i[keep], k[keep])
             i, k = i[keep], k[keep]
             self._pairs = (i, k, self._joint_distances(i, k))
         elif self._stale is not None:
