@@ -659,6 +659,87 @@ def _merge(a, b, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, l
 
 
 @njit(cache=True)
+def _merge_seeds(seed_edges, d2, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank,
+                 near, centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt,
+                 cones, gmask, edges):
+    """Merge the seed associations all at once, then refresh each merged group's costs once.
+
+    One :func:`_merge` per seed would refresh the growing group against the track's remaining poses
+    after every merge: m^2 cost evaluations for a track seen by m cameras. Here the groups are
+    joined first (members, normal equations and lone rays exactly as :func:`_merge` leaves them),
+    their skeletons solved, and each refreshed against the groups within ``REFRESH_REACH * tau``
+    (2D-2D, ``d2``) of any of its poses. Returns the number of edges written to ``edges``.
+    """
+    n = owner.shape[0]
+    num_cameras = cam_in.shape[1]
+    n_edges = 0
+    touched = np.zeros(n, np.bool_)
+    for e in range(seed_edges.shape[0]):
+        a, b = seed_edges[e, 0], seed_edges[e, 1]
+        if owner[a] == owner[b]:
+            continue
+        ra, rb = owner[a], owner[b]
+        root, other = (ra, rb) if ra < rb else (rb, ra)
+        m = head[other]
+        while m >= 0:
+            owner[m] = root
+            m = nxt[m]
+        nxt[tail[root]] = head[other]
+        tail[root] = tail[other]
+        size[root] += size[other]
+        for c in range(num_cameras):
+            cam_in[root, c] = cam_in[root, c] or cam_in[other, c]
+        gmask[root] |= gmask[other]
+        M[root] += M[other]
+        B[root] += B[other]
+        for j in range(J):
+            nv[root, j] += nv[other, j]
+        touched[root] = True
+        touched[other] = False
+        edges[n_edges, 0], edges[n_edges, 1] = a, b
+        n_edges += 1
+    for root in range(n):
+        if not touched[root]:
+            continue
+        _solve_skeleton(M[root], B[root], nv[root], skel[root])
+        for j in range(J):
+            lone_o[root, j] = np.nan
+            lone_d[root, j] = np.nan
+            if nv[root, j] == 1:  # the one member that has the joint keeps its ray
+                m = head[root]
+                while m >= 0:
+                    if valid[m, j]:
+                        lone_o[root, j] = centers[m]
+                        lone_d[root, j] = dirs[m, j]
+                    m = nxt[m]
+    reach = np.empty(n)
+    for root in range(n):
+        if not touched[root]:
+            continue
+        reach[:] = np.inf
+        m = head[root]
+        while m >= 0:
+            for q in range(n):
+                if d2[m, q] < reach[q]:
+                    reach[q] = d2[m, q]
+            m = nxt[m]
+        near[:] = False
+        for q in range(n):
+            if reach[q] < REFRESH_REACH * tau:
+                near[owner[q]] = True
+        m = head[root]
+        while m >= 0:
+            rank[m, :] = np.inf
+            rank[:, m] = np.inf
+            cost[m, :] = np.inf
+            cost[:, m] = np.inf
+            m = nxt[m]
+        _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, dirs, valid, cost, shared, rank,
+                 J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask)
+    return n_edges
+
+
+@njit(cache=True)
 def _row_min(rank, r, rowmin, rowarg):
     """Least entry of row r of ``rank`` and its first column."""
     best, arg = np.inf, -1
@@ -765,21 +846,13 @@ def run(cam, num_cameras, centers, dirs, valid, conf, uv, flip, d2, w2,
     cnt = np.zeros(J, np.int64)
     cones = pose_cones(centers, dirs, valid)
     gmask = valid_masks(valid)
+    n_edges = _merge_seeds(seed_edges, d2, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d,
+                           cost, rank, near, centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta,
+                           points_mode, tot, cnt, cones, gmask, edges)
     rowmin = np.full(n, np.inf)
     rowarg = np.full(n, -1)
     for r in range(n):
         _row_min(rank, r, rowmin, rowarg)
-    n_edges = 0
-    for e in range(seed_edges.shape[0]):
-        a, b = seed_edges[e, 0], seed_edges[e, 1]
-        if owner[a] == owner[b]:
-            continue
-        ra, rb = owner[a], owner[b]
-        _merge(ra, rb, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank,
-               near, centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask)
-        _rows_changed(rank, ra, rb, rowmin, rowarg)
-        edges[n_edges, 0], edges[n_edges, 1] = a, b
-        n_edges += 1
     while True:
         a, b = _best(rowmin, rowarg)
         if a < 0:
