@@ -73,3 +73,25 @@ def test_config_is_used():
     rec = reconstruct(scene.detections, strict)
     assert len(rec.tracks) == 0  # nothing is that consistent with detector noise
     assert np.all(rec.assignments[:, 3] == -1)
+
+
+def test_per_frame_freezes_old_objects_only_while_it_runs():
+    import gc
+
+    from skeletrack.pipeline import per_frame
+    from skeletrack.synthetic import make_scene
+
+    scene = make_scene("demo", seed=0, frames=3)
+    assert gc.get_freeze_count() == 0
+    frames = per_frame(scene.detections)
+    next(frames)
+    assert gc.get_freeze_count() > 0  # set aside during the loop
+    assert len(list(frames)) == 2
+    assert gc.get_freeze_count() == 0  # and given back at its end
+    gc.freeze()  # a caller's own freeze is left as it is
+    try:
+        frozen = gc.get_freeze_count()
+        list(per_frame(scene.detections))
+        assert gc.get_freeze_count() > 0.9 * frozen  # not unfrozen (a few frozen objects may be freed)
+    finally:
+        gc.unfreeze()
