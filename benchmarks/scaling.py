@@ -130,7 +130,7 @@ def frame_stages(rig, skeleton, frame, config, sections: _Sections) -> None:
     with sections("rays"):
         views = PoseViews.from_frame(rig, frame.poses, skeleton.num_joints, a.min_confidence)
     with sections("correct"):
-        swap = correct_swaps(views, skeleton, C, cp)
+        swap = correct_swaps(views, skeleton, C, cp, a.joint_cost_cap_m)  # the cap: as associate, one pair summary
     views = swap.views
     with sections("assoc"):
         graph, _ = run_algorithm1(views, C, skeleton, a)

@@ -614,6 +614,20 @@ def _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, 
         rank[root, r] = rank[r, root] = rk
 
 
+@njit(cache=True, inline="always")
+def _clear(m, cost, rank):
+    """Set row and column m of the symmetric ``cost`` and ``rank`` to inf.
+
+    Only the finite entries are touched, found along the row (rank is finite only where cost is):
+    clearing whole columns costs a cache miss per row, and in a guided frame most entries are
+    inf already.
+    """
+    for c in range(cost.shape[1]):
+        if cost[m, c] < np.inf:
+            cost[m, c] = cost[c, m] = np.inf
+            rank[m, c] = rank[c, m] = np.inf
+
+
 @njit(cache=True)
 def _merge(a, b, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank, near,
            centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask):
@@ -646,14 +660,8 @@ def _merge(a, b, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, l
             lone_d[root, j] = np.nan
     for r in range(n):
         near[r] = min(cost[root, r], cost[other, r]) < REFRESH_REACH * tau
-    rank[other, :] = np.inf
-    rank[:, other] = np.inf
-    cost[other, :] = np.inf
-    cost[:, other] = np.inf
-    rank[root, :] = np.inf
-    rank[:, root] = np.inf
-    cost[root, :] = np.inf
-    cost[:, root] = np.inf
+    _clear(other, cost, rank)
+    _clear(root, cost, rank)
     _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, dirs, valid, cost, shared, rank,
              J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask)
 
@@ -729,10 +737,7 @@ def _merge_seeds(seed_edges, d2, owner, head, tail, nxt, size, cam_in, M, B, nv,
                 near[owner[q]] = True
         m = head[root]
         while m >= 0:
-            rank[m, :] = np.inf
-            rank[:, m] = np.inf
-            cost[m, :] = np.inf
-            cost[:, m] = np.inf
+            _clear(m, cost, rank)
             m = nxt[m]
         _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, dirs, valid, cost, shared, rank,
                  J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask)
