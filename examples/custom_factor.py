@@ -12,6 +12,7 @@ Run: python examples/custom_factor.py [--out DIR]
 """
 
 import argparse
+import dataclasses
 import tempfile
 from pathlib import Path
 
@@ -64,10 +65,12 @@ def main(out_dir: Path) -> None:
 
     # Rows scored against the truth: the per-frame triangulation the graph starts from, skeletrack's
     # own refinement for reference, the same graph from the builders, and that graph plus the floor.
-    refined, _, _ = refine_track(problem, config.refinement)
+    refined, result, _ = refine_track(problem, config.refinement)
     rows = {"per-frame": problem.initial, "refine_track": refined}
-    # refine_track's graph (one window, one pass) from the builders, bones measured on its result.
-    init, noise = problem.initial, config.refinement.noise
+    # refine_track's graph (one window, one pass) from the builders, bones measured on its result,
+    # with its last solve's smoothness sigma (by default the track's own acceleration).
+    init = problem.initial
+    noise = dataclasses.replace(config.refinement.noise, acceleration_sigma_mps2=result.acceleration_sigma_mps2)
     present = np.all(np.isfinite(init), axis=-1)  # one Point3 variable per (frame, joint) with a value
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     cameras = factors.make_cameras(problem.K, problem.R, problem.t)

@@ -4,7 +4,9 @@ The same capture is reconstructed twice: with ``RefinementParams(enabled=False)`
 per-frame triangulation linked into tracks and filtered by the tracker, and with the default GTSAM
 refinement of every track (reprojection, constant velocity, constant bone lengths). For each it
 prints MPJPE against the truth, the spread of each bone's length within a track (a rigid bone has
-none), jitter (mean joint acceleration; the truth's own is the floor) and the seconds per run.
+none), jitter (mean joint acceleration: detector noise raises it above the truth's, the smoothness
+prior lowers it, below the truth's where the prior is tight: an estimate that minimises position
+error also shrinks the accelerations) and the seconds per run.
 
 Without arguments the input is synthetic: the ``lab`` preset (4 people, 5 cameras, 3 s at 30 fps,
 a detector with noise, swaps, splits and false positives). With ``--calibration`` and

@@ -145,7 +145,7 @@ def test_refinement_vs_triangulation(tmp_path):
     truth = table_row(out, "truth", 2)  # bone sd, jitter
     assert refined[0] < 0.8 * plain[0]
     assert refined[1] < 0.3 * plain[1]
-    assert truth[1] < refined[2] < plain[2]
+    assert 0.6 * truth[1] < refined[2] < plain[2]  # smoother than plain, accelerations not flattened
     assert (tmp_path / "out" / "plain.json").is_file() and (tmp_path / "out" / "refined.json").is_file()
 
 

@@ -745,14 +745,19 @@ def walking():
 # The constant-velocity prior biases real motion: on this scene, refined from the truth itself
 # without bones, joints end up to 1.44 mm (mean 0.07 mm) away from it (factors/smoothness.md).
 SMOOTHNESS_BIAS_M = 1.5e-3
+# With adaptive_smoothness the second solve's prior is this walker's own acceleration (clipped at
+# 5 m/s^2, against the fixed 20): tighter, so on noise-free images the bias grows, to 7.1 mm at
+# most (mean 0.32 mm) on this scene (factors/smoothness.md).
+ADAPTIVE_BIAS_M = 7.5e-3
 
 
 @pytest.mark.parametrize(("params", "start_sd_m", "windows", "max_m", "mean_m"), [
     (RefinementParams(smoothness=False, bones=False), 0.05, 1, 1e-5, 1e-6),
     (RefinementParams(), 0.001, 1, SMOOTHNESS_BIAS_M, 3e-4),
+    (RefinementParams(adaptive_smoothness=True), 0.01, 1, ADAPTIVE_BIAS_M, 5e-4),
     (RefinementParams(window_frames=8, overlap_frames=2), 0.001, 3, SMOOTHNESS_BIAS_M, 3e-4),
     (RefinementParams(bones=False), 0.02, 1, SMOOTHNESS_BIAS_M, 1e-4),
-], ids=["reprojection-only", "defaults", "three-windows", "coarse-start-no-bones"])
+], ids=["reprojection-only", "defaults", "adaptive-sigma", "three-windows", "coarse-start-no-bones"])
 def test_refine_track_recovers_noise_free_truth(walking, params, start_sd_m, windows, max_m, mean_m):
     X, problem = walking
     initial = X + np.random.default_rng(1).normal(scale=start_sd_m, size=X.shape)
@@ -844,8 +849,9 @@ def test_adaptive_smoothness_tightens_a_slow_walkers_prior(walking):
     # A walker (accelerations up to 3 m/s^2) seen through 3 px of detector noise: the default
     # sigma (20 m/s^2) lets the noise through, the track's own acceleration does not.
     noisy = dataclasses.replace(base, obs_px=(base.obs_px + rng.normal(scale=3.0, size=base.obs_px.shape)).astype(np.float32))
-    fixed, _, _ = refine_track(noisy, RefinementParams())
+    fixed, _, _ = refine_track(noisy, RefinementParams(adaptive_smoothness=False))
     adapted, result, _ = refine_track(noisy, RefinementParams(adaptive_smoothness=True))
+    assert result.acceleration_sigma_mps2 < RefinementParams().noise.acceleration_sigma_mps2
     assert result.status == "converged"
     assert not np.array_equal(fixed, adapted)  # the second solve used another sigma
     err = lambda P: float(np.linalg.norm(P - X, axis=-1).mean())

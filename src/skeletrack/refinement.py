@@ -73,8 +73,9 @@ class RefinementParams:
         After the first solve, set the smoothness factors' acceleration sigma of the second solve to
         the track's own mean joint acceleration measured on the first solve, clipped to
         ``[adaptive_min_mps2, adaptive_max_mps2]``: tight for people standing or walking, loose for
-        sprints (beyond the paper; needs ``reestimate_bones``, whose two solves it uses; off by
-        default until the whole benchmark set is rerun with it: BENCHMARKS.md).
+        sprints (beyond the paper; needs ``reestimate_bones``, whose two solves it uses). Lower
+        MPJPE on noisy input, but a tighter prior: more bias on clean input and accelerations
+        shrunk below the truth's (factors/smoothness.md), so off by default.
     adaptive_min_mps2, adaptive_max_mps2 : float
         Bounds of that sigma, m/s^2.
     relative_error_tol, absolute_error_tol : float
@@ -150,6 +151,9 @@ class RefinementResult:
     factors : int
     variables : int
     message : str
+    acceleration_sigma_mps2 : float
+        The smoothness factors' acceleration sigma in the last solve, m/s^2 (the track's own with
+        ``adaptive_smoothness``; NaN without smoothness factors or when not solved).
     """
 
     track_id: int
@@ -163,6 +167,7 @@ class RefinementResult:
     factors: int = 0
     variables: int = 0
     message: str = ""
+    acceleration_sigma_mps2: float = float("nan")
 
 
 @dataclass
@@ -469,6 +474,8 @@ def refine_track(problem: TrackProblem, params: RefinementParams = RefinementPar
         res.message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         log.warning("refinement of track %d failed (%s); keeping its plain triangulation", problem.track_id, res.message)
         current, cov_all = init.copy(), None
+    if params.smoothness and res.status != "failed":
+        res.acceleration_sigma_mps2 = float(params.noise.acceleration_sigma_mps2)
     res.seconds = time.perf_counter() - t0
     res.cpu_seconds = time.process_time() - c0
     return current, res, cov_all
