@@ -628,13 +628,10 @@ def _clear(m, cost, rank):
             rank[m, c] = rank[c, m] = np.inf
 
 
-@njit(cache=True)
-def _merge(a, b, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank, near,
-           centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask):
-    """Merge the groups of a and b (the root stays the smaller index) and refresh its costs."""
-    n = owner.shape[0]
-    num_cameras = cam_in.shape[1]
-    root, other = (a, b) if a < b else (b, a)
+@njit(cache=True, inline="always")
+def _join(root, other, owner, head, tail, nxt, size, cam_in, M, B, nv, gmask):
+    """Make group ``other`` part of group ``root``: members, cameras, joint masks, normal equations."""
+    num_cameras, J = cam_in.shape[1], nv.shape[1]
     m = head[other]
     while m >= 0:
         owner[m] = root
@@ -649,6 +646,15 @@ def _merge(a, b, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, l
     B[root] += B[other]
     for j in range(J):
         nv[root, j] += nv[other, j]
+
+
+@njit(cache=True)
+def _merge(a, b, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank, near,
+           centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask):
+    """Merge the groups of a and b (the root stays the smaller index) and refresh its costs."""
+    n = owner.shape[0]
+    root, other = (a, b) if a < b else (b, a)
+    _join(root, other, owner, head, tail, nxt, size, cam_in, M, B, nv, gmask)
     _solve_skeleton(M[root], B[root], nv[root], skel[root])
     for j in range(J):
         if nv[root, j] == 1:
@@ -679,7 +685,6 @@ def _merge_seeds(seed_edges, d2, owner, head, tail, nxt, size, cam_in, M, B, nv,
     (2D-2D, ``d2``) of any of its poses. Returns the number of edges written to ``edges``.
     """
     n = owner.shape[0]
-    num_cameras = cam_in.shape[1]
     n_edges = 0
     touched = np.zeros(n, np.bool_)
     for e in range(seed_edges.shape[0]):
@@ -688,20 +693,7 @@ def _merge_seeds(seed_edges, d2, owner, head, tail, nxt, size, cam_in, M, B, nv,
             continue
         ra, rb = owner[a], owner[b]
         root, other = (ra, rb) if ra < rb else (rb, ra)
-        m = head[other]
-        while m >= 0:
-            owner[m] = root
-            m = nxt[m]
-        nxt[tail[root]] = head[other]
-        tail[root] = tail[other]
-        size[root] += size[other]
-        for c in range(num_cameras):
-            cam_in[root, c] = cam_in[root, c] or cam_in[other, c]
-        gmask[root] |= gmask[other]
-        M[root] += M[other]
-        B[root] += B[other]
-        for j in range(J):
-            nv[root, j] += nv[other, j]
+        _join(root, other, owner, head, tail, nxt, size, cam_in, M, B, nv, gmask)
         touched[root] = True
         touched[other] = False
         edges[n_edges, 0], edges[n_edges, 1] = a, b
