@@ -107,7 +107,7 @@ def test_only_pairs_within_keeps_a_persons_pairs_up_to_its_partners():
     views = PoseViews(cam, np.zeros(n, int), np.zeros((n, J, 2)), np.ones((n, J)), np.zeros((n, J, 2)), dirs,
                       rng.normal(size=(n, 3)))
     people = np.repeat([0, 1], 20)
-    people[[5, 25]] = -1  # poses no track took
+    people[[5, 26]] = -1  # poses no track took (cameras 5 and 6)
     every = views.only_pairs_within(people).pair_distances()[0]
     bounded = views.only_pairs_within(people, 12)
     i, k, _ = bounded.pair_distances()
@@ -117,6 +117,15 @@ def test_only_pairs_within_keeps_a_persons_pairs_up_to_its_partners():
     lone = (people[i] < 0) | (people[k] < 0)
     assert lone.sum() == ((people[every] < 0) | (people[views.only_pairs_within(people).pair_distances()[1]] < 0)).sum()
     assert not np.any((people[i] >= 0) & (people[k] >= 0) & ~same)  # never two people's poses
+    # with `near`, a pose of nobody keeps only its pairs with the people it is near
+    near = np.zeros((n, 2), dtype=bool)
+    near[5, 0] = True  # pose 5 near person 0 only; pose 26 near nobody
+    i3, k3, _ = views.only_pairs_within(people, 12, near).pair_distances()
+    lone = (people[i3] < 0) != (people[k3] < 0)
+    other = np.where(people[i3] < 0, k3, i3)[lone]
+    who = np.where(people[i3] < 0, i3, k3)[lone]
+    assert set(people[other[who == 5]].tolist()) == {0} and not np.any(who == 26)
+    assert np.sum((people[i3] < 0) & (people[k3] < 0)) == 1  # the two lone poses still face each other
     # computed before the restriction, the same pairs are kept
     late = views.copy()
     late.pair_distances()

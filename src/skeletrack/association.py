@@ -48,7 +48,7 @@ from .triangulation import (
 )
 
 __all__ = ["AssociationParams", "FrameAssociation", "associate", "associate_frame", "group_observations", "groups_observations",
-           "guide_costs", "guide_match", "guide_seeds", "run_algorithm1", "triangulate_groups"]
+           "guide_costs", "guide_match", "guide_seeds", "near_tracks", "run_algorithm1", "triangulate_groups"]
 
 log = logging.getLogger(__name__)
 
@@ -94,8 +94,9 @@ class AssociationParams:
     guided_partner_views : int
         With track guidance, each pose a track took is compared pair by pair (swap correction's
         Eq. 7-10, Algorithm 1's 2D-2D costs) with at most this many other poses of its track,
-        spread over the track's cameras (:meth:`PoseViews.only_pairs_within`; 0: all of them).
-        Rigs of up to this many cameras plus one compare all; above, the per-frame cost grows
+        spread over the track's cameras (:meth:`PoseViews.only_pairs_within`; 0: all of them),
+        and a pose no track took only with the tracks it is near (:func:`near_tracks`). Rigs of up
+        to this many cameras plus one compare all; above, the per-frame cost grows about
         linearly with the cameras instead of as their square.
     confirm_seeds : bool
         Before two single poses start a group, look for a third view that agrees with their
@@ -348,6 +349,22 @@ def guide_match(views: PoseViews, cost_all: np.ndarray, shared_all: np.ndarray, 
     return np.array(seeds, dtype=np.int64).reshape(-1, 2), matched
 
 
+def near_tracks(cost_all: np.ndarray, shared_all: np.ndarray, params: AssociationParams) -> np.ndarray:
+    """(N, K) bool: which predicted skeletons each pose could belong to, from :func:`guide_costs`.
+
+    Near means a capped mean Eq. 2 distance, in the pose's best orientation over at least
+    ``min_shared_joints`` joints, below ``tau_m``: what Algorithm 1 asks of a pose joining a group,
+    here against the prediction instead of the frame's skeleton.
+    """
+    gate = float(params.tau_m)
+    if cost_all.size == 0:
+        return np.zeros(cost_all.shape[::2], dtype=bool)
+    best = np.argmin(cost_all, axis=1)[:, None]
+    cost = np.take_along_axis(cost_all, best, axis=1)[:, 0]
+    shared = np.take_along_axis(shared_all, best, axis=1)[:, 0]
+    return (cost < gate) & (shared >= params.min_shared_joints)
+
+
 def triangulate_groups(views: PoseViews, groups: list[np.ndarray], rig: Rig, skeleton: Skeleton,
                        params: TriangulationParams = TriangulationParams()) -> list[GroupTriangulation]:
     """Robust triangulation (paper 3.3) of several groups at once, batched over their joints."""
@@ -406,7 +423,8 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
         # nor by Algorithm 1), which is most pairs of a crowd.
         cost_all, shared_all = guide_costs(views, predicted, params.joint_cost_cap_m, skeleton.limb_orientations())
         _, owner = guide_match(views, cost_all, shared_all, None, guide_gate_m, params.min_shared_joints)
-        views = views.only_pairs_within(owner, params.guided_partner_views)
+        views = views.only_pairs_within(owner, params.guided_partner_views,
+                                        near_tracks(cost_all, shared_all, params))
     swap = correct_swaps(views, skeleton, len(rig), correction, params.joint_cost_cap_m)
     views, flipped = swap.views, swap.flipped
     seeds = None

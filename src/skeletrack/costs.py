@@ -200,7 +200,7 @@ class PoseViews:
     """
 
     __slots__ = ("cam", "det", "uv", "conf", "xy", "dirs", "centers", "valid", "_pairs", "_stale", "_summary",
-                 "_people", "_partners")
+                 "_people", "_partners", "_near")
 
     def __init__(self, cam, det, uv, conf, xy, dirs, centers):
         self.cam = cam
@@ -216,6 +216,7 @@ class PoseViews:
         self._summary = {}
         self._people = None
         self._partners = 0
+        self._near = None
 
     def copy(self) -> "PoseViews":
         """An independent copy (arrays copied; cached pair distances shared until edited)."""
@@ -226,9 +227,11 @@ class PoseViews:
         out._summary = dict(self._summary)
         out._people = self._people
         out._partners = self._partners
+        out._near = self._near
         return out
 
-    def only_pairs_within(self, people: np.ndarray, max_partners: int = 0) -> "PoseViews":
+    def only_pairs_within(self, people: np.ndarray, max_partners: int = 0,
+                          near: np.ndarray | None = None) -> "PoseViews":
         """A copy whose pairs skip poses already given to two different people.
 
         Parameters
@@ -244,10 +247,16 @@ class PoseViews:
             its own poses, those of each pose with ``max_partners`` others spread evenly over the
             person's poses in camera order (:func:`partner_offsets`); 0 keeps them all. Its
             poses' pairs then grow linearly with the cameras instead of as their square.
+        near : (N, K) bool, optional
+            On such a large rig (and with ``max_partners``), a pose of nobody keeps its pairs with
+            the poses of person k only where ``near[pose, k]`` (its rays pass near k's predicted
+            skeleton): the poses no track took (split parts, false positives) grow in number with
+            the cameras, and compared with every pose they made the frame's cost quadratic.
         """
         out = self.copy()
         out._people = np.asarray(people, dtype=np.intp)
         out._partners = int(max_partners)
+        out._near = None if near is None else np.asarray(near, dtype=bool)
         if self._pairs is not None:
             i, k, d = self._pairs
             keep = out._pair_mask(i, k)
@@ -274,6 +283,11 @@ class PoseViews:
         m = size[pi[same]]
         table = partner_offsets(int(size.max()), self._partners)
         keep[same] = table[m, (pos[k[same]] - pos[i[same]]) % m]
+        if self._near is not None and self._near.size:
+            lone = np.flatnonzero((pi < 0) != (pk < 0))  # one pose of nobody, one of a person
+            u = np.where(pi[lone] < 0, i[lone], k[lone])
+            person = np.maximum(pi[lone], pk[lone])
+            keep[lone] = self._near[u, person]
         return keep
 
     def reset_cache(self, rows: np.ndarray | None = None) -> None:
