@@ -286,15 +286,41 @@ def _solve_skeleton(M, b, nv, out):
 
 
 @njit(cache=True)
-def _confirmed(a, b, cam, centers, dirs, valid, M, B, nv, tau, cap, min_shared, tmp):
-    """Does a pose of a third camera agree with the skeleton of single poses a and b?"""
+def _confirmed(a, b, cam, centers, dirs, valid, M, B, nv, tau, cap, min_shared, tmp, cones):
+    """Does a pose of a third camera agree with the skeleton of single poses a and b?
+
+    A pose whose rays all pass farther than ``cap`` from the skeleton's bounding sphere (its cone,
+    :func:`pose_cones`) has every joint at the cap, a mean of ``cap`` > ``tau``: it is skipped
+    unmeasured (a crowd seen by many cameras has hundreds of such poses per candidate).
+    """
     n, J = valid.shape
     _solve_skeleton(M[a] + M[b], B[a] + B[b], nv[a] + nv[b], tmp)
+    # Bounding sphere of the skeleton's finite joints.
+    cx = cy = cz = 0.0
+    k = 0
+    for j in range(J):
+        if np.isfinite(tmp[j, 0]):
+            cx += tmp[j, 0]
+            cy += tmp[j, 1]
+            cz += tmp[j, 2]
+            k += 1
+    radius = np.inf
+    if k > 0:
+        cx, cy, cz = cx / k, cy / k, cz / k
+        radius = 0.0
+        for j in range(J):
+            if np.isfinite(tmp[j, 0]):
+                dx, dy, dz = tmp[j, 0] - cx, tmp[j, 1] - cy, tmp[j, 2] - cz
+                radius = max(radius, np.sqrt(dx * dx + dy * dy + dz * dz))
+    bound = cap > tau and np.isfinite(radius)
     any_other = False
     for q in range(n):
         if cam[q] == cam[a] or cam[q] == cam[b]:
             continue
         any_other = True
+        if bound and np.isfinite(cones[q, 3]) and \
+                _cone_distance(cx, cy, cz, centers[q], cones[q]) - radius >= cap + CONE_MARGIN:
+            continue
         tot, cnt = 0.0, 0
         for j in range(J):
             if valid[q, j] and np.isfinite(tmp[j, 0]):
@@ -862,7 +888,7 @@ def run(cam, num_cameras, centers, dirs, valid, conf, uv, flip, d2, w2,
             continue
         if confirm_seeds and size[a] == 1 and size[b] == 1 and not checked[a, b]:
             checked[a, b] = checked[b, a] = True
-            if not _confirmed(a, b, cam, centers, dirs, valid, M, B, nv, tau, cap, min_shared, tmp):
+            if not _confirmed(a, b, cam, centers, dirs, valid, M, B, nv, tau, cap, min_shared, tmp, cones):
                 rank[a, b] = rank[b, a] = rank[a, b] + DEFERRED
                 _rows_changed(rank, a, b, rowmin, rowarg)
                 stats[2] += 1
