@@ -179,6 +179,20 @@ def test_guide_match_is_the_per_camera_hungarian_matching():
             ok = np.isfinite(c[rows][r, k])
             want[rows[r[ok]]] = k[ok]
         np.testing.assert_array_equal(got, want, err_msg=f"trial {trial}")
+        # Two tracks with identical predictions: every pose ties, and the Hungarian decides.
+        tied = np.concatenate([cost, cost[:, :, :1]], axis=2)
+        tied_shared = np.concatenate([shared, shared[:, :, :1]], axis=2)
+        _, got = guide_match(views, tied, tied_shared, None, 0.1, 3)
+        c2 = np.concatenate([c, c[:, :1]], axis=1)
+        want = np.full(n, -1)
+        for b in np.unique(cam):
+            rows = np.flatnonzero(cam == b)
+            r, k = linear_sum_assignment(np.where(np.isfinite(c2[rows]), c2[rows], 1e6))
+            ok = np.isfinite(c2[rows][r, k])
+            want[rows[r[ok]]] = k[ok]
+        np.testing.assert_array_equal(got, want, err_msg=f"trial {trial}, tied")
+    with pytest.raises(ValueError, match="variant"):
+        guide_match(views, cost, shared, np.full(n, 2), 0.1, 3)
 
 
 def test_guide_costs_of_corrected_poses_are_the_mirrored_costs():

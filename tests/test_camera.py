@@ -97,3 +97,5 @@ def test_rig_normalize_equals_each_cameras_own():
     np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
     assert np.isnan(want).any() and rig.normalize(np.zeros((0, 7, 2)), np.zeros(0, int)).shape == (0, 7, 2)
+    odd = np.array([[[np.inf, 300.0], [300.0, np.nan], [300.0, 200.0]]])
+    np.testing.assert_array_equal(np.isnan(rig.normalize(odd, [1])), np.isnan(cams[1].normalize(odd[0]))[None])

@@ -75,19 +75,27 @@ def test_config_is_used():
     assert np.all(rec.assignments[:, 3] == -1)
 
 
-def test_per_frame_freezes_old_objects_only_while_it_runs():
+def test_per_frame_freezes_old_objects_only_while_it_associates_a_frame():
     import gc
 
+    from skeletrack import pipeline
     from skeletrack.pipeline import per_frame
     from skeletrack.synthetic import make_scene
 
     scene = make_scene("demo", seed=0, frames=3)
     assert gc.get_freeze_count() == 0
-    frames = per_frame(scene.detections)
-    next(frames)
-    assert gc.get_freeze_count() > 0  # set aside during the loop
-    assert len(list(frames)) == 2
-    assert gc.get_freeze_count() == 0  # and given back at its end
+    seen = []
+    real = pipeline.associate_frame
+    try:
+        pipeline.associate_frame = lambda *a, **k: (seen.append(gc.get_freeze_count()), real(*a, **k))[1]
+        frames = per_frame(scene.detections)
+        next(frames)
+        assert gc.get_freeze_count() == 0  # nothing frozen while the caller has the frame
+        assert len(list(frames)) == 2
+    finally:
+        pipeline.associate_frame = real
+    assert len(seen) == 3 and min(seen) > 0  # set aside while each frame was associated
+    assert gc.get_freeze_count() == 0
     gc.freeze()  # a caller's own freeze is left as it is
     try:
         frozen = gc.get_freeze_count()

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from skeletrack.skeleton import SKELETONS, HeadModel, convert, get_skeleton, guess_skeleton, to_shelf14
+from skeletrack.skeleton import SKELETONS, HeadModel, Skeleton, convert, get_skeleton, guess_skeleton, to_shelf14
 
 
 def test_layouts_are_consistent():
@@ -65,3 +65,13 @@ def test_layouts_with_a_head_top_use_it():
     halpe = get_skeleton("halpe26").reference_pose()
     s = to_shelf14(halpe, "halpe26")
     np.testing.assert_allclose(s[13], halpe[get_skeleton("halpe26").index("HeadTop")])
+
+
+def test_a_skeleton_built_from_lists_is_hashable_and_triangulates():
+    """Stage caches are keyed on the skeleton: one made from lists must work like the built-in."""
+    from skeletrack.triangulation import implausible_bones
+
+    sk = get_skeleton("body25")
+    mine = Skeleton("mine", list(sk.joints), [list(b) for b in sk.bones])
+    assert isinstance(mine.joints, tuple) and isinstance(mine.bones[0], tuple) and hash(mine)
+    assert not implausible_bones(sk.reference_pose()[None], mine)[0]

@@ -146,13 +146,15 @@ def guide_match(cost_all, shared_all, variant, cam, num_cameras, gate, min_share
     -------
     cost : (N, K) float64, the gated costs (inf where above ``gate`` or sharing too few joints)
     matched : (N,) int64, each pose's skeleton (-1 if none) in the cameras not in ``conflict``
-    conflict : (C,) bool, cameras where two poses have the same least-cost skeleton: there the
-        one-to-one matching needs the Hungarian algorithm. Elsewhere every pose with a finite cost
-        takes its least-cost skeleton, which is that matching's unique optimum.
+    conflict : (C,) bool, cameras where two poses have the same least-cost skeleton, or a pose two
+        least-cost skeletons (a tie): there the one-to-one matching needs the Hungarian algorithm.
+        Elsewhere every pose with a finite cost takes its least-cost skeleton, which is that
+        matching's unique optimum.
     """
     N, V, K = cost_all.shape
     cost = np.full((N, K), np.inf)
     best = np.full(N, -1, np.int64)
+    tie = np.zeros(N, np.bool_)  # a pose's least cost reached by two skeletons: the Hungarian decides
     for n in range(N):
         v = variant[n]
         for k in range(K):
@@ -167,10 +169,15 @@ def guide_match(cost_all, shared_all, variant, cam, num_cameras, gate, min_share
                 cost[n, k] = c
                 if best[n] < 0 or c < cost[n, best[n]]:
                     best[n] = k
+                    tie[n] = False
+                elif c == cost[n, best[n]]:
+                    tie[n] = True
     conflict = np.zeros(num_cameras, np.bool_)
     owner = np.full((num_cameras, K), -1, np.int64)
     for n in range(N):
         k = best[n]
+        if tie[n]:
+            conflict[cam[n]] = True
         if k >= 0:
             if owner[cam[n], k] >= 0:
                 conflict[cam[n]] = True

@@ -331,6 +331,9 @@ def guide_match(views: PoseViews, cost_all: np.ndarray, shared_all: np.ndarray, 
     n = len(views)
     cam = views.cam.astype(np.int64)
     var = np.full(n, -1, np.int64) if variant is None else np.asarray(variant, dtype=np.int64)
+    if var.shape != (n,) or np.any((var < -1) | (var >= np.shape(cost_all)[1])):
+        raise ValueError(f"variant must be (N,) = ({n},) orientations in [0, {np.shape(cost_all)[1]}) or -1; "
+                         f"got shape {var.shape}, range [{var.min(initial=0)}, {var.max(initial=0)}]")
     num_cameras = int(cam.max()) + 1 if n else 0
     cost, matched, conflict = _algorithm1.guide_match(np.ascontiguousarray(cost_all), np.ascontiguousarray(shared_all),
                                                       var, cam, num_cameras, float(gate_m), int(min_shared))

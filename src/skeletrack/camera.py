@@ -395,7 +395,9 @@ class Rig(Sequence[Camera]):
         uv = np.asarray(uv, dtype=float)
         cam = np.asarray(cam, dtype=np.intp)
         flat = uv.reshape(len(uv), int(np.prod(uv.shape[1:-1], dtype=np.intp)), 2)
-        xy = np.matmul(flat - self.principal_points[cam][:, None], self._pixel_to_normalised[cam]).reshape(uv.shape)
+        with np.errstate(invalid="ignore"):  # inf * 0 in a row that becomes NaN below
+            xy = np.matmul(flat - self.principal_points[cam][:, None], self._pixel_to_normalised[cam]).reshape(uv.shape)
+        xy[~np.all(np.isfinite(uv), axis=-1)] = np.nan  # a point with any non-finite coordinate: NaN, as per camera
         for c in self._distorted:
             rows = cam == c
             if not rows.any():

@@ -150,9 +150,17 @@ def check_pose_shapes(rig, poses, num_joints: int, what: str = "poses") -> None:
             raise ValueError(f"{what}[{rig[c].name}] must be (D, {num_joints}, 3); got {shape}")
 
 
-@lru_cache(maxsize=256)
 def _upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """``np.triu_indices(n, 1)``, cached (read-only): every frame asks for the same few sizes."""
+    """``np.triu_indices(n, 1)``, cached (read-only) for the small pose counts every frame repeats.
+
+    Larger frames are computed afresh: an entry holds n^2 indices, and a large rig's pose count
+    varies from frame to frame, so caching those would hold hundreds of MB.
+    """
+    return _small_upper_pairs(n) if n <= 128 else np.triu_indices(n, 1)
+
+
+@lru_cache(maxsize=128)
+def _small_upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     i, k = np.triu_indices(n, 1)
     i.flags.writeable = k.flags.writeable = False
     return i, k
@@ -165,7 +173,7 @@ def partner_offsets(max_poses: int, partners: int) -> np.ndarray:
 
     Returns
     -------
-    (max_poses + 1, max_poses) bool, read-only: ``table[m, d]`` says whether, of a person's m poses
+    (max_poses + 1, max(max_poses, 1)) bool, read-only: ``table[m, d]`` says whether, of a person's m poses
     in camera order, pose ``a`` and pose ``(a + d) mod m`` form a pair. All pairs when ``m <=
     partners + 1``; otherwise the offsets ``round(k m / (partners + 1))`` for k = 1..partners and
     their negatives, i.e. ``partners`` others spread evenly around the rig (a few more where the

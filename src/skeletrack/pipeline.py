@@ -62,36 +62,37 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
     if timings is not None and clock() - t0 > 0.5:
         timings["compile"] = clock() - t0  # the first run compiles the association kernel, once
     it = iter(detections)
-    with _old_objects_frozen():
-        while True:
-            t0 = clock()
-            try:
-                frame = next(it)
-            except StopIteration:
-                break
-            t1 = clock()
-            predicted = predict(frame.frame) if predict is not None else None
+    while True:
+        t0 = clock()
+        try:
+            frame = next(it)
+        except StopIteration:
+            break
+        t1 = clock()
+        predicted = predict(frame.frame) if predict is not None else None
+        with _old_objects_frozen():
             result = associate_frame(rig, skeleton, frame, config.association, config.triangulation,
                                      config.correction, predicted, config.tracking.guide_gate_m)
-            t2 = clock()
-            if timings is not None:
-                timings["read"] = timings.get("read", 0.0) + (t1 - t0)
-                timings["associate"] = timings.get("associate", 0.0) + (t2 - t1)
-            if on_frame is not None:
-                on_frame(result)
-            yield result
+        t2 = clock()
+        if timings is not None:
+            timings["read"] = timings.get("read", 0.0) + (t1 - t0)
+            timings["associate"] = timings.get("associate", 0.0) + (t2 - t1)
+        if on_frame is not None:
+            on_frame(result)
+        yield result
 
 
 @contextmanager
 def _old_objects_frozen():
-    """Keep the objects that existed before the frames out of the cyclic garbage collector's scans.
+    """Keep the objects that existed before a frame out of the cyclic garbage collector's scans.
 
     Each frame allocates thousands of short-lived containers (the association graph, groups,
     candidate lists); they trigger collections, and every full collection traverses all objects
     of the process, some 10^5 once numba, scipy, networkx and GTSAM are imported: 3 of 24 ms per
-    frame at 32 cameras. ``gc.freeze`` sets them aside for the loop and ``gc.unfreeze`` gives them
-    back (collected as before afterwards; objects made during the loop are collected as usual).
-    Left alone when the collector is off or the caller froze objects itself.
+    frame at 32 cameras. ``gc.freeze`` sets them aside while the frame is associated and
+    ``gc.unfreeze`` gives them back (both move whole generation lists, O(1)); objects made
+    meanwhile are collected as usual, and nothing stays frozen between frames, when the caller
+    runs. Left alone when the collector is off or the caller froze objects itself.
     """
     if not gc.isenabled() or gc.get_freeze_count():
         yield

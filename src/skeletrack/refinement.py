@@ -474,7 +474,7 @@ def refine_track(problem: TrackProblem, params: RefinementParams = RefinementPar
         res.message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         log.warning("refinement of track %d failed (%s); keeping its plain triangulation", problem.track_id, res.message)
         current, cov_all = init.copy(), None
-    if params.smoothness and res.status != "failed":
+    if params.smoothness and res.status != "failed" and T >= 3:  # shorter: no smoothness factor
         res.acceleration_sigma_mps2 = float(params.noise.acceleration_sigma_mps2)
     res.seconds = time.perf_counter() - t0
     res.cpu_seconds = time.process_time() - c0

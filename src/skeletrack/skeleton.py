@@ -93,6 +93,9 @@ class Skeleton:
     description: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
+        # Tuples whatever a script passes: a skeleton is hashable (stage caches are keyed on it).
+        object.__setattr__(self, "joints", tuple(self.joints))
+        object.__setattr__(self, "bones", tuple((int(a), int(b)) for a, b in self.bones))
         if len(set(self.joints)) != len(self.joints):
             raise ValueError(f"skeleton {self.name}: duplicate joint names")
         for a, b in self.bones:
