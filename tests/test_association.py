@@ -151,11 +151,23 @@ def test_group_observations_keep_the_more_confident_part_of_a_split():
     assert batch[0].shape == (2, J, 3, 3) and np.all(batch[1][1][:, 1] == 0)
 
 
-def test_guide_match_is_the_per_camera_hungarian_matching():
-    """The compiled shortcut (each pose its least-cost track where no two poses of a camera want
-    the same one) gives the one-to-one matching of minimum total cost, on costs with conflicts."""
+def _hungarian_per_camera(cost, cam):
+    """The reference: scipy's one-to-one matching of every camera's poses, finite costs only."""
     from scipy.optimize import linear_sum_assignment
 
+    want = np.full(len(cam), -1)
+    for b in np.unique(cam):
+        rows = np.flatnonzero(cam == b)
+        r, k = linear_sum_assignment(np.where(np.isfinite(cost[rows]), cost[rows], 1e6))
+        ok = np.isfinite(cost[rows][r, k])
+        want[rows[r[ok]]] = k[ok]
+    return want
+
+
+def test_guide_match_is_the_per_camera_hungarian_matching():
+    """The compiled shortcut (each pose its least-cost track where no two poses of a camera want
+    the same one) gives the one-to-one matching of minimum total cost, on costs with conflicts
+    and with ties."""
     from skeletrack.association import guide_match
 
     rng = np.random.default_rng(5)
@@ -167,30 +179,17 @@ def test_guide_match_is_the_per_camera_hungarian_matching():
         cost = rng.uniform(0, 0.2, (n, 2, K))
         cost[rng.random((n, 2, K)) < 0.3] = np.inf
         shared = rng.integers(0, 6, (n, 2, K))
-        _, got = guide_match(views, cost, shared, None, 0.1, 3)
         best = np.argmin(cost, axis=1)[:, None]
         c = np.take_along_axis(cost, best, 1)[:, 0]
         s = np.take_along_axis(shared, best, 1)[:, 0]
         c = np.where((s >= 3) & (c < 0.1), c, np.inf)
-        want = np.full(n, -1)
-        for b in np.unique(cam):
-            rows = np.flatnonzero(cam == b)
-            r, k = linear_sum_assignment(np.where(np.isfinite(c[rows]), c[rows], 1e6))
-            ok = np.isfinite(c[rows][r, k])
-            want[rows[r[ok]]] = k[ok]
-        np.testing.assert_array_equal(got, want, err_msg=f"trial {trial}")
+        _, got = guide_match(views, cost, shared, None, 0.1, 3)
+        np.testing.assert_array_equal(got, _hungarian_per_camera(c, cam), err_msg=f"trial {trial}")
         # Two tracks with identical predictions: every pose ties, and the Hungarian decides.
-        tied = np.concatenate([cost, cost[:, :, :1]], axis=2)
-        tied_shared = np.concatenate([shared, shared[:, :, :1]], axis=2)
-        _, got = guide_match(views, tied, tied_shared, None, 0.1, 3)
-        c2 = np.concatenate([c, c[:, :1]], axis=1)
-        want = np.full(n, -1)
-        for b in np.unique(cam):
-            rows = np.flatnonzero(cam == b)
-            r, k = linear_sum_assignment(np.where(np.isfinite(c2[rows]), c2[rows], 1e6))
-            ok = np.isfinite(c2[rows][r, k])
-            want[rows[r[ok]]] = k[ok]
-        np.testing.assert_array_equal(got, want, err_msg=f"trial {trial}, tied")
+        _, got = guide_match(views, np.concatenate([cost, cost[:, :, :1]], axis=2),
+                             np.concatenate([shared, shared[:, :, :1]], axis=2), None, 0.1, 3)
+        np.testing.assert_array_equal(got, _hungarian_per_camera(np.concatenate([c, c[:, :1]], axis=1), cam),
+                                      err_msg=f"trial {trial}, tied")
     with pytest.raises(ValueError, match="variant"):
         guide_match(views, cost, shared, np.full(n, 2), 0.1, 3)
 
