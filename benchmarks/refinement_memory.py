@@ -44,7 +44,7 @@ def child(frames: int, window: int) -> dict:
     reps = int(np.ceil(frames / 600))
     truth = np.concatenate([base, base[::-1]] * reps)[:frames]  # back and forth: continuous
     rng = np.random.default_rng(0)
-    C, J = len(rig), sk.num_joints
+    C = len(rig)
     obs = np.stack([rig[c].project(truth, distort=False) for c in range(C)], axis=2)  # (T, J, C, 2)
     obs = obs + rng.normal(scale=2.0, size=obs.shape)
     out = rng.random(obs.shape[:3]) < 0.05

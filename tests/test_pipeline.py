@@ -2,7 +2,6 @@ import dataclasses
 import json
 
 import numpy as np
-import pytest
 
 from skeletrack.association import AssociationParams
 from skeletrack.config import Config

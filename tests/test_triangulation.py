@@ -200,7 +200,6 @@ def test_compiled_ray_intersection_matches_triangulate_rays():
 
 def _triangulate_views_reference(dirs, w, centers, focal_px, params):
     """The NumPy statement of what ``_ransac.triangulate_joints`` computes in one pass."""
-    from skeletrack import _ransac
     from skeletrack.triangulation import _ray_distance, _view_pairs, triangulate_rays
 
     J, C = w.shape
