@@ -78,7 +78,7 @@ import numpy as np
 
 from _common import add_config_args, config_from_args, machine, source_state
 from skeletrack.association import adopt_orphans, associate_frame, run_algorithm1, triangulate_groups
-from skeletrack.correction import correct_swaps, exchange_limbs, swaps_against_skeletons
+from skeletrack.correction import correct_swaps, exchange_flipped, swaps_against_skeletons
 from skeletrack.costs import PoseViews
 from skeletrack.io import read_calibration, read_detections
 from skeletrack.pipeline import per_frame, reconstruct
@@ -144,8 +144,7 @@ def frame_stages(rig, skeleton, frame, config, sections: _Sections) -> None:
             again = swaps_against_skeletons(views, [groups[r] for r in multi], skeleton, a.tau_m, cp)
             if np.any(again):
                 views = views.copy()
-                for g, name in enumerate(swap.groups):
-                    exchange_limbs(views, np.flatnonzero(again[:, g]), skeleton.limb_pairs[name])
+                exchange_flipped(views, again, skeleton, swap.groups)
     with sections("tri"):
         tris = dict(zip(multi, triangulate_groups(views, [groups[r] for r in multi], rig, skeleton, tp)))
     changed: list[int] = []
@@ -155,8 +154,7 @@ def frame_stages(rig, skeleton, frame, config, sections: _Sections) -> None:
             if adopted:
                 if np.any(turn):
                     views = views.copy()
-                    for g, name in enumerate(swap.groups):
-                        exchange_limbs(views, np.flatnonzero(turn[:, g]), skeleton.limb_pairs[name])
+                    exchange_flipped(views, turn, skeleton, swap.groups)
                 for pose, root in adopted:
                     del groups[int(pose)]
                     groups[root] = np.sort(np.append(groups[root], pose))

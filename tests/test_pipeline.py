@@ -84,15 +84,15 @@ def test_per_frame_freezes_old_objects_only_while_it_associates_a_frame():
     scene = make_scene("demo", seed=0, frames=3)
     assert gc.get_freeze_count() == 0
     seen = []
-    real = pipeline.associate_frame
+    real = pipeline.associate_configured
     try:
-        pipeline.associate_frame = lambda *a, **k: (seen.append(gc.get_freeze_count()), real(*a, **k))[1]
+        pipeline.associate_configured = lambda *a, **k: (seen.append(gc.get_freeze_count()), real(*a, **k))[1]
         frames = per_frame(scene.detections)
         next(frames)
         assert gc.get_freeze_count() == 0  # nothing frozen while the caller has the frame
         assert len(list(frames)) == 2
     finally:
-        pipeline.associate_frame = real
+        pipeline.associate_configured = real
     assert len(seen) == 3 and min(seen) > 0  # set aside while each frame was associated
     assert gc.get_freeze_count() == 0
     gc.freeze()  # a caller's own freeze is left as it is

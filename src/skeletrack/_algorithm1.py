@@ -302,23 +302,7 @@ def _confirmed(a, b, cam, centers, dirs, valid, M, B, nv, tau, cap, min_shared, 
     """
     n, J = valid.shape
     _solve_skeleton(M[a] + M[b], B[a] + B[b], nv[a] + nv[b], tmp)
-    # Bounding sphere of the skeleton's finite joints.
-    cx = cy = cz = 0.0
-    k = 0
-    for j in range(J):
-        if np.isfinite(tmp[j, 0]):
-            cx += tmp[j, 0]
-            cy += tmp[j, 1]
-            cz += tmp[j, 2]
-            k += 1
-    radius = np.inf
-    if k > 0:
-        cx, cy, cz = cx / k, cy / k, cz / k
-        radius = 0.0
-        for j in range(J):
-            if np.isfinite(tmp[j, 0]):
-                dx, dy, dz = tmp[j, 0] - cx, tmp[j, 1] - cy, tmp[j, 2] - cz
-                radius = max(radius, np.sqrt(dx * dx + dy * dy + dz * dz))
+    cx, cy, cz, radius = _sphere_of(tmp)
     bound = cap > tau and np.isfinite(radius)
     any_other = False
     for q in range(n):
@@ -497,26 +481,33 @@ def valid_masks(valid):
 
 
 @njit(cache=True)
-def _sphere(skel, g):
-    """Bounding sphere (centre x, y, z, radius) of group g's finite joints; radius inf if none."""
-    J = skel.shape[1]
+def _sphere_of(points):
+    """Bounding sphere (centre x, y, z, radius) of the finite rows of ``points`` (J, 3); radius inf
+    if none."""
+    J = points.shape[0]
     cx = cy = cz = 0.0
     k = 0
     for j in range(J):
-        if np.isfinite(skel[g, j, 0]):
-            cx += skel[g, j, 0]
-            cy += skel[g, j, 1]
-            cz += skel[g, j, 2]
+        if np.isfinite(points[j, 0]):
+            cx += points[j, 0]
+            cy += points[j, 1]
+            cz += points[j, 2]
             k += 1
     if k == 0:
         return 0.0, 0.0, 0.0, np.inf
     cx, cy, cz = cx / k, cy / k, cz / k
     radius = 0.0
     for j in range(J):
-        if np.isfinite(skel[g, j, 0]):
-            dx, dy, dz = skel[g, j, 0] - cx, skel[g, j, 1] - cy, skel[g, j, 2] - cz
+        if np.isfinite(points[j, 0]):
+            dx, dy, dz = points[j, 0] - cx, points[j, 1] - cy, points[j, 2] - cz
             radius = max(radius, np.sqrt(dx * dx + dy * dy + dz * dz))
     return cx, cy, cz, radius
+
+
+@njit(cache=True, inline="always")
+def _sphere(skel, g):
+    """:func:`_sphere_of` group g's skeleton."""
+    return _sphere_of(skel[g])
 
 
 @njit(cache=True)

@@ -35,7 +35,7 @@ from scipy.optimize import linear_sum_assignment
 from . import _algorithm1
 from .camera import Rig
 from .costs import PoseViews, pairwise_2d2d
-from .correction import CorrectionParams, correct_swaps, exchange_limbs, swaps_against_skeletons
+from .correction import CorrectionParams, correct_swaps, exchange_flipped, swaps_against_skeletons
 from .skeleton import Skeleton
 from .structures import SWAP_BITS, FrameDetections, FrameResult, JointStatus
 from .triangulation import (
@@ -447,8 +447,7 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
         again = swaps_against_skeletons(views, [groups[r] for r in multi], skeleton, params.tau_m, correction)
         if np.any(again):
             views = views.copy()
-            for g, name in enumerate(swap.groups):
-                exchange_limbs(views, np.flatnonzero(again[:, g]), skeleton.limb_pairs[name])
+            exchange_flipped(views, again, skeleton, swap.groups)
             flipped = flipped ^ again
     tris = dict(zip(multi, triangulate_groups(views, [groups[r] for r in multi], rig, skeleton, tri_params)))
     if params.adopt_orphans and tris:
@@ -456,8 +455,7 @@ def associate(rig: Rig, skeleton: Skeleton, views: PoseViews,
         if adopted:
             if np.any(turn):
                 views = views.copy()
-                for g, name in enumerate(swap.groups):
-                    exchange_limbs(views, np.flatnonzero(turn[:, g]), skeleton.limb_pairs[name])
+                exchange_flipped(views, turn, skeleton, swap.groups)
                 flipped = flipped ^ turn
             changed = sorted({root for _, root in adopted})
             for pose, root in adopted:

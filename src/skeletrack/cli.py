@@ -437,8 +437,7 @@ def _track_stats(rec) -> dict:
 
 def cmd_compare(args) -> int:
     from .config import update_config
-    from .evaluation import evaluate_scene, evaluate_shelf
-    from .io.reconstruction import read_reconstruction, write_reconstruction
+    from .io.reconstruction import write_reconstruction
 
     config = _config(args)
     seq = _load_inputs(args)
@@ -466,15 +465,14 @@ def cmd_compare(args) -> int:
     if moved:
         print(f"refinement moved the joints by {np.mean(moved) * 1e3:.1f} mm on average")
     if args.truth:
-        truth = Path(args.truth)
-        from .evaluation import _is_shelf_truth
+        from .evaluation import ShelfReport, evaluate_files
 
         for name, (rec, _) in runs.items():
-            if _is_shelf_truth(truth):
-                rep = evaluate_shelf(rec, truth, args.frame_offset).pcp
-                print(f"{name}: PCP {rep.headline_average_total_pct:.2f} average, {rep.headline_strict_total_pct:.2f} strict")
+            rep = evaluate_files(rec, args.truth, args.frame_offset)
+            if isinstance(rep, ShelfReport):
+                pcp = rep.pcp
+                print(f"{name}: PCP {pcp.headline_average_total_pct:.2f} average, {pcp.headline_strict_total_pct:.2f} strict")
             else:
-                rep = evaluate_scene(rec, read_reconstruction(truth))
                 print(f"{name}: MPJPE {rep.mpjpe_m * 1e3:.1f} mm, association F1 {rep.association.f1:.4f}")
     return 0
 
@@ -580,7 +578,7 @@ def cmd_plot(args) -> int:
 
             if not args.truth:
                 raise InputError("plot parts needs --truth (the ground truth to score against)")
-            report = evaluate_files(args.reconstruction, args.truth, frame_offset=args.frame_offset)
+            report = evaluate_files(rec, args.truth, frame_offset=args.frame_offset)
             path = plot.plot_part_errors(_part_report(report), args.output, skeleton=rec.skeleton)
     except ImportError as exc:
         raise InputError(str(exc)) from None

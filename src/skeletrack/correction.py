@@ -32,7 +32,7 @@ from .costs import PoseViews
 from .skeleton import Skeleton
 
 __all__ = ["CorrectionParams", "SwapResult", "swap_scores", "correct_swaps", "swaps_against_skeletons",
-           "exchange_limbs"]
+           "exchange_flipped", "exchange_limbs"]
 
 
 @dataclass(frozen=True)
@@ -134,6 +134,14 @@ def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
     return out
 
 
+def exchange_flipped(views: PoseViews, flipped: np.ndarray, skeleton: Skeleton, groups: tuple[str, ...]) -> None:
+    """Exchange, in place, the limb groups ``groups[g]`` of the poses where ``flipped[:, g]`` ((N, G) bool)."""
+    for g, name in enumerate(groups):
+        rows = np.flatnonzero(flipped[:, g])
+        if len(rows):
+            exchange_limbs(views, rows, skeleton.limb_pairs[name])
+
+
 def exchange_limbs(views: PoseViews, rows: np.ndarray, pairs: np.ndarray) -> None:
     """Exchange the joints of ``pairs`` ((P, 2) left/right indices) in poses ``rows``, in place."""
     left, right = pairs[:, 0], pairs[:, 1]
@@ -180,10 +188,7 @@ def correct_swaps(views: PoseViews, skeleton: Skeleton, num_cameras: int,
         # Eq. 7, over the views where both orientations can be compared.
         flipped[:, g] = np.isfinite(swapped) & np.isfinite(original) & (ratio < params.tau_flip)
         score = np.minimum(score, original) if g else original
-    for g, name in enumerate(groups):
-        rows = np.flatnonzero(flipped[:, g])
-        if len(rows):
-            exchange_limbs(out, rows, skeleton.limb_pairs[name])
+    exchange_flipped(out, flipped, skeleton, groups)
     return SwapResult(out, flipped, groups, score)
 
 

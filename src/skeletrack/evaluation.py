@@ -179,14 +179,20 @@ class ShelfReport:
         return out
 
 
+def shelf_predictions(rec: Reconstruction, head: HeadModel = HEAD_MODEL) -> dict:
+    """Frame -> (track ids, (K, 14, 3) Shelf-14 joints) of every processed frame with skeletons."""
+    return {f: (ids, to_shelf14(pts, rec.skeleton, head)) for f, (ids, pts) in rec.by_frame().items()}
+
+
 def shelf_identity(rec: Reconstruction, truth, gate_m: float = MATCH_GATE_M, frame_offset: int = 0,
-                   head: HeadModel = HEAD_MODEL):
+                   head: HeadModel = HEAD_MODEL, pred: dict | None = None):
     """Identity metrics of tracks against Shelf/Campus actor ids, on the 14 Shelf joints.
 
     Returns ``(annotated, every)``, over the frames the reconstruction processed. The ground truth does not annotate every visible person (nor
     every frame of an actor), so the first leaves out, frame by frame, the skeletons within
     ``gate_m`` of no annotated person (as the PCP protocol ignores them); ID switches and skeletons
-    given the wrong identity still count. The second counts every skeleton.
+    given the wrong identity still count. The second counts every skeleton. ``pred`` (frame ->
+    (ids, Shelf-14 joints), :func:`shelf_predictions`) when the caller has it already.
 
     Raises
     ------
@@ -196,8 +202,7 @@ def shelf_identity(rec: Reconstruction, truth, gate_m: float = MATCH_GATE_M, fra
     from .metrics import identity_scores
     from .metrics.matching import pose_distance_matrix
 
-    by_frame = rec.by_frame()
-    pred = {f: (ids, to_shelf14(pts, rec.skeleton, head)) for f, (ids, pts) in by_frame.items()}
+    pred = shelf_predictions(rec, head) if pred is None else pred
     # Only the frames the reconstruction processed: a partial run is not charged with the others.
     processed = {int(f) for f in rec.frames}
     true = {int(f) - frame_offset: (truth.person_ids[i], truth.joints[i]) for i, f in enumerate(truth.frames)
@@ -236,21 +241,20 @@ def evaluate_shelf(rec: Reconstruction, gt_path: str | os.PathLike, frame_offset
         truth = read_actors_gt_mat(gt_path, frames=frames)
     else:
         truth = read_shelf_gt(gt_path)
-    by_frame = rec.by_frame()
+    pred = shelf_predictions(rec, head)
     preds, gts = [], []
     for i, f in enumerate(truth.frames.tolist()):
         f_rec = f - frame_offset
-        if f_rec not in by_frame:
+        if f_rec not in pred:
             continue
-        _, pts = by_frame[f_rec]
-        preds.append(to_shelf14(pts, rec.skeleton, head))
+        preds.append(pred[f_rec][1])
         gts.append((truth.person_ids[i], truth.joints[i]))
     if not preds:
         raise InputError("no frame of the reconstruction is in the ground truth (check --frame-offset)", gt_path)
     report = ShelfReport(evaluate_pcp(preds, gts, actors=actors))
     try:
         report.identity_annotated, report.identity_all = shelf_identity(rec, truth, frame_offset=frame_offset,
-                                                                        head=head)
+                                                                        head=head, pred=pred)
     except ImportError as exc:
         report.note = f"identity metrics skipped: {exc}"
     return report
@@ -267,14 +271,15 @@ def _is_shelf_truth(path: Path) -> bool:
     return len(head) >= 2 and head[0].isdigit() and head[1].isdigit()
 
 
-def evaluate_files(reconstruction: str | os.PathLike, truth: str | os.PathLike, frame_offset: int = 0,
-                   head: HeadModel = HEAD_MODEL):
-    """Score ``OUT.json`` against a truth file; returns a report whose ``str`` is a readable table.
+def evaluate_files(reconstruction: str | os.PathLike | Reconstruction, truth: str | os.PathLike,
+                   frame_offset: int = 0, head: HeadModel = HEAD_MODEL):
+    """Score ``OUT.json`` (or a reconstruction already read) against a truth file; returns a report
+    whose ``str`` is a readable table (a :class:`ShelfReport` for Shelf/Campus truth).
 
     ``head`` is the Shelf/Campus head model (:func:`evaluate_shelf`); synthetic truth ignores it."""
     from .io.reconstruction import read_reconstruction
 
-    rec = read_reconstruction(reconstruction)
+    rec = reconstruction if isinstance(reconstruction, Reconstruction) else read_reconstruction(reconstruction)
     truth = Path(truth)
     if _is_shelf_truth(truth):
         return evaluate_shelf(rec, truth, frame_offset, head=head)

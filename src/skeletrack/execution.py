@@ -89,6 +89,14 @@ class ChunkOutput:
     seconds: float = 0.0
 
 
+def associate_configured(rig, skeleton, frame: FrameDetections, config: Config,
+                         predicted: np.ndarray | None = None) -> FrameResult:
+    """:func:`associate_frame` with ``config``'s stage parameters: the one per-frame call of the
+    serial and the chunked runs, so that both use the same settings."""
+    return associate_frame(rig, skeleton, frame, config.association, config.triangulation, config.correction,
+                           predicted, config.tracking.guide_gate_m)
+
+
 def run_chunk(rig, skeleton, config: Config, fps: float, frames: list[FrameDetections], first: int,
               tracker: IncrementalTracker | None = None) -> ChunkOutput:
     """The per-frame stages of ``frames[first:]``, after ``frames[:first]`` as warm-up.
@@ -97,7 +105,7 @@ def run_chunk(rig, skeleton, config: Config, fps: float, frames: list[FrameDetec
     ``frames[0]``. A task function: everything it needs comes in its arguments.
     """
     t0 = time.perf_counter()
-    guided = config.tracking.enabled and config.tracking.guide_association
+    guided = config.tracking.guided
     if guided and tracker is None:
         tracker = IncrementalTracker(config.tracking, fps, release=False)
     results, start_state = [], ()
@@ -105,8 +113,7 @@ def run_chunk(rig, skeleton, config: Config, fps: float, frames: list[FrameDetec
         if i == first and guided:
             start_state = tracker.window_state()
         predicted = tracker.predict(frame.frame)[1] if guided else None
-        result = associate_frame(rig, skeleton, frame, config.association, config.triangulation, config.correction,
-                                 predicted, config.tracking.guide_gate_m)
+        result = associate_configured(rig, skeleton, frame, config, predicted)
         if guided:
             tracker.push(result)
         if i >= first:
@@ -209,7 +216,7 @@ def chunked_per_frame(detections: DetectionSequence, config: Config, executor, p
     """
     rig, skeleton = detections.rig, detections.skeleton
     fps = detections.fps or config.tracking.fps
-    guided = config.tracking.enabled and config.tracking.guide_association
+    guided = config.tracking.guided
     warmup = params.warmup_frames if guided else 0
     n_chunks = -(-len(detections) // params.chunk_frames)
     store = _Checkpoint(checkpoint, _fingerprint(detections, config, params), n_chunks) if checkpoint else None
@@ -222,7 +229,7 @@ def chunked_per_frame(detections: DetectionSequence, config: Config, executor, p
             return _Done(run_chunk(rig, skeleton, config, fps, frames, first, tracker))
         return executor.submit(run_chunk, rig, skeleton, config, fps, frames, first, tracker)
 
-    pending: deque = deque()  # (k, future or saved output, frames, first)
+    pending: deque = deque()  # (k, future or saved output, frames, first, from the checkpoint)
     source = _chunks_of(detections, params.chunk_frames, warmup)
     k_next = 0
     previous: IncrementalTracker | None = None
@@ -235,7 +242,7 @@ def chunked_per_frame(detections: DetectionSequence, config: Config, executor, p
             else:  # (the first chunk, and every chunk of an unguided run, has no warm-up)
                 pending.append((k_next, submit(frames, first), frames, first, False))
             k_next += 1
-        k_, future, frames, first, from_store = pending.popleft()
+        _, future, frames, first, from_store = pending.popleft()  # chunk k: they come out in order
         out = future.result()
         if from_store:
             stats["from_checkpoint"] += 1

@@ -99,7 +99,8 @@ class FactorNoise:
 
 
 def joint_key(t: int, j: int, num_joints: int) -> int:
-    """The key of joint j at window frame t: plain ints are the fastest keys (notes/gtsam.md)."""
+    """The key of joint j at window frame t: plain ints are the fastest keys (notes/gtsam.md).
+    Works on int arrays too."""
     return t * num_joints + j
 
 
@@ -176,7 +177,7 @@ def add_reprojection_factors(graph, cameras: list, obs_px: np.ndarray, obs_conf:
     seen = (obs_conf > 0) & np.all(np.isfinite(obs_px), axis=-1) & present[..., None] & np.isfinite(sigma)
     tt, jj, cc = np.nonzero(seen)
     # Everything per factor prepared in bulk; the loop only constructs and adds (it is the cost).
-    keys = (tt * J + jj).tolist()  # joint_key, vectorised
+    keys = joint_key(tt, jj, J).tolist()
     points = obs_px[tt, jj, cc].astype(float)
     levels, which = np.unique(sigma[tt, jj, cc], return_inverse=True)
     models = [robust_model(noise, float(s)) for s in levels]
@@ -205,7 +206,7 @@ def add_smoothness_factors(graph, present: np.ndarray, dt: float, noise: FactorN
     zero = np.zeros(3)
     triple = present[:-2] & present[1:-1] & present[2:] if T >= 3 else np.zeros((0, J), bool)
     tt, jj = np.nonzero(triple)
-    first = (tt * J + jj).tolist()  # joint_key(t, j), vectorised; the next frames are + J, + 2 J
+    first = joint_key(tt, jj, J).tolist()  # the next frames' keys are + J, + 2 J
     # The factor is linear, so its linearisation point is zero; one Values holding every key
     # serves all of them (each factor copies the entries of its own three keys).
     lin = gtsam.Values()

@@ -13,9 +13,8 @@ from typing import Callable, Iterator
 import numpy as np
 
 from . import _algorithm1, _ransac, _swap_consensus
-from .association import associate_frame
 from .config import Config
-from .execution import ChunkParams, chunked_per_frame
+from .execution import ChunkParams, associate_configured, chunked_per_frame
 from .refinement import TrackProblem, refine_tracks
 from .structures import DetectionSequence, FrameResult, Reconstruction, Track
 from .tracking import IncrementalTracker, ReleasedFrame
@@ -71,8 +70,7 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
         t1 = clock()
         predicted = predict(frame.frame) if predict is not None else None
         with _old_objects_frozen():
-            result = associate_frame(rig, skeleton, frame, config.association, config.triangulation,
-                                     config.correction, predicted, config.tracking.guide_gate_m)
+            result = associate_configured(rig, skeleton, frame, config, predicted)
         t2 = clock()
         if timings is not None:
             timings["read"] = timings.get("read", 0.0) + (t1 - t0)
@@ -158,7 +156,7 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     fps = _frame_rate(detections, config)
     tracking = config.tracking.enabled
     tracker = IncrementalTracker(config.tracking, fps, release=False) if tracking else None
-    guided = tracking and config.tracking.guide_association
+    guided = config.tracking.guided
     predict = (lambda f: tracker.predict(f)[1]) if guided else None
     frames: list[int] = []
     labels: list[tuple[int, tuple[np.ndarray, ...]]] = []
@@ -279,7 +277,7 @@ def stream(detections: DetectionSequence, config: Config = Config(),
     fps = _frame_rate(detections, config)
     tracking = config.tracking.enabled
     tracker = IncrementalTracker(config.tracking, fps, release=True, bounded=True) if tracking else None
-    predict = (lambda f: tracker.predict(f)[1]) if tracking and config.tracking.guide_association else None
+    predict = (lambda f: tracker.predict(f)[1]) if config.tracking.guided else None
     waiting: deque[ReleasedFrame] = deque()  # released, but a track in it has no cull verdict yet
     newest = -1  # track ids grow with a track's first frame, and frames come out in order
     reproj_sum, reproj_n = 0.0, 0

@@ -107,6 +107,11 @@ class TrackingParams:
     guide_association: bool = True
     guide_gate_m: float = 0.1
 
+    @property
+    def guided(self) -> bool:
+        """Tracks guide the association: tracking on and ``guide_association``."""
+        return self.enabled and self.guide_association
+
     def __post_init__(self) -> None:
         if self.max_gap_frames < 1:
             raise ValueError(f"max_gap_frames must be >= 1; got {self.max_gap_frames}")
@@ -336,15 +341,26 @@ def postprocess_track(frames: np.ndarray, raw: np.ndarray, params: TrackingParam
     return frames, X, np.ones(len(frames), dtype=bool)
 
 
-def _keep(points: np.ndarray, params: TrackingParams, num_frames: int | None = None) -> bool:
-    """The paper's cull: long enough and with enough joints on average.
-
-    ``num_frames`` (frames in the sequence) caps the length asked for.
-    """
+def _cull_ok(count: int, joint_sum: int, params: TrackingParams, num_frames: int | None = None) -> bool:
+    """The paper's cull on a track of ``count`` skeletons holding ``joint_sum`` joints: long enough
+    and with enough joints on average. ``num_frames`` (frames in the sequence) caps the length
+    asked for."""
     need = params.min_length_frames if num_frames is None else min(params.min_length_frames, num_frames)
-    if len(points) < need:
-        return False
-    return float(np.isfinite(points[..., 0]).sum(axis=1).mean()) >= params.min_mean_joints
+    return count >= need and count > 0 and joint_sum / count >= params.min_mean_joints
+
+
+def _keep(points: np.ndarray, params: TrackingParams, num_frames: int | None = None) -> bool:
+    """:func:`_cull_ok` of a track's stacked (T, J, 3) skeletons."""
+    return _cull_ok(len(points), int(np.isfinite(points[..., 0]).sum()), params, num_frames)
+
+
+def _final_track(tid: int, frames, raw: np.ndarray, params: TrackingParams, fps: float | None,
+                 num_frames: int) -> Track | None:
+    """A linked chain's final track (culled: None): post-processed as both trackers finish."""
+    if not _keep(raw, params, num_frames):
+        return None
+    full, X, _ = postprocess_track(np.asarray(frames, dtype=np.int64), raw, params, fps)
+    return Track(tid, full, X)
 
 
 def track(results: list[FrameResult], params: TrackingParams = TrackingParams(),
@@ -381,12 +397,11 @@ def track(results: list[FrameResult], params: TrackingParams = TrackingParams(),
     tracks, membership = [], {}
     at = {f: i for i, f in enumerate(frames)}
     for tid, chain in enumerate(_chains(frames, points, pred, succ)):
-        raw = np.stack([points[at[f]][k] for f, k in chain])
-        if not _keep(raw, params, len(frames)):
+        kept = _final_track(tid, [f for f, _ in chain], np.stack([points[at[f]][k] for f, k in chain]), params,
+                            fps, len(frames))
+        if kept is None:
             continue
-        f_arr = np.array([f for f, _ in chain], dtype=np.int64)
-        full, X, _ = postprocess_track(f_arr, raw, params, fps)
-        tracks.append(Track(tid, full, X))
+        tracks.append(kept)
         for f, k in chain:
             membership[(f, k)] = tid
     log.info("tracking: %d tracks kept", len(tracks))
@@ -531,8 +546,7 @@ class IncrementalTracker:
 
     def _passes(self, t: _Open, num_frames: int | None = None) -> bool:
         """:func:`_keep` from the track's running counts."""
-        need = self.p.min_length_frames if num_frames is None else min(self.p.min_length_frames, num_frames)
-        return t.count >= need and t.joint_sum / t.count >= self.p.min_mean_joints
+        return _cull_ok(t.count, t.joint_sum, self.p, num_frames)
 
     def _forget(self, ended: set[int]) -> None:
         """Drop what no later frame can need (``bounded``); see the module docstring."""
@@ -630,7 +644,7 @@ class IncrementalTracker:
         for tid in self._open:
             t = self._tracks[tid]
             n = max(2, sum(1 for f in t.frames if f in kept))
-            out._tracks[tid] = _Open(tid, t.frames[-n:], t.raw[-n:], t.keys[-n:], count=n,
+            out._tracks[tid] = _Open(tid, t.frames[-n:], t.raw[-n:], t.keys[-n:], count=len(t.frames[-n:]),
                                      joint_sum=int(sum(np.isfinite(x[:, 0]).sum() for x in t.raw[-n:])))
             for key in t.keys[-n:]:
                 out._tid.setdefault(key, tid)
@@ -651,11 +665,10 @@ class IncrementalTracker:
         tracks, membership = [], {}
         for tid in sorted(self._tracks):
             t = self._tracks[tid]
-            raw = np.stack(t.raw)
-            if not _keep(raw, self.p, self._num_frames):
+            kept = _final_track(tid, t.frames, np.stack(t.raw), self.p, self.fps, self._num_frames)
+            if kept is None:
                 continue
-            full, X, _ = postprocess_track(np.array(t.frames, dtype=np.int64), raw, self.p, self.fps)
-            tracks.append(Track(tid, full, X))
+            tracks.append(kept)
             for key in t.keys:
                 membership[key] = tid
         return tracks, membership

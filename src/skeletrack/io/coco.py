@@ -577,9 +577,10 @@ def read_coco(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | None
     sub_rig, cameras = _cameras(root, rig)
     frames = sorted(set().union(*(c.frames for c in cameras)))
     for cam in cameras:
-        missing = len(frames) - len(cam.frames)
+        have = cam.frames  # a set built on each access
+        missing = len(frames) - len(have)
         if missing:
-            first = next(f for f in frames if f not in cam.frames)
+            first = next(f for f in frames if f not in have)
             logger.info("camera %s: no detections for %d of %d frames (first: %d); read as no detection",
                         cam.name, missing, len(frames), first)
     skel = resolve_skeleton(skeleton, root, lambda: _guess(cameras, frames, root))

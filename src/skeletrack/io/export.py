@@ -357,13 +357,18 @@ def write_trc_files(
     """
     fps = _check_fps(fps, required=True)
     folder = Path(folder)
+    return _write_track_trcs(rec, lambda t: folder / f"{stem}_track{int(t.id)}.trc", fps,
+                             marker_names=marker_names, y_up=y_up)
+
+
+def _write_track_trcs(rec: Reconstruction, path_of, fps: float, **kwargs) -> list[Path]:
+    """One :func:`write_trc` per track with a triangulated point, by ascending id, to ``path_of(track)``."""
     written = []
     for track in sorted(rec.tracks, key=lambda t: int(t.id)):
         if not np.any(np.isfinite(np.asarray(track.points, dtype=float))):
             logger.info("track %d has no triangulated point; no .trc written", track.id)
             continue
-        written.append(write_trc(track, rec.skeleton, folder / f"{stem}_track{int(track.id)}.trc", fps,
-                                 marker_names=marker_names, y_up=y_up))
+        written.append(write_trc(track, rec.skeleton, path_of(track), fps, **kwargs))
     return written
 
 
@@ -457,14 +462,8 @@ def write_pose2sim_outputs(
     project = Path(project_dir)
     name = Path(os.path.realpath(project)).name
     out = project / "pose-3d"
-    written = []
-    for track in sorted(rec.tracks, key=lambda t: int(t.id)):
-        if not len(track.frames) or not np.any(np.isfinite(np.asarray(track.points, dtype=float))):
-            logger.info("track %d has no triangulated point; no .trc written", track.id)
-            continue
-        f0, f1 = int(track.frames[0]), int(track.frames[-1])
-        written.append(write_trc(track, rec.skeleton, out / f"{name}_P{int(track.id)}_{f0}-{f1}.trc", fps,
-                                 marker_names=marker_names))
+    written = _write_track_trcs(rec, lambda t: out / f"{name}_P{int(t.id)}_{int(t.frames[0])}-{int(t.frames[-1])}.trc",
+                                fps, marker_names=marker_names)
     others = sorted(set(out.glob("*.trc")) - set(written)) if out.is_dir() else []
     if others:
         logger.warning("%s also holds %d other .trc files (%s...), which Pose2Sim's next steps will read too",
