@@ -164,7 +164,8 @@ def _run_reconstruct(seq, config, quiet: bool, args=None):
     from .pipeline import reconstruct
 
     if not quiet and not _kernel_cached():
-        print("skeletrack: compiling the association kernel (first run only, a few seconds)", file=sys.stderr)
+        print("skeletrack: compiling the association kernel (first run only: about half a minute on 2 cores, "
+              "then cached)", file=sys.stderr)
     bar = _progress(len(seq), "associate", quiet)
     bars = [bar]
 
