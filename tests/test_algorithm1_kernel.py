@@ -82,3 +82,43 @@ def test_pair_summary_matches_pose_cost():
     np.testing.assert_array_equal(agree, want_a)
     np.testing.assert_allclose(mean, pose_cost(d)[0], rtol=1e-12)
     assert np.isinf(mean[7]) and np.isinf(capped[7]) and shared[7] == 0
+
+
+def test_pair_rows_look_up_every_listed_pair_in_any_order():
+    rng = np.random.default_rng(7)
+    n = 40
+    i, kk = np.triu_indices(n, 1)
+    pick = rng.random(len(i)) < 0.3
+    i, kk = i[pick].astype(np.int64), kk[pick].astype(np.int64)
+    cost = rng.random(len(i))
+    dense = np.full((n, n), np.inf)
+    dense[i, kk] = dense[kk, i] = cost
+    order = rng.permutation(len(i))  # rows come out sorted whatever the order of the pairs
+    for a, b, c in ((i, kk, cost), (kk[order], i[order], cost[order])):
+        pairs = k.pair_rows(n, a, b, c)
+        indptr, nbr, _ = pairs
+        assert all(np.all(np.diff(nbr[indptr[r]:indptr[r + 1]]) > 0) for r in range(n))
+        got = np.array([[k._pair_cost(pairs, r, q) for q in range(n)] for r in range(n)])
+        np.testing.assert_array_equal(got, dense)
+
+
+def test_algorithm1_is_indifferent_to_the_order_of_its_pairs():
+    scene = make_scene("lab", seed=2, frames=6)
+    sk = get_skeleton("body25")
+    params = AssociationParams()
+    rng = np.random.default_rng(0)
+    for frame in scene.detections:
+        views = PoseViews.from_frame(scene.rig, frame.poses, 25)
+        i, kk, _, cost, shared, _ = views.pair_summary(params.joint_cost_cap_m)
+        args = (views.cam.astype(np.int64), len(scene.rig), views.centers, views.dirs, views.valid, views.conf,
+                views.uv, sk.flip_index.astype(np.int64))
+        rest = (params.tau_m, params.min_shared_joints, params.rank_joint_exponent, params.rank_group_exponent,
+                params.check_implied, params.split_rule, params.split_identical_px, params.joint_cost_cap_m,
+                params.min_agreement, params.agreement_m, params.confirm_seeds, False, np.zeros((0, 2), np.int64))
+        want = k.run(*args, i.astype(np.int64), kk.astype(np.int64), cost, shared.astype(np.int64), *rest)
+        o = rng.permutation(len(i))
+        got = k.run(*args, kk[o].astype(np.int64), i[o].astype(np.int64), cost[o], shared[o].astype(np.int64), *rest)
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+        graph, _ = run_algorithm1(views, len(scene.rig), sk, params)
+        assert graph.number_of_edges() == len(want[0])

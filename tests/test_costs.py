@@ -132,3 +132,28 @@ def test_only_pairs_within_keeps_a_persons_pairs_up_to_its_partners():
     i2, k2, _ = late.only_pairs_within(people, 12).pair_distances()
     np.testing.assert_array_equal(i, i2)
     np.testing.assert_array_equal(k, k2)
+
+
+def test_guided_pairs_listed_directly_equal_the_filtered_pairs():
+    """A guided frame lists its pairs without visiting all n^2 of them: the same pairs, in the
+    same order, as filtering every pair (views whose pairs were computed before the guidance)."""
+    from skeletrack.costs import PoseViews
+
+    rng = np.random.default_rng(11)
+    J = 3
+    for _ in range(300):
+        n, C, K = int(rng.integers(0, 90)), int(rng.integers(1, 30)), int(rng.integers(1, 8))
+        cam = np.sort(rng.integers(0, C, n))
+        dirs = rng.normal(size=(n, J, 3))
+        dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
+        views = PoseViews(cam, np.zeros(n, int), np.zeros((n, J, 2)), np.ones((n, J)), np.zeros((n, J, 2)), dirs,
+                          rng.normal(size=(n, 3)))
+        people = rng.integers(-1, K, n) if rng.random() < 0.8 else np.full(n, -1)
+        partners = int(rng.choice([0, 1, 3, 12]))
+        near = rng.random((n, K)) < 0.4 if rng.random() < 0.7 else None
+        late = views.copy()
+        late.pair_distances()
+        want = late.only_pairs_within(people, partners, near).pair_distances()
+        got = views.only_pairs_within(people, partners, near).pair_distances()
+        for w, g in zip(want, got):
+            np.testing.assert_array_equal(g, w)

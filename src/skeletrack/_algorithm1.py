@@ -8,6 +8,12 @@ half-line rays); tests check the two against each other.
 
 Groups are identified by their root (smallest pose index); per-group arrays are valid at roots.
 Members of a group form a linked list (``head``, ``nxt``, ``tail``).
+
+The frame's pose pairs come as a sparse list (a guided frame of a large rig compares a small part
+of its n^2 pairs), held in compressed rows (:func:`pair_rows`). The greedy loop's cost and rank
+tables are dense but over *slots*: the groups left once the seeds are merged, in root order. In a
+guided frame these are the tracked people and the few poses no track took, not every pose, so the
+tables no longer grow as the square of the frame's poses.
 """
 
 from __future__ import annotations
@@ -220,6 +226,95 @@ def gather_groups(cam, conf, dirs, xy, members, offsets, num_cameras):
 
 
 @njit(cache=True)
+def guided_pairs(people, cam, limit, table, near):
+    """The pose pairs a guided frame compares (see ``costs.PoseViews.only_pairs_within``), listed
+    directly rather than by filtering all n^2 pairs.
+
+    Parameters
+    ----------
+    people : (N,) int64, each pose's person, -1 for none
+    cam : (N,) int64
+    limit : bool, whether a person's own pairs are limited to the offsets of ``table``
+    table : (M + 1, M) bool, ``costs.partner_offsets``: with ``limit``, the poses at positions a < b
+        of a person of m poses (in pose order) form a pair where ``table[m, b - a]``
+    near : (N, K) bool, or (0, 0) for all: a pose of nobody pairs with person k's poses only where
+        ``near[pose, k]``
+
+    Returns
+    -------
+    i, k : (P,) int64, the pairs of poses of different cameras, i < k, in lexicographic order
+    """
+    n = people.shape[0]
+    K = 0
+    for p in range(n):
+        K = max(K, people[p] + 1)
+    size = np.zeros(K + 1, np.int64)
+    for p in range(n):
+        if people[p] >= 0:
+            size[people[p] + 1] += 1
+    start = np.zeros(K + 1, np.int64)
+    for q in range(K):
+        start[q + 1] = start[q] + size[q + 1]
+    members = np.empty(start[K], np.int64)
+    pos = np.zeros(n, np.int64)
+    fill = start.copy()
+    n_lone = 0
+    for p in range(n):  # members by person, each in pose order
+        q = people[p]
+        if q >= 0:
+            pos[p] = fill[q] - start[q]
+            members[fill[q]] = p
+            fill[q] += 1
+        else:
+            n_lone += 1
+    lone = np.empty(n_lone, np.int64)
+    u = 0
+    for p in range(n):
+        if people[p] < 0:
+            lone[u] = p
+            u += 1
+    use_near = near.shape[0] == n and n > 0
+    bound = 0
+    for p in range(n):
+        bound += n_lone + (size[people[p] + 1] if people[p] >= 0 else n)
+    out_i = np.empty(bound, np.int64)
+    out_k = np.empty(bound, np.int64)
+    buf = np.empty(n, np.int64)
+    P = 0
+    for a in range(n):
+        nb = 0
+        q = people[a]
+        if q >= 0:
+            m = size[q + 1]
+            for b in range(pos[a] + 1, m):  # own partners
+                if not limit or table[m, b - pos[a]]:
+                    buf[nb] = members[start[q] + b]
+                    nb += 1
+            for e in range(n_lone):  # poses of nobody near this person
+                c = lone[e]
+                if c > a and (not use_near or near[c, q]):
+                    buf[nb] = c
+                    nb += 1
+        else:
+            for c in range(a + 1, n):
+                if people[c] < 0 or not use_near or near[a, people[c]]:
+                    buf[nb] = c
+                    nb += 1
+        for e in range(1, nb):  # insertion sort: each source is ascending already
+            x = buf[e]
+            f = e - 1
+            while f >= 0 and buf[f] > x:
+                buf[f + 1] = buf[f]
+                f -= 1
+            buf[f + 1] = x
+        for e in range(nb):
+            if cam[buf[e]] != cam[a]:
+                out_i[P], out_k[P] = a, buf[e]
+                P += 1
+    return out_i[:P], out_k[:P]
+
+
+@njit(cache=True)
 def pair_summary(d, cap, agree_m):
     """Eq. 4 over the rows of (P, J) joint costs (NaN = not shared), in one pass.
 
@@ -352,7 +447,66 @@ def _agrees(group, pose, skel, lone_o, lone_d, centers, dirs, valid, flip, agree
 
 
 @njit(cache=True)
-def _split_compatible(pa, pb, pool_head, nxt, cam, uv, valid, d2, tau, eps_px):
+def pair_rows(n, pi, pk, pcost):
+    """Compressed rows of the symmetric pose-pair costs.
+
+    Parameters
+    ----------
+    n : int, poses
+    pi, pk : (P,) int64, pairs (no pair twice, pi != pk)
+    pcost : (P,) float64, their costs
+
+    Returns
+    -------
+    indptr : (n + 1,) int64; nbr : (2P,) int64; val : (2P,) float64
+        Pose a's partners are ``nbr[indptr[a]:indptr[a + 1]]`` (ascending) with costs ``val``; a pair
+        not listed costs inf.
+    """
+    P = pi.shape[0]
+    indptr = np.zeros(n + 1, np.int64)
+    for p in range(P):
+        indptr[pi[p] + 1] += 1
+        indptr[pk[p] + 1] += 1
+    for a in range(n):
+        indptr[a + 1] += indptr[a]
+    fill = indptr[:-1].copy()
+    nbr = np.empty(2 * P, np.int64)
+    val = np.empty(2 * P)
+    for p in range(P):
+        a, b = pi[p], pk[p]
+        nbr[fill[a]], val[fill[a]] = b, pcost[p]
+        fill[a] += 1
+        nbr[fill[b]], val[fill[b]] = a, pcost[p]
+        fill[b] += 1
+    for a in range(n):  # insertion sort: pairs in lexicographic order already give sorted rows
+        for e in range(indptr[a] + 1, indptr[a + 1]):
+            x, c = nbr[e], val[e]
+            f = e - 1
+            while f >= indptr[a] and nbr[f] > x:
+                nbr[f + 1], val[f + 1] = nbr[f], val[f]
+                f -= 1
+            nbr[f + 1], val[f + 1] = x, c
+    return indptr, nbr, val
+
+
+@njit(cache=True, inline="always")
+def _pair_cost(pairs, a, b):
+    """The cost of poses a and b from :func:`pair_rows` (binary search of a's row; inf if absent)."""
+    indptr, nbr, val = pairs
+    lo, hi = indptr[a], indptr[a + 1]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if nbr[mid] < b:
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo < indptr[a + 1] and nbr[lo] == b:
+        return val[lo]
+    return np.inf
+
+
+@njit(cache=True)
+def _split_compatible(pa, pb, pool_head, nxt, cam, uv, valid, pairs, tau, eps_px):
     """Paper 3.2: two poses of one image may be one person when they share no joint (beyond
     near-identical coordinates) and both associate well with a third pose of another image."""
     J = valid.shape[1]
@@ -364,14 +518,14 @@ def _split_compatible(pa, pb, pool_head, nxt, cam, uv, valid, d2, tau, eps_px):
     for head in pool_head:
         r = head
         while r >= 0:
-            if cam[r] != cam[pa] and d2[pa, r] < tau and d2[pb, r] < tau:
+            if cam[r] != cam[pa] and _pair_cost(pairs, pa, r) < tau and _pair_cost(pairs, pb, r) < tau:
                 return True
             r = nxt[r]
     return False
 
 
 @njit(cache=True)
-def _valid(a, b, head, nxt, size, cam_in, cam, uv, valid, d2, skel, lone_o, lone_d, centers, dirs, flip,
+def _valid(a, b, head, nxt, size, cam_in, cam, uv, valid, pairs, skel, lone_o, lone_d, centers, dirs, flip,
            tau, split_rule, eps_px, check_implied, min_agreement, agreement_m):
     conflict = False
     for c in range(cam_in.shape[1]):
@@ -386,7 +540,7 @@ def _valid(a, b, head, nxt, size, cam_in, cam, uv, valid, d2, skel, lone_o, lone
         while pa >= 0:
             pb = head[b]
             while pb >= 0:
-                if cam[pa] == cam[pb] and not _split_compatible(pa, pb, pool, nxt, cam, uv, valid, d2, tau, eps_px):
+                if cam[pa] == cam[pb] and not _split_compatible(pa, pb, pool, nxt, cam, uv, valid, pairs, tau, eps_px):
                     return False
                 pb = nxt[pb]
             pa = nxt[pa]
@@ -396,8 +550,9 @@ def _valid(a, b, head, nxt, size, cam_in, cam, uv, valid, d2, skel, lone_o, lone
         while pa >= 0:
             pb = head[b]
             while pb >= 0:
-                if np.isfinite(d2[pa, pb]):
-                    tot += d2[pa, pb]
+                c = _pair_cost(pairs, pa, pb)
+                if np.isfinite(c):
+                    tot += c
                     cnt += 1
                 pb = nxt[pb]
             pa = nxt[pa]
@@ -537,15 +692,16 @@ def _rays_beyond(cx, cy, cz, radius, g, head, nxt, centers, cones, cap):
 
 
 @njit(cache=True)
-def _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, dirs, valid, cost, shared, rank,
-             J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask):
-    """Recompute the costs of a changed group against the groups near it (Eq. 1, 2, 3, 5).
+def _refresh(sroot, near, slot_root, head, nxt, owner, size, skel, lone_o, lone_d, centers, dirs, valid, cost,
+             rank, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask):
+    """Recompute the costs of a changed group (slot ``sroot``) against the groups near it
+    (``near`` over slots; Eq. 1, 2, 3, 5).
 
     Where every ray involved lies farther than ``cap`` from the skeleton it is measured against
     (a cone around each pose's rays against a sphere around the skeleton), every joint cost is at
     the cap: the cost is set from the count of shared joints, without measuring them.
     """
-    n = owner.shape[0]
+    root = slot_root[sroot]
     use_cones = J <= 63 and np.isfinite(cap)
     cx, cy, cz, radius = _sphere(skel, root)
     fin_root, lone_root = _joint_masks(skel, lone_d, root)
@@ -553,8 +709,9 @@ def _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, 
     capsum = np.zeros(J + 1)
     for k in range(1, J + 1):
         capsum[k] = capsum[k - 1] + cap
-    for r in range(n):
-        if r == root or owner[r] != r or not near[r]:
+    for s in range(slot_root.shape[0]):
+        r = slot_root[s]
+        if s == sroot or owner[r] != r or not near[s]:
             continue
         if use_cones:
             k_mask = np.int64(-1)
@@ -576,9 +733,8 @@ def _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, 
             if k_mask >= 0:
                 k = _popcount(k_mask)
                 c = capsum[k] / k if k > 0 else np.inf
-                cost[root, r] = cost[r, root] = c
-                shared[root, r] = shared[r, root] = k
-                rank[root, r] = rank[r, root] = _rank(c, k, size[root] - 1 + size[r] - 1, J, tau, min_shared,
+                cost[sroot, s] = cost[s, sroot] = c
+                rank[sroot, s] = rank[s, sroot] = _rank(c, k, size[root] - 1 + size[r] - 1, J, tau, min_shared,
                                                       alpha, beta)
                 continue
         tot[:] = 0.0
@@ -632,15 +788,13 @@ def _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, 
                 total += c if c < cap else cap
                 k += 1
         c = total / k if k > 0 else np.inf
-        cost[root, r] = cost[r, root] = c
-        shared[root, r] = shared[r, root] = k
-        rk = _rank(c, k, size[root] - 1 + size[r] - 1, J, tau, min_shared, alpha, beta)
-        rank[root, r] = rank[r, root] = rk
+        cost[sroot, s] = cost[s, sroot] = c
+        rank[sroot, s] = rank[s, sroot] = _rank(c, k, size[root] - 1 + size[r] - 1, J, tau, min_shared, alpha, beta)
 
 
 @njit(cache=True, inline="always")
 def _clear(m, cost, rank):
-    """Set row and column m of the symmetric ``cost`` and ``rank`` to inf.
+    """Set row and column m (a slot) of the symmetric ``cost`` and ``rank`` to inf.
 
     Only the finite entries are touched, found along the row (rank is finite only where cost is):
     clearing whole columns costs a cache miss per row, and in a guided frame most entries are
@@ -673,13 +827,8 @@ def _join(root, other, owner, head, tail, nxt, size, cam_in, M, B, nv, gmask):
 
 
 @njit(cache=True)
-def _merge(a, b, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank, near,
-           centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask):
-    """Merge the groups of a and b (the root stays the smaller index) and refresh its costs."""
-    n = owner.shape[0]
-    root, other = (a, b) if a < b else (b, a)
-    _join(root, other, owner, head, tail, nxt, size, cam_in, M, B, nv, gmask)
-    _solve_skeleton(M[root], B[root], nv[root], skel[root])
+def _lone_rays(root, other, nv, lone_o, lone_d, J):
+    """A merged group's lone rays: a joint seen by one member keeps that member's ray."""
     for j in range(J):
         if nv[root, j] == 1:
             if not np.isfinite(lone_d[root, j, 0]):
@@ -688,27 +837,41 @@ def _merge(a, b, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, l
         else:
             lone_o[root, j] = np.nan
             lone_d[root, j] = np.nan
-    for r in range(n):
-        near[r] = min(cost[root, r], cost[other, r]) < REFRESH_REACH * tau
-    _clear(other, cost, rank)
-    _clear(root, cost, rank)
-    _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, dirs, valid, cost, shared, rank,
+
+
+@njit(cache=True)
+def _merge(sa, sb, slot_root, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank,
+           near, centers, dirs, valid, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask):
+    """Merge the groups of slots sa and sb (the root stays the smaller index) and refresh its costs."""
+    sroot, sother = (sa, sb) if sa < sb else (sb, sa)
+    root, other = slot_root[sroot], slot_root[sother]
+    _join(root, other, owner, head, tail, nxt, size, cam_in, M, B, nv, gmask)
+    _solve_skeleton(M[root], B[root], nv[root], skel[root])
+    _lone_rays(root, other, nv, lone_o, lone_d, J)
+    for s in range(slot_root.shape[0]):
+        near[s] = min(cost[sroot, s], cost[sother, s]) < REFRESH_REACH * tau
+    _clear(sother, cost, rank)
+    _clear(sroot, cost, rank)
+    _refresh(sroot, near, slot_root, head, nxt, owner, size, skel, lone_o, lone_d, centers, dirs, valid, cost, rank,
              J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask)
 
 
 @njit(cache=True)
-def _merge_seeds(seed_edges, d2, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank,
-                 near, centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt,
-                 cones, gmask, edges):
-    """Merge the seed associations all at once, then refresh each merged group's costs once.
+def _join_seeds(seed_edges, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, centers, dirs,
+                valid, gmask, edges):
+    """Merge the seed associations all at once (before any cost is measured).
 
-    One :func:`_merge` per seed would refresh the growing group against the track's remaining poses
-    after every merge: m^2 cost evaluations for a track seen by m cameras. Here the groups are
-    joined first (members, normal equations and lone rays exactly as :func:`_merge` leaves them),
-    their skeletons solved, and each refreshed against the groups within ``REFRESH_REACH * tau``
-    (2D-2D, ``d2``) of any of its poses. Returns the number of edges written to ``edges``.
+    One merge per seed would refresh the growing group against the track's remaining poses after
+    every merge: m^2 cost evaluations for a track seen by m cameras. Here the groups are joined
+    first (members, normal equations and lone rays as :func:`_merge` leaves them) and their
+    skeletons solved; :func:`_seed_costs` then measures each merged group once.
+
+    Returns
+    -------
+    n_edges : int, edges written to ``edges``
+    touched : (n,) bool, the roots of the merged groups
     """
-    n = owner.shape[0]
+    n, J = valid.shape
     n_edges = 0
     touched = np.zeros(n, np.bool_)
     for e in range(seed_edges.shape[0]):
@@ -736,28 +899,40 @@ def _merge_seeds(seed_edges, d2, owner, head, tail, nxt, size, cam_in, M, B, nv,
                         lone_o[root, j] = centers[m]
                         lone_d[root, j] = dirs[m, j]
                     m = nxt[m]
-    reach = np.empty(n)
-    for root in range(n):
+    return n_edges, touched
+
+
+@njit(cache=True)
+def _seed_costs(pi, pk, pcost, pshared, pairs, touched, slot_root, slot_of, owner, head, nxt, size, skel, lone_o,
+                lone_d, cost, rank, near, centers, dirs, valid, J, tau, cap, min_shared, alpha, beta, points_mode,
+                tot, cnt, cones, gmask):
+    """Fill the slot tables once the seeds are merged.
+
+    Two single poses keep their 2D-2D pair cost (Eq. 1, 4); each merged group is measured against
+    the groups with a pose within ``REFRESH_REACH * tau`` (2D-2D) of any of its poses, in root
+    order (a later group's measure of an earlier one is the one kept).
+    """
+    for p in range(pi.shape[0]):
+        a, b = pi[p], pk[p]
+        sa, sb = slot_of[a], slot_of[b]
+        if sa >= 0 and sb >= 0 and size[a] == 1 and size[b] == 1:
+            cost[sa, sb] = cost[sb, sa] = pcost[p]
+            rank[sa, sb] = rank[sb, sa] = _rank(pcost[p], pshared[p], 0, J, tau, min_shared, alpha, beta)
+    indptr, nbr, val = pairs
+    for sroot in range(slot_root.shape[0]):
+        root = slot_root[sroot]
         if not touched[root]:
             continue
-        reach[:] = np.inf
-        m = head[root]
-        while m >= 0:
-            for q in range(n):
-                if d2[m, q] < reach[q]:
-                    reach[q] = d2[m, q]
-            m = nxt[m]
         near[:] = False
-        for q in range(n):
-            if reach[q] < REFRESH_REACH * tau:
-                near[owner[q]] = True
         m = head[root]
         while m >= 0:
-            _clear(m, cost, rank)
+            for e in range(indptr[m], indptr[m + 1]):
+                if val[e] < REFRESH_REACH * tau:
+                    near[slot_of[owner[nbr[e]]]] = True
             m = nxt[m]
-        _refresh(root, near, head, nxt, owner, size, skel, lone_o, lone_d, centers, dirs, valid, cost, shared, rank,
-                 J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask)
-    return n_edges
+        _clear(sroot, cost, rank)
+        _refresh(sroot, near, slot_root, head, nxt, owner, size, skel, lone_o, lone_d, centers, dirs, valid, cost,
+                 rank, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask)
 
 
 @njit(cache=True)
@@ -804,11 +979,13 @@ def _best(rowmin, rowarg):
 
 
 @njit(cache=True)
-def run(cam, num_cameras, centers, dirs, valid, conf, uv, flip, d2, w2,
+def run(cam, num_cameras, centers, dirs, valid, conf, uv, flip, pi, pk, pcost, pshared,
         tau, min_shared, alpha, beta, check_implied, split_rule, eps_px, cap, min_agreement, agreement_m,
         confirm_seeds, points_mode, seed_edges):
     """Algorithm 1: while a valid association exists, accept the best-ranked one.
 
+    ``pi, pk`` (P,) are the frame's pose pairs (each once), ``pcost`` (P,) their capped 2D-2D costs
+    (Eq. 1, 4; metres) and ``pshared`` (P,) their shared joints; a pair not listed is no candidate.
     ``seed_edges`` (S, 2) are associations made before the loop (poses matched to a tracked
     person); they are merged as given, without the validity test.
 
@@ -853,47 +1030,57 @@ def run(cam, num_cameras, centers, dirs, valid, conf, uv, flip, d2, w2,
     cam_in = np.zeros((n, num_cameras), np.bool_)
     for p in range(n):
         cam_in[p, cam[p]] = True
-    cost = d2.copy()
-    shared = w2.copy()
-    rank = np.full((n, n), np.inf)
-    for a in range(n):
-        for b in range(n):
-            if a != b:
-                rank[a, b] = _rank(cost[a, b], shared[a, b], 0, J, tau, min_shared, alpha, beta)
-    checked = np.zeros((n, n), np.bool_)
-    near = np.zeros(n, np.bool_)
     tmp = np.empty((J, 3))
     tot = np.zeros(J)
     cnt = np.zeros(J, np.int64)
     cones = pose_cones(centers, dirs, valid)
     gmask = valid_masks(valid)
-    n_edges = _merge_seeds(seed_edges, d2, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d,
-                           cost, rank, near, centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta,
-                           points_mode, tot, cnt, cones, gmask, edges)
-    rowmin = np.full(n, np.inf)
-    rowarg = np.full(n, -1)
-    for r in range(n):
+    pairs = pair_rows(n, pi, pk, pcost)
+    n_edges, touched = _join_seeds(seed_edges, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o,
+                                   lone_d, centers, dirs, valid, gmask, edges)
+    # Slots: the groups now, in root order (a merge keeps the smaller root, so the order holds).
+    slot_of = np.full(n, -1)
+    G = 0
+    for p in range(n):
+        if owner[p] == p:
+            slot_of[p] = G
+            G += 1
+    slot_root = np.empty(G, np.int64)
+    for p in range(n):
+        if slot_of[p] >= 0:
+            slot_root[slot_of[p]] = p
+    cost = np.full((G, G), np.inf)
+    rank = np.full((G, G), np.inf)
+    checked = np.zeros((G, G), np.bool_)
+    near = np.zeros(G, np.bool_)
+    _seed_costs(pi, pk, pcost, pshared, pairs, touched, slot_root, slot_of, owner, head, nxt, size, skel, lone_o,
+                lone_d, cost, rank, near, centers, dirs, valid, J, tau, cap, min_shared, alpha, beta, points_mode,
+                tot, cnt, cones, gmask)
+    rowmin = np.full(G, np.inf)
+    rowarg = np.full(G, -1)
+    for r in range(G):
         _row_min(rank, r, rowmin, rowarg)
     while True:
-        a, b = _best(rowmin, rowarg)
-        if a < 0:
+        sa, sb = _best(rowmin, rowarg)
+        if sa < 0:
             break
-        if not _valid(a, b, head, nxt, size, cam_in, cam, uv, valid, d2, skel, lone_o, lone_d, centers, dirs,
+        a, b = slot_root[sa], slot_root[sb]
+        if not _valid(a, b, head, nxt, size, cam_in, cam, uv, valid, pairs, skel, lone_o, lone_d, centers, dirs,
                       flip, tau, split_rule, eps_px, check_implied, min_agreement, agreement_m):
-            rank[a, b] = rank[b, a] = np.inf
-            _rows_changed(rank, a, b, rowmin, rowarg)
+            rank[sa, sb] = rank[sb, sa] = np.inf
+            _rows_changed(rank, sa, sb, rowmin, rowarg)
             stats[1] += 1
             continue
-        if confirm_seeds and size[a] == 1 and size[b] == 1 and not checked[a, b]:
-            checked[a, b] = checked[b, a] = True
+        if confirm_seeds and size[a] == 1 and size[b] == 1 and not checked[sa, sb]:
+            checked[sa, sb] = checked[sb, sa] = True
             if not _confirmed(a, b, cam, centers, dirs, valid, M, B, nv, tau, cap, min_shared, tmp, cones):
-                rank[a, b] = rank[b, a] = rank[a, b] + DEFERRED
-                _rows_changed(rank, a, b, rowmin, rowarg)
+                rank[sa, sb] = rank[sb, sa] = rank[sa, sb] + DEFERRED
+                _rows_changed(rank, sa, sb, rowmin, rowarg)
                 stats[2] += 1
                 continue
-        _merge(a, b, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank, near,
-               centers, dirs, valid, shared, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask)
-        _rows_changed(rank, a, b, rowmin, rowarg)
+        _merge(sa, sb, slot_root, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, cost, rank,
+               near, centers, dirs, valid, J, tau, cap, min_shared, alpha, beta, points_mode, tot, cnt, cones, gmask)
+        _rows_changed(rank, sa, sb, rowmin, rowarg)
         edges[n_edges, 0], edges[n_edges, 1] = a, b
         n_edges += 1
         stats[0] += 1
@@ -908,13 +1095,16 @@ def warm_up() -> None:
     """
     n, J = 2, 2
     f = np.zeros
+    one = np.array([0], np.int64)
     run(np.array([0, 1], np.int64), 2, f((n, 3)), np.ones((n, J, 3)) / np.sqrt(3.0), np.ones((n, J), np.bool_),
-        np.ones((n, J)), f((n, J, 2)), np.array([1, 0], np.int64), np.full((n, n), np.inf), f((n, n), np.int64),
+        np.ones((n, J)), f((n, J, 2)), np.array([1, 0], np.int64), one, one + 1, np.full(1, np.inf), f(1, np.int64),
         0.1, 3, 1.0, 1.0, True, True, 2.0, 0.15, 0.7, 0.3, True, False, np.zeros((0, 2), np.int64))
     idx = np.arange(J, dtype=np.intp)
     joint_distances(f((n, 3)), np.ones((n, J, 3)) / np.sqrt(3.0), np.ones((n, J), np.bool_),
                     np.array([0], np.intp), np.array([1], np.intp), idx, idx)
     pair_summary(np.ones((1, J)), 0.15, 0.3)
+    guided_pairs(np.array([0, -1], np.int64), np.array([0, 1], np.int64), False, np.ones((2, 2), np.bool_),
+                 np.zeros((0, 0), np.bool_))
     skeleton_costs(f((n, 3)), np.ones((n, J, 3)) / np.sqrt(3.0), np.ones((n, J), np.bool_), f((1, J, 3)), 0.15)
     gather_groups(np.array([0, 1], np.intp), np.ones((n, J)), np.ones((n, J, 3)), f((n, J, 2)),
                   np.array([0, 1], np.intp), np.array([0, 2], np.intp), 2)

@@ -34,7 +34,7 @@ from scipy.optimize import linear_sum_assignment
 
 from . import _algorithm1
 from .camera import Rig
-from .costs import PoseViews, pairwise_2d2d
+from .costs import PoseViews
 from .correction import CorrectionParams, correct_swaps, exchange_flipped, swaps_against_skeletons
 from .skeleton import Skeleton
 from .structures import SWAP_BITS, FrameDetections, FrameResult, JointStatus
@@ -240,11 +240,12 @@ def run_algorithm1(views: PoseViews, num_cameras: int, skeleton: Skeleton,
         ``accepted``, ``rejected`` (invalid candidates) and ``deferred`` (unconfirmed seeds).
     """
     n = len(views)
-    d2, w2, _ = pairwise_2d2d(views, params.joint_cost_cap_m)
+    i, k, _, cost, shared, _ = views.pair_summary(params.joint_cost_cap_m)
     cap = np.inf if params.joint_cost_cap_m is None else float(params.joint_cost_cap_m)
     edges, stats = _algorithm1.run(
         views.cam.astype(np.int64), int(num_cameras), views.centers, views.dirs, views.valid, views.conf,
-        views.uv, skeleton.flip_index.astype(np.int64), d2, w2.astype(np.int64),
+        views.uv, skeleton.flip_index.astype(np.int64), i.astype(np.int64), k.astype(np.int64),
+        np.ascontiguousarray(cost, dtype=float), shared.astype(np.int64),
         float(params.tau_m), int(params.min_shared_joints), float(params.rank_joint_exponent),
         float(params.rank_group_exponent), bool(params.check_implied), bool(params.split_rule),
         float(params.split_identical_px), cap, float(params.min_agreement), float(params.agreement_m),

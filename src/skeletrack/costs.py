@@ -298,6 +298,19 @@ class PoseViews:
             keep[lone] = self._near[u, person]
         return keep
 
+    def _kept_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The pairs :meth:`_pair_mask` keeps, listed without going through all n^2 pairs (compiled:
+        each person's own pairs, those of a pose of nobody with the poses of the people it may
+        belong to, and those of two poses of nobody); (i, k), i < k, in ``np.triu_indices`` order."""
+        people = self._people.astype(np.int64)
+        top = int(np.bincount(people[people >= 0]).max()) if np.any(people >= 0) else 0
+        limit = 0 < self._partners < top - 1
+        table = partner_offsets(top, self._partners) if limit else np.zeros((1, 1), dtype=bool)
+        near = self._near if limit and self._near is not None and self._near.size else np.zeros((0, 0), bool)
+        i, k = _algorithm1.guided_pairs(people, self.cam.astype(np.int64), limit, table,
+                                        np.ascontiguousarray(near, dtype=bool))
+        return i.astype(np.intp), k.astype(np.intp)
+
     def reset_cache(self, rows: np.ndarray | None = None) -> None:
         """Note that the poses ``rows`` (default: all) were edited in place.
 
@@ -329,11 +342,12 @@ class PoseViews:
         d : (P, J) float64, metres; NaN where either pose lacks the joint.
         """
         if self._pairs is None:
-            i, k = _upper_pairs(len(self))
-            keep = self.cam[i] != self.cam[k]
-            if self._people is not None:
-                keep[keep] = self._pair_mask(i[keep], k[keep])
-            i, k = i[keep], k[keep]
+            if self._people is None:
+                i, k = _upper_pairs(len(self))
+                keep = self.cam[i] != self.cam[k]
+                i, k = i[keep], k[keep]
+            else:
+                i, k = self._kept_pairs()
             self._pairs = (i, k, self._joint_distances(i, k))
         elif self._stale is not None:
             i, k, d = self._pairs
