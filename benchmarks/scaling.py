@@ -39,7 +39,9 @@ two cameras (truth labels), and the median time per frame of each stage, ms:
   ``pipeline.reconstruct`` (track-guided association, tracking, refinement) divided by the frames;
   ``guided``: the per-frame step (correction + association + triangulation) inside that run, where
   each tracked person is predicted into the frame and takes its poses first, so that fewer pose
-  pairs are compared than in the unguided stages of the table.
+  pairs are compared than in the unguided stages of the table: the median over the frames that
+  had tracks to guide them (the run's first frames have none and run the unguided step; the JSON
+  also has the mean over all frames, ``pipeline_associate_mean_ms``).
 
 The per-frame stages run one after the other on every frame after two warm-up frames (numba
 compiles the association kernels on first use), each in this process. ``--repeat N`` measures each
@@ -47,7 +49,8 @@ grid point N times and keeps each figure's minimum; the share of wall time the p
 is printed, as other work on the machine inflates every figure; ``--clock cpu`` times by the
 process's CPU time instead of the wall clock, which such work disturbs much less. Growth exponents are the
 least-squares slopes of log time against log cameras (or people), over the whole sweep and over
-its upper half (where fixed costs matter less). Then the slowest stage at the largest grid point of
+its upper half (where fixed costs matter less), for every column including ``pipeline`` and
+``guided``. Then the slowest stage at the largest grid point of
 each sweep is profiled (cProfile, only while that stage runs): numba-compiled kernels show as one
 entry whose own time is all the compiled work.
 
@@ -236,11 +239,17 @@ def measure(scene, config, warmup: int = 2) -> dict:
     import skeletrack.pipeline as pl
 
     cfg = pipeline_config(config)
-    refine_s, step_s = [0.0], [0.0]
-    with _timing(pl, "refine_tracks", refine_s) as has_refine, _timing(pl, "associate_frame", step_s) as has_step:
+    refine_s, step_s, steps = [0.0], [0.0], []
+    with _timing(pl, "refine_tracks", refine_s) as has_refine, \
+            _timing(pl, "associate_configured", step_s, steps) as has_step:
         t0 = clock()
         rec = reconstruct(scene.detections, cfg)
         whole = clock() - t0
+    if not has_step:
+        raise RuntimeError("skeletrack.pipeline no longer calls associate_configured: update this benchmark")
+    # The guided step: frames where tracked people were predicted into the frame (the first frames
+    # of a run have no tracks yet and run the unguided step).
+    guided = [t for t, (args, kwargs) in steps if _predicted(args, kwargs)]
     tm = rec.timings
     out = {"read": read_ms}
     for i, s in enumerate(FRAME_STAGES):
@@ -250,15 +259,24 @@ def measure(scene, config, warmup: int = 2) -> dict:
     out["total"] = float(sum(out[s] for s in STAGES))
     out["pipeline"] = read_ms + whole * 1e3 / T
     out["associate_frame_median"] = float(np.median(rows[:, -1]))
-    out["pipeline_associate_ms"] = (step_s[0] if has_step else tm.get("associate", 0.0)) * 1e3 / T
+    out["pipeline_associate_ms"] = float(np.median(guided)) * 1e3 if guided else float("nan")
+    out["pipeline_associate_mean_ms"] = step_s[0] * 1e3 / T  # every frame, the unguided first ones too
+    out["guided_frames"] = len(guided)
     out["pipeline_track_ms"] = tm.get("track", 0.0) * 1e3 / T  # wall clock, the library's own
     out["tracks"] = len(rec.tracks)
     return out
 
 
+def _predicted(args, kwargs) -> bool:
+    """Was ``associate_configured(rig, skeleton, frame, config, predicted)`` given tracked people?"""
+    predicted = kwargs.get("predicted", args[4] if len(args) > 4 else None)
+    return predicted is not None and len(predicted) > 0
+
+
 @contextlib.contextmanager
-def _timing(module, name: str, acc: list):
-    """Add the time spent in ``module.name`` (a function the pipeline calls by that name) to acc[0].
+def _timing(module, name: str, acc: list, calls: list | None = None):
+    """Add the time spent in ``module.name`` (a function the pipeline calls by that name) to acc[0];
+    with ``calls``, also append ``(seconds, (args, kwargs))`` of every call.
 
     Yields False, and measures nothing, when the module has no such function any more.
     """
@@ -272,7 +290,10 @@ def _timing(module, name: str, acc: list):
         try:
             return original(*args, **kwargs)
         finally:
-            acc[0] += clock() - t0
+            dt = clock() - t0
+            acc[0] += dt
+            if calls is not None:
+                calls.append((dt, (args, kwargs)))
 
     setattr(module, name, wrapped)
     try:
@@ -295,9 +316,11 @@ def exponents(rows: list[dict], var: str) -> dict[str, dict[str, float]]:
     xs = np.array([r[var] for r in rows], float)
     upper = xs >= np.median(xs)
     out = {}
-    for s in ("poses",) + STAGES + ("total",):
-        ys = np.array([r[s] for r in rows], float)
-        out[s] = {"all": fit_exponent(xs, ys), "upper": fit_exponent(xs[upper], ys[upper])}
+    columns = {s: s for s in ("poses",) + STAGES + ("total", "pipeline")}
+    columns["guided"] = "pipeline_associate_ms"
+    for name, key in columns.items():
+        ys = np.array([r[key] for r in rows], float)
+        out[name] = {"all": fit_exponent(xs, ys), "upper": fit_exponent(xs[upper], ys[upper])}
     return out
 
 
