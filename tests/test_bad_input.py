@@ -1322,9 +1322,9 @@ def test_track_repeated_frame(results):
         track([results[0], results[0], results[1]])
 
 
-@pytest.mark.parametrize("fps", [0.0, -5.0])
+@pytest.mark.parametrize("fps", [0.0, -5.0, float("nan"), float("inf"), True, "30"])
 def test_track_non_positive_fps(results, fps):
-    with pytest.raises(ValueError, match=r"fps"):
+    with pytest.raises(ValueError, match=r"fps .*must be a positive, finite number of frames per second"):
         track(results, fps=fps)
 
 

@@ -37,6 +37,7 @@ from .factors import (
     joint_key,
     make_cameras,
 )
+from .structures import check_fps
 
 __all__ = ["RefinementParams", "RefinementResult", "TrackProblem", "bone_lengths", "refine_track", "refine_tracks"]
 
@@ -214,9 +215,7 @@ class TrackProblem:
             ``track 3: obs_px must be (T, J, C, 2) = (4, 17, 4, 2) ...; got (4, 25, 4, 2)``.
         """
         what = f"track {self.track_id}"
-        fps = self.fps
-        if isinstance(fps, (bool, np.bool_)) or not isinstance(fps, (int, float, np.number)) or not 0 < fps < np.inf:
-            raise ValueError(f"{what}: fps must be a positive number of frames per second; got {fps!r}")
+        check_fps(self.fps, f"{what}: fps", required=True)
         frames = np.shape(self.frames)
         if len(frames) != 1:
             raise ValueError(f"{what}: frames must be (T,); got {frames}")

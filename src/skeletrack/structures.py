@@ -24,8 +24,36 @@ __all__ = [
     "Track",
     "Reconstruction",
     "check_keypoints",
+    "check_fps",
     "SWAP_BITS",
 ]
+
+
+def check_fps(fps, what: str = "fps", *, required: bool = False) -> float | None:
+    """A frame rate as a float: the one check of every stage and writer that takes one.
+
+    Parameters
+    ----------
+    fps : number or None
+    what : str
+        Its name in the message (``"track 3: fps"``).
+    required : bool
+        Whether None is an error (else it is returned).
+
+    Raises
+    ------
+    ValueError
+        ``fps`` is not a positive, finite number (booleans and strings are not numbers here), or is
+        None when required.
+    """
+    if fps is None:
+        if required:
+            raise ValueError(f"{what} is required (the frame rate, Hz: give it from the input or with --fps)")
+        return None
+    if isinstance(fps, (bool, np.bool_)) or not isinstance(fps, (int, float, np.integer, np.floating)) \
+            or not 0 < fps < np.inf:
+        raise ValueError(f"{what} must be a positive, finite number of frames per second; got {fps!r}")
+    return float(fps)
 
 #: Bits of a swap mask: which left/right limb pairs swap correction exchanged in a 2D pose.
 SWAP_BITS = {"arms": 1, "legs": 2}

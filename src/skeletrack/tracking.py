@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .structures import FrameResult, Track
+from .structures import FrameResult, Track, check_fps
 
 __all__ = ["TrackingParams", "track", "link_offline", "IncrementalTracker", "ReleasedFrame",
            "postprocess_track", "skeleton_cost"]
@@ -384,9 +384,7 @@ def track(results: list[FrameResult], params: TrackingParams = TrackingParams(),
     ValueError
         ``fps`` is not a positive finite number, or a frame number appears twice in ``results``.
     """
-    if fps is not None and (isinstance(fps, (bool, np.bool_)) or not isinstance(fps, (int, float, np.number))
-                            or not 0 < fps < np.inf):
-        raise ValueError(f"fps must be a positive number of frames per second (or None for params.fps); got {fps!r}")
+    check_fps(fps, "fps (or None for params.fps)")
     frames = [r.frame for r in results]
     if len(set(frames)) != len(frames):
         numbers, counts = np.unique(frames, return_counts=True)

@@ -69,7 +69,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..skeleton import Skeleton, get_skeleton
-from ..structures import Reconstruction, Track
+from ..structures import Reconstruction, Track, check_fps
 from ._util import atomic_file, atomic_path, atomic_write_bytes, read_text
 
 __all__ = [
@@ -116,20 +116,6 @@ _C3D_EXTRA = 'pip install "skeletrack[c3d]"'
 
 
 # ----- shared helpers ---------------------------------------------------------------------------
-
-def _check_fps(fps, *, required: bool) -> float | None:
-    """fps as a float; ValueError for <= 0, non-finite, or None when required."""
-    if fps is None:
-        if required:
-            raise ValueError("fps is required (the frame rate, Hz: give it from the input or with --fps)")
-        return None
-    if isinstance(fps, bool) or not isinstance(fps, (int, float, np.integer, np.floating)):
-        raise ValueError(f"fps must be a number of frames per second; got {fps!r}")
-    fps = float(fps)
-    if not math.isfinite(fps) or fps <= 0:
-        raise ValueError(f"fps must be a positive, finite number of frames per second; got {fps!r}")
-    return fps
-
 
 def _rate_str(fps: float) -> str:
     return str(int(fps)) if float(fps).is_integer() else repr(float(fps))
@@ -205,7 +191,7 @@ def point_table(rec: Reconstruction, fps: float | None = None) -> PointTable:
         rows = np.searchsorted(frames, tf)
         points[rows, k] = tp
         present[rows, k] = True
-    fps = _check_fps(fps if fps is not None else rec.fps, required=False)
+    fps = check_fps(fps if fps is not None else rec.fps, required=False)
     return PointTable(frames, ids, tuple(sk.joints), points, present, fps, sk.name)
 
 
@@ -305,7 +291,7 @@ def write_trc(
     -------
     >>> write_trc(rec.tracks[0], rec.skeleton, "pose-3d/walk_track0.trc", fps=30)  # doctest: +SKIP
     """
-    fps = _check_fps(fps, required=True)
+    fps = check_fps(fps, required=True)
     sk = get_skeleton(skeleton)
     frames, points = _check_track(track, sk.num_joints)
     if not len(frames):
@@ -355,7 +341,7 @@ def write_trc_files(
     ValueError
         As :func:`write_trc`.
     """
-    fps = _check_fps(fps, required=True)
+    fps = check_fps(fps, required=True)
     folder = Path(folder)
     return _write_track_trcs(rec, lambda t: folder / f"{stem}_track{int(t.id)}.trc", fps,
                              marker_names=marker_names, y_up=y_up)
@@ -458,7 +444,7 @@ def write_pose2sim_outputs(
     >>> write_pose2sim_outputs(rec, "Demo_MultiPerson", fps=60)  # doctest: +SKIP
     [PosixPath('Demo_MultiPerson/pose-3d/Demo_MultiPerson_P0_0-99.trc'), ...]
     """
-    fps = _check_fps(fps, required=True)
+    fps = check_fps(fps, required=True)
     project = Path(project_dir)
     name = Path(os.path.realpath(project)).name
     out = project / "pose-3d"
@@ -526,7 +512,7 @@ def write_c3d(rec: Reconstruction, path: str | os.PathLike, fps: float) -> Path:
     -------
     >>> write_c3d(rec, "out.c3d", fps=50)  # doctest: +SKIP
     """
-    fps = _check_fps(fps, required=True)
+    fps = check_fps(fps, required=True)
     ezc3d = _ezc3d()
     table = point_table(rec, fps)
     if not len(table.frames):
@@ -633,7 +619,7 @@ def write_csv(
     -------
     >>> write_csv(rec, "out.csv", fps=30)  # doctest: +SKIP
     """
-    fps = _check_fps(fps, required=False)
+    fps = check_fps(fps, required=False)
     table = point_table(rec, fps)
     with CsvStream(path, table.joints, fps, decimals=decimals) as out:
         for t, frame in enumerate(table.frames.tolist()):
@@ -659,7 +645,7 @@ class CsvStream:
                  decimals: int = _DECIMALS):
         self.path = Path(path)
         self.joints = list(joints)
-        self.fps = _check_fps(fps, required=False)
+        self.fps = check_fps(fps, required=False)
         self.decimals = decimals
         self.rows = 0
         self._cm = None
@@ -762,7 +748,7 @@ def write_npz(rec: Reconstruction, path: str | os.PathLike, fps: float | None = 
     >>> np.load("out.npz")["points"].shape  # doctest: +SKIP
     (300, 4, 25, 3)
     """
-    table = point_table(rec, _check_fps(fps, required=False))
+    table = point_table(rec, check_fps(fps, required=False))
     buf = io.BytesIO()
     np.savez_compressed(
         buf,

@@ -37,7 +37,7 @@ from ..errors import InputError
 from ..io._util import discard_file, replace_file
 from ..io.matching import match_folders
 from ..skeleton import Skeleton
-from ..structures import Reconstruction
+from ..structures import Reconstruction, check_fps
 
 __all__ = [
     "PALETTE",
@@ -668,9 +668,7 @@ def render_sequence(rec: Reconstruction, rig: Rig, out: str | os.PathLike, frame
     else:
         views = list(rig.names)
     per_camera = camera is None and not grid
-    fps = float(fps or rec.fps or 30.0)
-    if not (fps > 0 and math.isfinite(fps)):
-        raise ValueError(f"fps must be a positive number of frames per second; got {fps}")
+    fps = check_fps(fps or rec.fps or 30.0)
     own = not isinstance(images, Backgrounds) and images is not None
     if images is None or isinstance(images, Backgrounds):
         backgrounds = images
