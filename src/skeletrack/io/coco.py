@@ -79,7 +79,7 @@ from ..errors import InputError
 from ..skeleton import Skeleton, get_skeleton, guess_skeleton
 from ..structures import DetectionSequence, FrameDetections, check_keypoints
 from ._util import frame_number, load_json, numeric_array, resolve_skeleton, short_repr
-from .matching import match_folders
+from .matching import match_rig
 
 __all__ = ["read_coco", "is_coco", "FRAME_KEYS"]
 
@@ -449,18 +449,9 @@ def _discover(root: Path) -> tuple[list[str], list[Path], str]:
 
 def _cameras(root: Path, rig: Rig) -> tuple[Rig, list[_Camera]]:
     names, paths, kind = _discover(root)
-    try:
-        mapping = match_folders(rig.names, names, what=kind)
-    except InputError as e:
-        raise InputError(e.message, root) from None
-    by_camera = {cam: paths[names.index(n)] for n, cam in mapping.items()}
-    used = [n for n in rig.names if n in by_camera]
-    left_out = [n for n in rig.names if n not in by_camera]
-    if left_out:
-        logger.info("%s: %d cameras have no detections and are left out: %s", root, len(left_out), left_out)
+    sub, inputs = match_rig(rig, dict(zip(names, paths)), root, what=kind)
     cameras = []
-    for name in used:
-        p = by_camera[name]
+    for name, p in zip(sub.names, inputs):
         if p.is_file():
             cameras.append(_Camera(name, sequence=_sequence_frames(load_json(p), p)))
             continue
@@ -472,7 +463,7 @@ def _cameras(root: Path, rig: Rig) -> tuple[Rig, list[_Camera]]:
                 cameras.append(_Camera(name, sequence=_sequence_frames(doc, only)))
                 continue
         cameras.append(_Camera(name, files=files))
-    return rig.subset(used), cameras
+    return sub, cameras
 
 
 def _guess(cameras: list[_Camera], frames: list[int], root: Path) -> Skeleton:

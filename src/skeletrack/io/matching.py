@@ -11,12 +11,20 @@ the folder's (or, failing any such camera, the folder's tokens occur in the came
 
 from __future__ import annotations
 
+import logging
+import os
 import re
-from typing import Iterable, Sequence
+from typing import TYPE_CHECKING, Iterable, Mapping, Sequence, TypeVar
 
 from ..errors import InputError
 
-__all__ = ["name_tokens", "match_folders"]
+if TYPE_CHECKING:
+    from ..camera import Rig
+
+__all__ = ["name_tokens", "match_folders", "match_rig"]
+
+logger = logging.getLogger(__name__)
+T = TypeVar("T")
 
 _TOKEN = re.compile(r"[^\W\d_]+|\d+")
 
@@ -107,3 +115,43 @@ def match_folders(
         if len(folders) > 1:
             raise InputError(f"ambiguous {what}s: {folders} all match camera {cam!r}; keep one")
     return result
+
+
+def match_rig(rig: "Rig", inputs: Mapping[str, T], root: str | os.PathLike, *, what: str = "folder",
+              missing: str = "detections") -> tuple["Rig", list[T]]:
+    """The rig's cameras that have an input, in calibration order, with their inputs.
+
+    Parameters
+    ----------
+    rig : Rig
+    inputs : mapping name -> input
+        The per-camera inputs (folders, files) by the name they give their camera, matched with
+        :func:`match_folders`.
+    root : path-like
+        Where the inputs were found: named by a matching error and by the log line.
+    what : str
+        What an input is, for :func:`match_folders`'s errors.
+    missing : str
+        What a left-out camera lacks, for the log line.
+
+    Returns
+    -------
+    (Rig, list)
+        The cameras with an input and their inputs. Cameras without one are logged (one line) and
+        left out.
+
+    Raises
+    ------
+    InputError
+        An input matches no camera or is ambiguous, against ``root``.
+    """
+    try:
+        mapping = match_folders(rig.names, list(inputs), what=what)
+    except InputError as e:
+        raise InputError(e.message, root) from None
+    by_camera = {cam: inputs[name] for name, cam in mapping.items()}
+    used = [n for n in rig.names if n in by_camera]
+    left_out = [n for n in rig.names if n not in by_camera]
+    if left_out:
+        logger.info("%s: %d cameras have no %s and are left out: %s", root, len(left_out), missing, left_out)
+    return rig.subset(used), [by_camera[n] for n in used]

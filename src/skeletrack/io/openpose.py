@@ -28,7 +28,7 @@ from ..errors import InputError
 from ..skeleton import Skeleton, get_skeleton, guess_skeleton
 from ..structures import DetectionSequence, FrameDetections, check_keypoints
 from ._util import atomic_write_text, frame_number, load_json, resolve_skeleton, short_repr
-from .matching import match_folders
+from .matching import match_rig
 
 __all__ = ["read_openpose", "write_openpose", "camera_folders"]
 
@@ -65,16 +65,7 @@ def camera_folders(root: str | os.PathLike, rig: Rig) -> tuple[Rig, list[Path]]:
     subdirs = sorted(d for d in root.iterdir() if d.is_dir() and not d.name.startswith("."))
     if not subdirs:
         raise InputError("no camera subfolders: expected one subfolder of JSON files per camera", root)
-    try:
-        mapping = match_folders(rig.names, [d.name for d in subdirs])
-    except InputError as e:
-        raise InputError(e.message, root) from None
-    by_camera = {cam: root / folder for folder, cam in mapping.items()}
-    used = [n for n in rig.names if n in by_camera]
-    left_out = [n for n in rig.names if n not in by_camera]
-    if left_out:
-        logger.info("%s: %d cameras have no detection folder and are left out: %s", root, len(left_out), left_out)
-    return rig.subset(used), [by_camera[n] for n in used]
+    return match_rig(rig, {d.name: d for d in subdirs}, root, missing="detection folder")
 
 
 def _list_frames(folder: Path) -> dict[int, Path]:
