@@ -103,22 +103,36 @@ def test_pair_rows_look_up_every_listed_pair_in_any_order():
 
 
 def test_algorithm1_is_indifferent_to_the_order_of_its_pairs():
+    """With and without seeds (the previous frame's skeletons take their poses first, as in a
+    guided frame): the same associations whatever the order the pairs come in."""
+    from skeletrack.association import associate_frame, guide_seeds
+
     scene = make_scene("lab", seed=2, frames=6)
     sk = get_skeleton("body25")
     params = AssociationParams()
     rng = np.random.default_rng(0)
+    previous = None
+    seeded = 0
     for frame in scene.detections:
         views = PoseViews.from_frame(scene.rig, frame.poses, 25)
+        seeds = np.zeros((0, 2), np.int64)
+        if previous is not None:
+            seeds, _ = guide_seeds(views, previous, 0.1, params.min_shared_joints, params.joint_cost_cap_m)
+            seeds = seeds.astype(np.int64)
+            seeded += len(seeds)
+        previous = associate_frame(scene.rig, sk, frame, params).points
         i, kk, _, cost, shared, _ = views.pair_summary(params.joint_cost_cap_m)
         args = (views.cam.astype(np.int64), len(scene.rig), views.centers, views.dirs, views.valid, views.conf,
                 views.uv, sk.flip_index.astype(np.int64))
         rest = (params.tau_m, params.min_shared_joints, params.rank_joint_exponent, params.rank_group_exponent,
                 params.check_implied, params.split_rule, params.split_identical_px, params.joint_cost_cap_m,
-                params.min_agreement, params.agreement_m, params.confirm_seeds, False, np.zeros((0, 2), np.int64))
+                params.min_agreement, params.agreement_m, params.confirm_seeds, False, seeds)
         want = k.run(*args, i.astype(np.int64), kk.astype(np.int64), cost, shared.astype(np.int64), *rest)
         o = rng.permutation(len(i))
         got = k.run(*args, kk[o].astype(np.int64), i[o].astype(np.int64), cost[o], shared[o].astype(np.int64), *rest)
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1])
-        graph, _ = run_algorithm1(views, len(scene.rig), sk, params)
+        graph, _ = run_algorithm1(views, len(scene.rig), sk, params, seeds)
         assert graph.number_of_edges() == len(want[0])
+        assert all(graph.has_edge(a, b) for a, b in seeds.tolist())  # the seeds are accepted as given
+    assert seeded > 0

@@ -157,3 +157,21 @@ def test_guided_pairs_listed_directly_equal_the_filtered_pairs():
         got = views.only_pairs_within(people, partners, near).pair_distances()
         for w, g in zip(want, got):
             np.testing.assert_array_equal(g, w)
+
+
+def test_only_pairs_within_names_mismatched_shapes():
+    from skeletrack.costs import PoseViews
+
+    n, J = 6, 3
+    views = PoseViews(np.arange(n), np.zeros(n, int), np.zeros((n, J, 2)), np.ones((n, J)), np.zeros((n, J, 2)),
+                      np.ones((n, J, 3)) / np.sqrt(3.0), np.zeros((n, 3)))
+    people = np.array([0, 0, 1, 1, -1, 2])
+    with pytest.raises(ValueError, match=r"people must be \(6,\)"):
+        views.only_pairs_within(people[:5])
+    with pytest.raises(ValueError, match=r"people must be"):
+        views.only_pairs_within(np.array([0, 0, 1, 1, -2, 2]))
+    with pytest.raises(ValueError, match=r"near must be \(6, K\) with K >= 3"):
+        views.only_pairs_within(people, 12, np.ones((n, 2), bool))
+    with pytest.raises(ValueError, match=r"near must be"):
+        views.only_pairs_within(people, 12, np.ones((n - 1, 3), bool))
+    assert len(views.only_pairs_within(people, 12, np.ones((n, 3), bool)).pair_distances()[0]) > 0

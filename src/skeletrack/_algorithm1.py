@@ -274,9 +274,9 @@ def guided_pairs(people, cam, limit, table, near):
             lone[u] = p
             u += 1
     use_near = near.shape[0] == n and n > 0
-    bound = 0
+    bound = 0  # each pose's partners after it: its person's later poses and the poses of nobody, or every later pose
     for p in range(n):
-        bound += n_lone + (size[people[p] + 1] if people[p] >= 0 else n)
+        bound += (size[people[p] + 1] - 1 - pos[p] + n_lone) if people[p] >= 0 else n - 1 - p
     out_i = np.empty(bound, np.int64)
     out_k = np.empty(bound, np.int64)
     buf = np.empty(n, np.int64)
@@ -300,13 +300,7 @@ def guided_pairs(people, cam, limit, table, near):
                 if people[c] < 0 or not use_near or near[a, people[c]]:
                     buf[nb] = c
                     nb += 1
-        for e in range(1, nb):  # insertion sort: each source is ascending already
-            x = buf[e]
-            f = e - 1
-            while f >= 0 and buf[f] > x:
-                buf[f + 1] = buf[f]
-                f -= 1
-            buf[f + 1] = x
+        buf[:nb].sort()
         for e in range(nb):
             if cam[buf[e]] != cam[a]:
                 out_i[P], out_k[P] = a, buf[e]
@@ -478,14 +472,14 @@ def pair_rows(n, pi, pk, pcost):
         fill[a] += 1
         nbr[fill[b]], val[fill[b]] = a, pcost[p]
         fill[b] += 1
-    for a in range(n):  # insertion sort: pairs in lexicographic order already give sorted rows
-        for e in range(indptr[a] + 1, indptr[a + 1]):
-            x, c = nbr[e], val[e]
-            f = e - 1
-            while f >= indptr[a] and nbr[f] > x:
-                nbr[f + 1], val[f + 1] = nbr[f], val[f]
-                f -= 1
-            nbr[f + 1], val[f + 1] = x, c
+    for a in range(n):  # pairs in lexicographic order (as the pipeline gives them) fill sorted rows
+        lo, hi = indptr[a], indptr[a + 1]
+        for e in range(lo + 1, hi):
+            if nbr[e] < nbr[e - 1]:
+                order = np.argsort(nbr[lo:hi])
+                nbr[lo:hi] = nbr[lo:hi][order]
+                val[lo:hi] = val[lo:hi][order]
+                break
     return indptr, nbr, val
 
 
@@ -949,8 +943,8 @@ def _row_min(rank, r, rowmin, rowarg):
 def _rows_changed(rank, a, b, rowmin, rowarg):
     """Keep the row minima right after rows and columns a and b of ``rank`` changed.
 
-    With them, the greedy loop finds the best candidate in O(n) instead of a scan of all n^2
-    entries, and picks the same one: the first least entry in row-major order (as ``np.argmin``).
+    With them, the greedy loop finds the best candidate in O(G) instead of a scan of all G^2
+    entries (G slots), and picks the same one: the first least entry in row-major order (as ``np.argmin``).
     """
     _row_min(rank, a, rowmin, rowarg)
     _row_min(rank, b, rowmin, rowarg)
@@ -1103,8 +1097,9 @@ def warm_up() -> None:
     joint_distances(f((n, 3)), np.ones((n, J, 3)) / np.sqrt(3.0), np.ones((n, J), np.bool_),
                     np.array([0], np.intp), np.array([1], np.intp), idx, idx)
     pair_summary(np.ones((1, J)), 0.15, 0.3)
-    guided_pairs(np.array([0, -1], np.int64), np.array([0, 1], np.int64), False, np.ones((2, 2), np.bool_),
-                 np.zeros((0, 0), np.bool_))
+    table = np.ones((2, 2), np.bool_)
+    table.flags.writeable = False  # as costs.partner_offsets gives it
+    guided_pairs(np.array([0, -1], np.int64), np.array([0, 1], np.int64), False, table, np.zeros((0, 0), np.bool_))
     skeleton_costs(f((n, 3)), np.ones((n, J, 3)) / np.sqrt(3.0), np.ones((n, J), np.bool_), f((1, J, 3)), 0.15)
     gather_groups(np.array([0, 1], np.intp), np.ones((n, J)), np.ones((n, J, 3)), f((n, J, 2)),
                   np.array([0, 1], np.intp), np.array([0, 2], np.intp), 2)

@@ -260,11 +260,28 @@ class PoseViews:
             the poses of person k only where ``near[pose, k]`` (its rays pass near k's predicted
             skeleton): the poses no track took (split parts, false positives) grow in number with
             the cameras, and compared with every pose they made the frame's cost quadratic.
+
+        Raises
+        ------
+        ValueError
+            ``people`` is not one integer >= -1 per pose, or ``near`` not one row per pose and one
+            column per person.
         """
+        n = len(self)
+        people = np.asarray(people)
+        if people.shape != (n,) or (n and not np.issubdtype(people.dtype, np.integer)) or (n and people.min() < -1):
+            raise ValueError(f"people must be ({n},) integers >= -1 (one per pose); got shape {people.shape}, "
+                             f"dtype {people.dtype}")
+        if near is not None:
+            near = np.asarray(near, dtype=bool)
+            persons = int(people.max()) + 1 if n else 0
+            if near.ndim != 2 or near.shape[0] != n or near.shape[1] < persons:
+                raise ValueError(f"near must be ({n}, K) with K >= {persons} (one column per person); got "
+                                 f"{near.shape}")
         out = self.copy()
-        out._people = np.asarray(people, dtype=np.intp)
+        out._people = people.astype(np.intp)
         out._partners = int(max_partners)
-        out._near = None if near is None else np.asarray(near, dtype=bool)
+        out._near = near
         if self._pairs is not None:
             i, k, d = self._pairs
             keep = out._pair_mask(i, k)
@@ -305,7 +322,7 @@ class PoseViews:
         people = self._people.astype(np.int64)
         top = int(np.bincount(people[people >= 0]).max()) if np.any(people >= 0) else 0
         limit = 0 < self._partners < top - 1
-        table = partner_offsets(top, self._partners) if limit else np.zeros((1, 1), dtype=bool)
+        table = partner_offsets(max(top, 1), max(self._partners, 1))  # read-only, whether used or not
         near = self._near if limit and self._near is not None and self._near.size else np.zeros((0, 0), bool)
         i, k = _algorithm1.guided_pairs(people, self.cam.astype(np.int64), limit, table,
                                         np.ascontiguousarray(near, dtype=bool))

@@ -48,7 +48,7 @@ def check_fps(fps, what: str = "fps", *, required: bool = False) -> float | None
     """
     if fps is None:
         if required:
-            raise ValueError(f"{what} is required (the frame rate, Hz: give it from the input or with --fps)")
+            raise ValueError(f"{what} is required (the frame rate, Hz)")
         return None
     if isinstance(fps, (bool, np.bool_)) or not isinstance(fps, (int, float, np.integer, np.floating)) \
             or not 0 < fps < np.inf:
