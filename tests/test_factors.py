@@ -678,6 +678,56 @@ def test_lm_absolute_tolerance_bounds_the_decrease_not_the_error():
     assert not gtsam.checkConvergence(rel, abs_, err, 100.0, 99.0)
 
 
+def test_lm_damping_floor_sets_the_first_and_lowest_lambda():
+    params = RefinementParams()
+    lm = refinement._lm_params(params, params.max_iterations)
+    assert lm.getlambdaInitial() == params.lambda_floor == 0.01 and lm.getlambdaLowerBound() == 0.01
+    own = gtsam.LevenbergMarquardtParams()
+    lm0 = refinement._lm_params(RefinementParams(lambda_floor=0.0), 30)
+    assert (lm0.getlambdaInitial(), lm0.getlambdaLowerBound()) == (own.getlambdaInitial(), own.getlambdaLowerBound())
+    for bad in (-1.0, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="lambda_floor"):
+            RefinementParams(lambda_floor=bad)
+
+
+def test_damping_floor_leaves_a_well_observed_track_where_it_was():
+    """The floor only spares LM's climbs back from tiny damping: on a well observed track (no
+    rejected step) it refines to the same joints, within 0.1 mm."""
+    scene = make_scene("lab", seed=1, frames=40)
+    problems = _pipeline_problems(scene)
+    assert problems
+    for problem in problems[:2]:
+        a, ra, _ = refine_track(problem, RefinementParams(lambda_floor=0.0))
+        b, rb, _ = refine_track(problem, RefinementParams())
+        assert rb.status == "converged" and rb.final_error <= ra.final_error * (1 + 1e-6)
+        assert np.nanmax(np.linalg.norm(a - b, axis=-1)) < 1e-4
+
+
+def _pipeline_problems(scene):
+    from skeletrack.config import Config
+    from skeletrack.pipeline import frame_observations, per_frame, track_problems
+    from skeletrack.tracking import IncrementalTracker
+
+    config = Config()
+    tracker = IncrementalTracker(config.tracking, scene.detections.fps, release=False)
+    measured = {}
+    for result in per_frame(scene.detections, config, predict=lambda f: tracker.predict(f)[1]):
+        measured.update(frame_observations([result]))
+        tracker.push(result)
+    tracks, membership = tracker.finish()
+    return track_problems(tracks, membership, measured, scene.rig, scene.skeleton, scene.detections.fps)
+
+
+def test_parallel_threshold_follows_how_processes_start(monkeypatch):
+    assert refinement.parallel_threshold(RefinementParams(parallel_min_person_frames=50)) == 50
+    monkeypatch.setattr(refinement.multiprocessing, "get_start_method", lambda allow_none=False: "fork")
+    assert refinement.parallel_threshold(RefinementParams()) == 200
+    monkeypatch.setattr(refinement.multiprocessing, "get_start_method", lambda allow_none=False: "spawn")
+    assert refinement.parallel_threshold(RefinementParams()) == 2000
+    with pytest.raises(ValueError, match="parallel_min_person_frames"):
+        RefinementParams(parallel_min_person_frames=-1)
+
+
 def fewest_windows(T: int, W: int, O: int) -> int:
     """The fewest windows of at most W frames, neighbours sharing at least O, that cover T frames."""
     n = 1

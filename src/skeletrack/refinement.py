@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import multiprocessing
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -82,16 +83,24 @@ class RefinementParams:
     relative_error_tol, absolute_error_tol : float
         LM stops when an iteration lowers the error by less than this fraction of it, or by less
         than this absolute amount (GTSAM's relative and absolute decrease tolerances).
+    lambda_floor : float
+        LM's first damping and the lowest it goes (GTSAM's ``lambdaInitial`` and
+        ``lambdaLowerBound``; 0: GTSAM's own, 1e-5 and 0). The whitened normal equations' diagonal
+        is of order 1e3-1e4 here, so damping of 0.01 leaves every step nearly a Gauss-Newton one;
+        what it saves is LM's climb, after each rejected step, from damping of 1e-6 or less (one
+        linear solve per factor of 10) up to the 10-1000 where the step is accepted.
     window_frames : int
         Longest window solved at once, frames; longer tracks are cut into overlapping windows.
     overlap_frames : int
         Frames two consecutive windows share; the result switches window in the middle.
     workers : int
         Processes refining tracks in parallel; 1: in this process; 0 (default): one per CPU core
-        when the tracks hold at least ``parallel_min_person_frames`` person-frames (starting the
-        processes costs about a second), else in this process.
+        when the tracks hold at least ``parallel_min_person_frames`` person-frames, else in this
+        process.
     parallel_min_person_frames : int
-        Work below which ``workers = 0`` stays in this process.
+        Work below which ``workers = 0`` stays in this process; 0 (default): 200 where Python starts
+        processes by forking them (Linux: about 20 ms for a pool), 2000 where it spawns them
+        (macOS, Windows: each process imports GTSAM and numba again, about a second).
     covariance : bool
         Also compute each joint's 3x3 marginal covariance (costly: several times the solve).
     """
@@ -109,10 +118,11 @@ class RefinementParams:
     adaptive_max_mps2: float = 40.0
     relative_error_tol: float = 1e-3
     absolute_error_tol: float = 1e-6
+    lambda_floor: float = 0.01
     window_frames: int = 300
     overlap_frames: int = 30
     workers: int = 0
-    parallel_min_person_frames: int = 2000
+    parallel_min_person_frames: int = 0
     covariance: bool = False
 
     def __post_init__(self) -> None:
@@ -124,6 +134,11 @@ class RefinementParams:
             raise ValueError(f"overlap_frames must be in [0, window_frames / 2); got {self.overlap_frames}")
         if self.workers < 0:
             raise ValueError(f"workers must be >= 0 (0: automatic); got {self.workers}")
+        if self.parallel_min_person_frames < 0:
+            raise ValueError("parallel_min_person_frames must be >= 0 (0: automatic); got "
+                             f"{self.parallel_min_person_frames}")
+        if not 0 <= self.lambda_floor < np.inf:
+            raise ValueError(f"lambda_floor must be a finite number >= 0; got {self.lambda_floor}")
         if not 0 < self.adaptive_min_mps2 <= self.adaptive_max_mps2:
             raise ValueError("adaptive_min_mps2 and adaptive_max_mps2 must satisfy 0 < min <= max; got "
                              f"{self.adaptive_min_mps2} and {self.adaptive_max_mps2}")
@@ -331,7 +346,19 @@ def _lm_params(params: RefinementParams, max_iterations: int):
     p.setRelativeErrorTol(params.relative_error_tol)
     p.setAbsoluteErrorTol(params.absolute_error_tol)
     p.setOrderingType("COLAMD")  # measured fastest on these chains (METIS +20 %, time-major x3)
+    if params.lambda_floor > 0:
+        p.setlambdaInitial(params.lambda_floor)
+        p.setlambdaLowerBound(params.lambda_floor)
     return p
+
+
+def parallel_threshold(params: RefinementParams) -> int:
+    """Person-frames from which ``workers = 0`` refines in parallel (see
+    ``RefinementParams.parallel_min_person_frames``)."""
+    if params.parallel_min_person_frames > 0:
+        return params.parallel_min_person_frames
+    method = multiprocessing.get_start_method(allow_none=True) or multiprocessing.get_all_start_methods()[0]
+    return 200 if method == "fork" else 2000
 
 
 def _base_graph(cameras, init, obs_px, obs_conf, dt, params):
@@ -516,7 +543,7 @@ def refine_tracks(problems: list[TrackProblem], params: RefinementParams = Refin
     workers = params.workers
     if workers == 0:
         work = sum(len(p.frames) for p in problems)
-        workers = (os.cpu_count() or 1) if work >= params.parallel_min_person_frames else 1
+        workers = (os.cpu_count() or 1) if work >= parallel_threshold(params) else 1
     workers = min(workers, len(problems))
     if workers <= 1:
         out = []

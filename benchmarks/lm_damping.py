@@ -1,0 +1,137 @@
+"""Levenberg-Marquardt's damping floor (``refinement.lambda_floor``): linear solves, time, result.
+
+Every LM try is one linear solve of a whole window, and a rejected try costs as much as an accepted
+one. This script refines the same tracks with several floors, each track in this process (no pool,
+so that the times compare), and prints per floor: the LM tries (linear solves) and how many were
+rejected, the outer iterations, the solve time per person-frame (minimum of ``--repeat`` runs),
+the final graph error summed over tracks, and how far the refined joints move from the first
+floor's (``--floors``' first value, default 0: GTSAM's own damping, 1e-5 falling to 0).
+
+The tracks are those of the default pipeline on Shelf (4D Association's detections; ``DATA_DIR``
+holds ``shelf/4da``), or on a synthetic preset with ``--preset``.
+
+Usage::
+
+    python benchmarks/lm_damping.py DATA_DIR [--floors 0 0.01 0.1] [--repeat 2]
+    python benchmarks/lm_damping.py --preset lab [--frames 300]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from _common import add_config_args, config_from_args, machine, source_state
+import skeletrack.refinement as refinement
+from skeletrack.pipeline import frame_observations, per_frame, track_problems
+from skeletrack.tracking import IncrementalTracker
+
+
+def problems_of(seq, config):
+    """The default pipeline's refinement problems (guided per-frame stages, tracking) of ``seq``."""
+    fps = seq.fps or config.tracking.fps
+    tracker = IncrementalTracker(config.tracking, fps, release=False)
+    measured = {}
+    for result in per_frame(seq, config, predict=lambda f: tracker.predict(f)[1]):
+        measured.update(frame_observations([result]))
+        tracker.push(result)
+    tracks, membership = tracker.finish()
+    return track_problems(tracks, membership, measured, seq.rig, seq.skeleton, fps)
+
+
+def count_tries(problem, params) -> tuple[int, int]:
+    """(tries, rejected) of LM over one track's solves, from GTSAM's TRYLAMBDA trace.
+
+    GTSAM prints the trace from C++ to file descriptor 1; it is sent to a temporary file.
+    """
+    original = refinement._lm_params
+
+    def traced(p, iterations):
+        lm = original(p, iterations)
+        lm.setVerbosityLM("TRYLAMBDA")
+        return lm
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with tempfile.TemporaryFile(mode="w+") as tmp:
+        os.dup2(tmp.fileno(), 1)
+        refinement._lm_params = traced
+        try:
+            refinement.refine_track(problem, params)
+        finally:
+            refinement._lm_params = original
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
+        tmp.seek(0)
+        text = tmp.read()
+    return len(re.findall(r"^trying lambda", text, re.M)), len(re.findall(r"^increasing lambda", text, re.M))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("data_dir", nargs="?", help="folder holding shelf/4da (default: the synthetic --preset)")
+    ap.add_argument("--preset", help="a synthetic preset instead of Shelf")
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--floors", type=float, nargs="+", default=[0.0, 0.01, 0.1])
+    ap.add_argument("--repeat", type=int, default=2)
+    add_config_args(ap)
+    args = ap.parse_args(argv)
+    config = config_from_args(args)
+    if args.preset:
+        from skeletrack.synthetic import make_scene
+
+        seq = make_scene(args.preset, seed=args.seed, frames=args.frames).detections
+        where = f"preset {args.preset!r} seed {args.seed}, {args.frames} frames"
+    elif args.data_dir:
+        from skeletrack.io import read_calibration, read_detections
+
+        root = Path(args.data_dir) / "shelf" / "4da"
+        if not root.is_dir():
+            ap.error(f"{root} is not a folder: give the folder that holds shelf/4da, or --preset")
+        seq = read_detections(root / "detection", read_calibration(root / "calibration.json"))
+        where = "Shelf (4D Association's detections)"
+    else:
+        ap.error("give DATA_DIR (holding shelf/4da) or --preset")
+    print(f"# {machine()}\n# {source_state()}\n# {where}; each track refined in this process; "
+          f"time: minimum of {args.repeat} runs")
+    problems = problems_of(seq, config)
+    person_frames = sum(len(p.frames) for p in problems)
+    print(f"{len(problems)} tracks, {person_frames} person-frames")
+    print(f"{'floor':>8s} {'tries':>6s} {'rejected':>8s} {'iters':>6s} {'ms/pf':>7s} {'final error':>12s} "
+          f"{'max move mm':>11s}   per track: iterations / final error")
+    reference = None
+    for floor in args.floors:
+        params = dataclasses.replace(config.refinement, lambda_floor=floor)
+        seconds, tries, rejected, iters, error, points, per_track = 0.0, 0, 0, 0, 0.0, [], []
+        for problem in problems:
+            best = np.inf
+            for _ in range(args.repeat):
+                t0 = time.perf_counter()
+                pts, res, _ = refinement.refine_track(problem, params)
+                best = min(best, time.perf_counter() - t0)
+            seconds += best
+            t, r = count_tries(problem, params)
+            tries, rejected, iters, error = tries + t, rejected + r, iters + res.iterations, error + res.final_error
+            points.append(pts)
+            per_track.append(f"{res.iterations}/{res.final_error:.0f}")
+        if reference is None:
+            reference = points
+        move = max((float(np.nanmax(np.linalg.norm(p - q, axis=-1))) if np.isfinite(p).any() else 0.0)
+                   for p, q in zip(points, reference)) * 1e3
+        print(f"{floor:8g} {tries:6d} {rejected:8d} {iters:6d} {seconds * 1e3 / person_frames:7.2f} {error:12.1f} "
+              f"{move:11.2f}   {' '.join(per_track)}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
