@@ -685,7 +685,7 @@ def test_lm_damping_floor_sets_the_first_and_lowest_lambda():
     own = gtsam.LevenbergMarquardtParams()
     lm0 = refinement._lm_params(RefinementParams(lambda_floor=0.0), 30)
     assert (lm0.getlambdaInitial(), lm0.getlambdaLowerBound()) == (own.getlambdaInitial(), own.getlambdaLowerBound())
-    for bad in (-1.0, float("inf"), float("nan")):
+    for bad in (-1.0, float("inf"), float("nan"), 1e5):
         with pytest.raises(ValueError, match="lambda_floor"):
             RefinementParams(lambda_floor=bad)
 
@@ -719,13 +719,54 @@ def _pipeline_problems(scene):
 
 
 def test_parallel_threshold_follows_how_processes_start(monkeypatch):
+    import threading
+
+    mp = refinement.multiprocessing
     assert refinement.parallel_threshold(RefinementParams(parallel_min_person_frames=50)) == 50
-    monkeypatch.setattr(refinement.multiprocessing, "get_start_method", lambda allow_none=False: "fork")
+    monkeypatch.setattr(refinement.threading, "active_count", lambda: 1)
+    monkeypatch.setattr(mp, "get_start_method", lambda allow_none=False: "fork")
     assert refinement.parallel_threshold(RefinementParams()) == 200
-    monkeypatch.setattr(refinement.multiprocessing, "get_start_method", lambda allow_none=False: "spawn")
+    monkeypatch.setattr(mp, "get_start_method", lambda allow_none=False: "spawn")
+    assert refinement.parallel_threshold(RefinementParams()) == 2000
+    # no method set yet: the platform's default, first of get_all_start_methods()
+    monkeypatch.setattr(mp, "get_start_method", lambda allow_none=False: None)
+    monkeypatch.setattr(mp, "get_all_start_methods", lambda: ["forkserver", "spawn", "fork"])  # Python 3.14 Linux
+    assert refinement.parallel_threshold(RefinementParams()) == 2000
+    monkeypatch.setattr(mp, "get_all_start_methods", lambda: ["fork", "spawn", "forkserver"])
+    assert refinement.parallel_threshold(RefinementParams()) == 200
+    monkeypatch.setattr(refinement.threading, "active_count", lambda: 2)  # forking with threads: no
     assert refinement.parallel_threshold(RefinementParams()) == 2000
     with pytest.raises(ValueError, match="parallel_min_person_frames"):
         RefinementParams(parallel_min_person_frames=-1)
+    assert threading.active_count() >= 1
+
+
+def test_pool_refines_as_this_process_does():
+    problems = _pipeline_problems(make_scene("lab", seed=2, frames=30))[:3]
+    assert len(problems) >= 2
+    serial = refinement.refine_tracks(problems, RefinementParams(workers=1))
+    pooled = refinement.refine_tracks(problems, RefinementParams(workers=2))
+    for (a, ra, _), (b, rb, _) in zip(serial, pooled):
+        np.testing.assert_array_equal(a, b)
+        assert (ra.track_id, ra.iterations, ra.final_error) == (rb.track_id, rb.iterations, rb.final_error)
+
+
+def _daemon_refines(problems, out):
+    out.put([r.status for _, r, _ in refinement.refine_tracks(problems, RefinementParams(workers=2))])
+
+
+def test_a_daemon_process_refines_in_itself():
+    """A daemon process may not start processes: refine_tracks stays in it instead of failing."""
+    import multiprocessing as mp
+
+    problems = _pipeline_problems(make_scene("lab", seed=2, frames=20))[:2]
+    ctx = mp.get_context("fork")
+    out = ctx.Queue()
+    proc = ctx.Process(target=_daemon_refines, args=(problems, out), daemon=True)
+    proc.start()
+    statuses = out.get(timeout=120)
+    proc.join(timeout=30)
+    assert proc.exitcode == 0 and statuses and all(st == "converged" for st in statuses)
 
 
 def fewest_windows(T: int, W: int, O: int) -> int:

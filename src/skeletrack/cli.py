@@ -48,6 +48,9 @@ def _progress(total: int | None, desc: str, quiet: bool, unit: str = "frame"):
     """A tqdm bar on stderr, with its rate (silent with -q)."""
     from tqdm import tqdm
 
+    # No monitor thread (tqdm starts one even for a disabled bar): the refinement forks its pool
+    # only from a process without other threads.
+    tqdm.monitor_interval = 0
     # disable=None: tqdm stays silent when stderr is not a terminal (logs, CI).
     return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=True if quiet else None, leave=False,
                 dynamic_ncols=True)

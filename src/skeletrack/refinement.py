@@ -22,6 +22,7 @@ import dataclasses
 import logging
 import multiprocessing
 import os
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -43,6 +44,9 @@ from .structures import check_fps
 __all__ = ["RefinementParams", "RefinementResult", "TrackProblem", "bone_lengths", "refine_track", "refine_tracks"]
 
 log = logging.getLogger(__name__)
+
+# GTSAM's LevenbergMarquardtParams lambdaUpperBound default: LM gives up on a step beyond it.
+LAMBDA_UPPER_BOUND = 1e5
 
 
 @dataclass(frozen=True)
@@ -98,9 +102,12 @@ class RefinementParams:
         when the tracks hold at least ``parallel_min_person_frames`` person-frames, else in this
         process.
     parallel_min_person_frames : int
-        Work below which ``workers = 0`` stays in this process; 0 (default): 200 where Python starts
-        processes by forking them (Linux: about 20 ms for a pool), 2000 where it spawns them
-        (macOS, Windows: each process imports GTSAM and numba again, about a second).
+        Work below which ``workers = 0`` stays in this process; 0 (default): 200 where Python forks
+        its worker processes (Linux up to Python 3.13: about 20 ms for a pool) and this process
+        runs no other thread, else 2000 (spawned or forkserver processes import GTSAM and numba
+        again, about a second; forking a process with threads risks a deadlock). A daemon process
+        (a worker of a ``multiprocessing`` pool, a Dask nanny's worker) cannot start processes and
+        refines in itself whatever the setting.
     covariance : bool
         Also compute each joint's 3x3 marginal covariance (costly: several times the solve).
     """
@@ -137,8 +144,9 @@ class RefinementParams:
         if self.parallel_min_person_frames < 0:
             raise ValueError("parallel_min_person_frames must be >= 0 (0: automatic); got "
                              f"{self.parallel_min_person_frames}")
-        if not 0 <= self.lambda_floor < np.inf:
-            raise ValueError(f"lambda_floor must be a finite number >= 0; got {self.lambda_floor}")
+        if not 0 <= self.lambda_floor < LAMBDA_UPPER_BOUND:
+            raise ValueError(f"lambda_floor must be in [0, {LAMBDA_UPPER_BOUND:g}) (GTSAM's upper bound on the "
+                             f"damping); got {self.lambda_floor}")
         if not 0 < self.adaptive_min_mps2 <= self.adaptive_max_mps2:
             raise ValueError("adaptive_min_mps2 and adaptive_max_mps2 must satisfy 0 < min <= max; got "
                              f"{self.adaptive_min_mps2} and {self.adaptive_max_mps2}")
@@ -354,11 +362,11 @@ def _lm_params(params: RefinementParams, max_iterations: int):
 
 def parallel_threshold(params: RefinementParams) -> int:
     """Person-frames from which ``workers = 0`` refines in parallel (see
-    ``RefinementParams.parallel_min_person_frames``)."""
+    ``RefinementParams.parallel_min_person_frames``); the pool uses the default start method."""
     if params.parallel_min_person_frames > 0:
         return params.parallel_min_person_frames
     method = multiprocessing.get_start_method(allow_none=True) or multiprocessing.get_all_start_methods()[0]
-    return 200 if method == "fork" else 2000
+    return 200 if method == "fork" and threading.active_count() == 1 else 2000
 
 
 def _base_graph(cameras, init, obs_px, obs_conf, dt, params):
@@ -541,7 +549,9 @@ def refine_tracks(problems: list[TrackProblem], params: RefinementParams = Refin
                 on_track(done[i][1])
         return [done[i] for i in range(len(problems))]
     workers = params.workers
-    if workers == 0:
+    if multiprocessing.current_process().daemon:
+        workers = 1  # a daemon process may not have children
+    elif workers == 0:
         work = sum(len(p.frames) for p in problems)
         workers = (os.cpu_count() or 1) if work >= parallel_threshold(params) else 1
     workers = min(workers, len(problems))
