@@ -89,10 +89,11 @@ class RefinementParams:
         than this absolute amount (GTSAM's relative and absolute decrease tolerances).
     lambda_floor : float
         LM's first damping and the lowest it goes (GTSAM's ``lambdaInitial`` and
-        ``lambdaLowerBound``; 0: GTSAM's own, 1e-5 and 0). The whitened normal equations' diagonal
-        is of order 1e3-1e4 here, so damping of 0.01 leaves every step nearly a Gauss-Newton one;
-        what it saves is LM's climb, after each rejected step, from damping of 1e-6 or less (one
-        linear solve per factor of 10) up to the 10-1000 where the step is accepted.
+        ``lambdaLowerBound``; 0: GTSAM's own, 1e-5 and 0); below 1e5, GTSAM's upper bound. The
+        whitened normal equations' diagonal is about 1/sigma^2 = 1,100 per view of a joint (sigma =
+        0.03 m), so damping of 0.01 leaves every step nearly a Gauss-Newton one; what it saves is
+        LM's climb, after each rejected step, from damping of 1e-6 or less (one linear solve per
+        factor of 10) up to the 10-1000 where the step is accepted.
     window_frames : int
         Longest window solved at once, frames; longer tracks are cut into overlapping windows.
     overlap_frames : int
