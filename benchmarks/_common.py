@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import os
 import platform
+from pathlib import Path
+
+import numpy as np
 
 from skeletrack.config import Config, apply_overrides, load_config
 
@@ -65,3 +68,46 @@ def parse_assignments(items) -> dict:
         except (ValueError, SyntaxError):
             out[key] = value
     return out
+
+
+def jitter(tracks, fps: float) -> float:
+    """Mean joint acceleration |x[t-1] - 2 x[t] + x[t+1]| * fps^2 over consecutive frames of the
+    tracks (anything with ``frames`` and ``points``), m/s^2."""
+    acc = []
+    for t in tracks:
+        if len(t.frames) < 3:
+            continue
+        consecutive = (np.diff(t.frames)[:-1] == 1) & (np.diff(t.frames)[1:] == 1)
+        a = np.linalg.norm(t.points[:-2] - 2 * t.points[1:-1] + t.points[2:], axis=-1)[consecutive] * fps * fps
+        acc.append(a[np.isfinite(a)])
+    return float(np.concatenate(acc).mean()) if acc else float("nan")
+
+
+def shelf_root(data_dir) -> Path:
+    """Where Shelf's 4D Association files are under the shared data folder ``data_dir``."""
+    return Path(data_dir) / "shelf" / "4da"
+
+
+def read_shelf(data_dir):
+    """Shelf's calibration and OpenPose detections (4D Association's files) as a DetectionSequence."""
+    from skeletrack.io import read_calibration, read_detections
+
+    root = shelf_root(data_dir)
+    return read_detections(root / "detection", read_calibration(root / "calibration.json"))
+
+
+def pipeline_problems(seq, config):
+    """The refinement problems of the default pipeline's tracks on ``seq`` (per-frame stages, guided
+    when ``config.tracking.guided``, then tracking), as ``reconstruct`` builds them."""
+    from skeletrack.pipeline import frame_observations, per_frame, track_problems
+    from skeletrack.tracking import IncrementalTracker
+
+    fps = seq.fps or config.tracking.fps
+    tracker = IncrementalTracker(config.tracking, fps, release=False)
+    predict = (lambda f: tracker.predict(f)[1]) if config.tracking.guided else None
+    measured = {}
+    for result in per_frame(seq, config, predict=predict):
+        measured.update(frame_observations([result]))
+        tracker.push(result)
+    tracks, membership = tracker.finish()
+    return track_problems(tracks, membership, measured, seq.rig, seq.skeleton, fps)

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import add_config_args, config_from_args, machine
+from _common import add_config_args, config_from_args, machine, shelf_root
 from skeletrack.association import associate
 from skeletrack.config import Config, update_config
 from skeletrack.costs import PoseViews
@@ -342,7 +342,7 @@ def print_summary(cases: list[dict]) -> None:
 
 def run_shelf(data_dir: str, base: Config) -> dict | None:
     """The four variants on Shelf; None (with a note on stderr) when the data is not there."""
-    root = Path(data_dir) / "shelf" / "4da"
+    root = shelf_root(data_dir)
     if not root.is_dir():
         print(f"correction_ablation.py: {root} not found; Shelf skipped", file=sys.stderr)
         return None

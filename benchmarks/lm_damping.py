@@ -26,26 +26,11 @@ import re
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
-from _common import add_config_args, config_from_args, machine, source_state
+from _common import add_config_args, config_from_args, machine, pipeline_problems, read_shelf, shelf_root, source_state
 import skeletrack.refinement as refinement
-from skeletrack.pipeline import frame_observations, per_frame, track_problems
-from skeletrack.tracking import IncrementalTracker
-
-
-def problems_of(seq, config):
-    """The default pipeline's refinement problems (guided per-frame stages, tracking) of ``seq``."""
-    fps = seq.fps or config.tracking.fps
-    tracker = IncrementalTracker(config.tracking, fps, release=False)
-    measured = {}
-    for result in per_frame(seq, config, predict=lambda f: tracker.predict(f)[1]):
-        measured.update(frame_observations([result]))
-        tracker.push(result)
-    tracks, membership = tracker.finish()
-    return track_problems(tracks, membership, measured, seq.rig, seq.skeleton, fps)
 
 
 def lm_trace(problem, params) -> tuple[list[float], list[bool]]:
@@ -99,37 +84,36 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.repeat < 1:
         ap.error("--repeat must be >= 1")
-    if any(not 0 <= f < refinement.LAMBDA_UPPER_BOUND for f in args.floors):
-        ap.error(f"--floors must be in [0, {refinement.LAMBDA_UPPER_BOUND:g})")
     if args.preset and args.data_dir:
         ap.error("give DATA_DIR (Shelf) or --preset, not both")
     config = config_from_args(args)
+    try:
+        variants = [dataclasses.replace(config.refinement, lambda_floor=f) for f in args.floors]
+    except ValueError as e:
+        ap.error(f"--floors: {e}")
     if args.preset:
         from skeletrack.synthetic import make_scene
 
         seq = make_scene(args.preset, seed=args.seed, frames=args.frames).detections
         where = f"preset {args.preset!r} seed {args.seed}, {args.frames} frames"
     elif args.data_dir:
-        from skeletrack.io import read_calibration, read_detections
-
-        root = Path(args.data_dir) / "shelf" / "4da"
+        root = shelf_root(args.data_dir)
         if not root.is_dir():
             ap.error(f"{root} is not a folder: give the folder that holds shelf/4da, or --preset")
-        seq = read_detections(root / "detection", read_calibration(root / "calibration.json"))
+        seq = read_shelf(args.data_dir)
         where = "Shelf (4D Association's detections)"
     else:
         ap.error("give DATA_DIR (holding shelf/4da) or --preset")
     print(f"# {machine()}\n# {source_state()}\n# {where}; each track refined in this process; "
           f"time: minimum of {args.repeat} runs")
-    problems = problems_of(seq, config)
+    problems = pipeline_problems(seq, config)
     person_frames = sum(len(p.frames) for p in problems)
     print(f"{len(problems)} tracks, {person_frames} person-frames")
     print(f"{'floor':>8s} {'tries':>6s} {'rejected':>8s} {'iters':>6s} {'ms/pf':>7s} {'final error':>12s} "
           f"{'max move mm':>11s} {'least tried':>11s} {'accepted after rejection':>24s}   "
           "per track: iterations / final error")
     reference = None
-    for floor in args.floors:
-        params = dataclasses.replace(config.refinement, lambda_floor=floor)
+    for floor, params in zip(args.floors, variants):
         seconds, tries, rejected, iters, error, points, per_track = 0.0, 0, 0, 0, 0.0, [], []
         least, after = np.inf, []
         for problem in problems:

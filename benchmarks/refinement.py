@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from _common import add_config_args, config_from_args, machine
+from _common import add_config_args, config_from_args, jitter, machine, read_shelf, shelf_root
 from skeletrack.evaluation import evaluate_scene
 from skeletrack.pipeline import reconstruct
 from skeletrack.project import truth_reconstruction
@@ -61,18 +61,6 @@ def bone_std(tracks, skeleton) -> float:
         if np.any(ok):
             out.append(np.nanstd(L[:, ok], axis=0).mean())
     return float(np.mean(out)) if out else float("nan")
-
-
-def jitter(tracks, fps: float) -> float:
-    """Mean joint acceleration over consecutive frames of the tracks, m/s^2."""
-    acc = []
-    for t in tracks:
-        if len(t.frames) < 3:
-            continue
-        consecutive = (np.diff(t.frames)[:-1] == 1) & (np.diff(t.frames)[1:] == 1)
-        a = np.linalg.norm(t.points[:-2] - 2 * t.points[1:-1] + t.points[2:], axis=-1)[consecutive] * fps * fps
-        acc.append(a[np.isfinite(a)])
-    return float(np.concatenate(acc).mean()) if acc else float("nan")
 
 
 def truth_stats(scene):
@@ -113,14 +101,10 @@ def run_synthetic(preset, seeds, frames, base):
 
 
 def run_shelf(data_dir, base):
-    from pathlib import Path
-
     from skeletrack.evaluation import evaluate_shelf
-    from skeletrack.io import read_calibration, read_detections
 
-    root = Path(data_dir) / "shelf" / "4da"
-    rig = read_calibration(root / "calibration.json")
-    seq = read_detections(root / "detection", rig)
+    root = shelf_root(data_dir)
+    seq = read_shelf(data_dir)
     out = {}
     for name, config in variants(base).items():
         t0 = time.perf_counter()

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import add_config_args, config_from_args, machine
+from _common import add_config_args, config_from_args, machine, shelf_root
 from skeletrack.association import associate_frame
 from skeletrack.io import read_calibration, read_detections
 from skeletrack.io.shelf import read_shelf_gt
@@ -160,7 +160,7 @@ def main(argv=None) -> int:
                     help="head model for the Shelf head joints (skeletrack.skeleton.HeadModel)")
     add_config_args(ap)
     args = ap.parse_args(argv)
-    root = Path(args.data_dir) / "shelf" / "4da"
+    root = shelf_root(args.data_dir)
     if not root.is_dir():
         print(f"shelf.py: {root} not found (DATA_DIR must hold shelf/4da)", file=sys.stderr)
         return 2

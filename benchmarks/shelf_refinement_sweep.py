@@ -15,12 +15,10 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from pathlib import Path
 
-from _common import machine
+from _common import machine, read_shelf, shelf_root
 from skeletrack.config import Config, apply_overrides
 from skeletrack.evaluation import evaluate_shelf
-from skeletrack.io import read_calibration, read_detections
 from skeletrack.pipeline import reconstruct
 
 DEFAULT_SETTINGS = [
@@ -43,9 +41,8 @@ def main(argv=None) -> int:
                     help="one setting per run ('' for the defaults)")
     args = ap.parse_args(argv)
     logging.getLogger("skeletrack").setLevel(logging.ERROR)
-    root = Path(args.data_dir) / "shelf" / "4da"
-    rig = read_calibration(root / "calibration.json")
-    seq = read_detections(root / "detection", rig)
+    root = shelf_root(args.data_dir)
+    seq = read_shelf(args.data_dir)
     print(f"# {machine()}")
     print(f"{'setting':46s} {'PCP avg':>8s} {'strict':>7s} {'actors 1/2/3':>18s}")
     for setting in args.set_list:

@@ -29,9 +29,10 @@ import sys
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from _common import machine, source_state
+from _common import jitter, machine, source_state
 from skeletrack.config import Config
 from skeletrack.pipeline import reconstruct
+from skeletrack.project import truth_reconstruction
 from skeletrack.synthetic import make_scene
 
 FEET = ("LAnkle", "RAnkle", "LBigToe", "RBigToe", "LHeel", "RHeel")
@@ -59,29 +60,6 @@ def matched_errors(rec, scene) -> np.ndarray:
     return np.array(out)
 
 
-def jitter_mps2(tracks, fps: float) -> float:
-    """Mean joint acceleration |x[t-1] - 2 x[t] + x[t+1]| * fps^2 over consecutive frames, m/s^2."""
-    acc = []
-    for frames, points in tracks:
-        steps = np.diff(frames)
-        consecutive = (steps[:-1] == 1) & (steps[1:] == 1)
-        a = np.linalg.norm((points[:-2] - 2 * points[1:-1] + points[2:])[consecutive], axis=-1) * fps ** 2
-        acc.append(a[np.isfinite(a)])
-    return float(np.concatenate(acc).mean())
-
-
-def truth_tracks(scene):
-    """(frames, points (T, J, 3)) per true person."""
-    frames = np.array([t.frame for t in scene.truth])
-    ids = sorted({int(p) for t in scene.truth for p in t.person_ids})
-    out = []
-    for pid in ids:
-        rows = [(t.frame, t.points[list(t.person_ids).index(pid)]) for t in scene.truth if pid in list(t.person_ids)]
-        if len(rows) >= 3:
-            out.append((np.array([f for f, _ in rows]), np.stack([p for _, p in rows])))
-    return out if out else [(frames, np.stack([t.points[0] for t in scene.truth]))]
-
-
 def summary(errors_m: np.ndarray, joints: list[int]) -> tuple[float, float, float, float]:
     e = errors_m[:, joints] * 1e3
     e = e[np.isfinite(e)]
@@ -103,7 +81,7 @@ def main(argv=None) -> int:
         sk = scene.skeleton
         feet, wrists = [sk.index(n) for n in FEET], [sk.index(n) for n in WRISTS]
         fps = scene.fps
-        truth_jitter = jitter_mps2(truth_tracks(scene), fps)
+        truth_jitter = jitter(truth_reconstruction(scene).tracks, fps)
         for adaptive in (False, True):
             cfg = Config()
             cfg = dataclasses.replace(cfg, refinement=dataclasses.replace(cfg.refinement, adaptive_smoothness=adaptive))
@@ -112,7 +90,7 @@ def main(argv=None) -> int:
             mpjpe = float(np.nanmean(err)) * 1e3
             f = summary(err, feet)
             w = summary(err, wrists)
-            jit = jitter_mps2([(t.frames, t.points) for t in rec.tracks], fps)
+            jit = jitter(rec.tracks, fps)
             name = f"{preset} s{seed} {frames}f"
             prior = "adaptive" if adaptive else "fixed"
             print(f"{name:16s} {prior:9s} {mpjpe:6.1f} | {f[0]:9.1f} {f[1]:6.1f} {f[2]:6.1f} {f[3]:5.0f} | "

@@ -26,11 +26,10 @@ import argparse
 import dataclasses
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-from _common import machine
+from _common import machine, read_shelf
 from skeletrack.association import associate_frame
 from skeletrack.config import Config
 from skeletrack.synthetic import make_scene
@@ -89,11 +88,7 @@ def main(argv=None) -> int:
     print(f"# {machine()}; medians over frames, minimum of {args.repeat} repeats per frame")
     config = Config()
     if args.data_dir:
-        from skeletrack.io import read_calibration, read_detections
-
-        root = Path(args.data_dir) / "shelf" / "4da"
-        rig = read_calibration(root / "calibration.json")
-        seq = read_detections(root / "detection", rig)
+        seq = read_shelf(args.data_dir)
         seq = type(seq).from_frames(seq.rig, seq.skeleton, list(seq), source=seq.source)  # read once, untimed
         report("Shelf (association + triangulation)", seq, config, 1.0, args.repeat)
     scene = make_scene("pitch", seed=args.seed, cameras=12, people=24, frames=args.pitch_frames)

@@ -77,22 +77,22 @@ def test_config_is_used():
 def test_per_frame_freezes_old_objects_only_while_it_associates_a_frame():
     import gc
 
-    from skeletrack import pipeline
+    from skeletrack import execution
     from skeletrack.pipeline import per_frame
     from skeletrack.synthetic import make_scene
 
     scene = make_scene("demo", seed=0, frames=3)
     assert gc.get_freeze_count() == 0
     seen = []
-    real = pipeline.associate_configured
+    real = execution.associate_frame  # what the serial and the chunked runs call for each frame
     try:
-        pipeline.associate_configured = lambda *a, **k: (seen.append(gc.get_freeze_count()), real(*a, **k))[1]
+        execution.associate_frame = lambda *a, **k: (seen.append(gc.get_freeze_count()), real(*a, **k))[1]
         frames = per_frame(scene.detections)
         next(frames)
         assert gc.get_freeze_count() == 0  # nothing frozen while the caller has the frame
         assert len(list(frames)) == 2
     finally:
-        pipeline.associate_configured = real
+        execution.associate_frame = real
     assert len(seen) == 3 and min(seen) > 0  # set aside while each frame was associated
     assert gc.get_freeze_count() == 0
     gc.freeze()  # a caller's own freeze is left as it is

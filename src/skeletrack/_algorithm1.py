@@ -851,8 +851,7 @@ def _merge(sa, sb, slot_root, owner, head, tail, nxt, size, cam_in, M, B, nv, sk
 
 
 @njit(cache=True)
-def _join_seeds(seed_edges, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, centers, dirs,
-                valid, gmask, edges):
+def _join_seeds(seed_edges, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o, lone_d, gmask, edges):
     """Merge the seed associations all at once (before any cost is measured).
 
     One merge per seed would refresh the growing group against the track's remaining poses after
@@ -865,7 +864,7 @@ def _join_seeds(seed_edges, owner, head, tail, nxt, size, cam_in, M, B, nv, skel
     n_edges : int, edges written to ``edges``
     touched : (n,) bool, the roots of the merged groups
     """
-    n, J = valid.shape
+    n, J = nv.shape
     n_edges = 0
     touched = np.zeros(n, np.bool_)
     for e in range(seed_edges.shape[0]):
@@ -875,24 +874,14 @@ def _join_seeds(seed_edges, owner, head, tail, nxt, size, cam_in, M, B, nv, skel
         ra, rb = owner[a], owner[b]
         root, other = (ra, rb) if ra < rb else (rb, ra)
         _join(root, other, owner, head, tail, nxt, size, cam_in, M, B, nv, gmask)
+        _lone_rays(root, other, nv, lone_o, lone_d, J)
         touched[root] = True
         touched[other] = False
         edges[n_edges, 0], edges[n_edges, 1] = a, b
         n_edges += 1
     for root in range(n):
-        if not touched[root]:
-            continue
-        _solve_skeleton(M[root], B[root], nv[root], skel[root])
-        for j in range(J):
-            lone_o[root, j] = np.nan
-            lone_d[root, j] = np.nan
-            if nv[root, j] == 1:  # the one member that has the joint keeps its ray
-                m = head[root]
-                while m >= 0:
-                    if valid[m, j]:
-                        lone_o[root, j] = centers[m]
-                        lone_d[root, j] = dirs[m, j]
-                    m = nxt[m]
+        if touched[root]:
+            _solve_skeleton(M[root], B[root], nv[root], skel[root])
     return n_edges, touched
 
 
@@ -1031,7 +1020,7 @@ def run(cam, num_cameras, centers, dirs, valid, conf, uv, flip, pi, pk, pcost, p
     gmask = valid_masks(valid)
     pairs = pair_rows(n, pi, pk, pcost)
     n_edges, touched = _join_seeds(seed_edges, owner, head, tail, nxt, size, cam_in, M, B, nv, skel, lone_o,
-                                   lone_d, centers, dirs, valid, gmask, edges)
+                                   lone_d, gmask, edges)
     # Slots: the groups now, in root order (a merge keeps the smaller root, so the order holds).
     slot_of = np.full(n, -1)
     G = 0

@@ -151,24 +151,20 @@ def consensus_groups(centers, dirs, valid, members, offsets, pairs, gate, ratio,
 
 
 @njit(cache=True)
-def swap_scores(centers, dirs, valid, cam, num_cameras, i, k, mean, tau_match, limb, swap):
-    """The 2D swap scores (Eq. 8-10, :func:`skeletrack.correction.swap_scores`) of one limb group.
+def best_matches(cam, num_cameras, i, k, mean):
+    """Eq. 9: each pose's best match in every other camera (the first on ties).
 
     Parameters
     ----------
-    centers, dirs, valid : the poses (``PoseViews``)
     cam : (N,) int64
+    num_cameras : int
     i, k, mean : (P,) the pose pairs and their plain mean Eq. 1 cost (``PoseViews.pair_summary``)
-    tau_match : float, metres (Eq. 10)
-    limb, swap : (L,) int64, the group's joints, and the joint each faces when the group is exchanged
 
     Returns
     -------
-    original, swapped : (N,) float64, metres; inf where no view counts
+    best : (N, C) int64, the matching pose (-1: none); best_cost : (N, C) float64, metres
     """
-    N = valid.shape[0]
-    L = limb.shape[0]
-    # Eq. 9: the best pose of each other camera (the first on ties), Eq. 10: only good matches count.
+    N = cam.shape[0]
     best = np.full((N, num_cameras), -1, np.int64)
     best_cost = np.full((N, num_cameras), np.inf)
     for p in range(i.shape[0]):
@@ -178,6 +174,26 @@ def swap_scores(centers, dirs, valid, cam, num_cameras, i, k, mean, tau_match, l
             if c < best_cost[x, cy] or (c == best_cost[x, cy] and y < best[x, cy]):
                 best_cost[x, cy] = c
                 best[x, cy] = y
+    return best, best_cost
+
+
+@njit(cache=True)
+def swap_scores(centers, dirs, valid, best, best_cost, tau_match, limb, swap):
+    """The 2D swap scores (Eq. 8-10, :func:`skeletrack.correction.swap_scores`) of one limb group.
+
+    Parameters
+    ----------
+    centers, dirs, valid : the poses (``PoseViews``)
+    best, best_cost : (N, C), :func:`best_matches`
+    tau_match : float, metres (Eq. 10: only matches below it count)
+    limb, swap : (L,) int64, the group's joints, and the joint each faces when the group is exchanged
+
+    Returns
+    -------
+    original, swapped : (N,) float64, metres; inf where no view counts
+    """
+    N, num_cameras = best.shape
+    L = limb.shape[0]
     tot_o = np.zeros(N)
     tot_s = np.zeros(N)
     cnt = np.zeros(N)
@@ -220,5 +236,6 @@ def warm_up() -> None:
     consensus_groups(np.zeros((n, 3)), dirs, valid, np.arange(n, dtype=np.intp), np.array([0, n], np.intp),
                      np.array([[0, 1]], np.int64), 0.1, 0.5, 8)
     pair = np.array([0], np.int64)
-    swap_scores(np.zeros((n, 3)), dirs, valid, np.arange(n, dtype=np.int64), n, pair, pair + 1, np.zeros(1), 0.3,
-                np.array([0, 1], np.int64), np.array([1, 0], np.int64))
+    best, best_cost = best_matches(np.arange(n, dtype=np.int64), n, pair, pair + 1, np.zeros(1))
+    swap_scores(np.zeros((n, 3)), dirs, valid, best, best_cost, 0.3, np.array([0, 1], np.int64),
+                np.array([1, 0], np.int64))

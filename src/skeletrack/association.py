@@ -305,11 +305,17 @@ def guide_costs(views: PoseViews, predicted: np.ndarray, cap_m: float | None = 0
         Orientation v is the skeleton's joints permuted by ``orientations[v]`` (as predicted
         without ``orientations``: V = 1).
     """
-    n, K = len(views), len(predicted)
     perms = np.arange(views.valid.shape[1])[None] if orientations is None else np.asarray(orientations)
-    V = len(perms)
-    variants = np.asarray(predicted, dtype=float)[:, perms].transpose(1, 0, 2, 3).reshape(V * K, -1, 3)
-    cost, shared = _algorithm1.skeleton_costs(views.centers, views.dirs, views.valid, np.ascontiguousarray(variants),
+    return _oriented_costs(views.centers, views.dirs, views.valid, predicted, perms, cap_m)
+
+
+def _oriented_costs(centers, dirs, valid, skeletons, perms, cap_m):
+    """Capped mean Eq. 2 distance of poses ``(centers, dirs, valid)`` (N of them) to skeletons
+    (K, J, 3) with their joints permuted by each of ``perms`` (V, J): cost (N, V, K), metres, and
+    shared joints (N, V, K)."""
+    n, K, V = len(valid), len(skeletons), len(perms)
+    variants = np.asarray(skeletons, dtype=float)[:, perms].transpose(1, 0, 2, 3).reshape(V * K, -1, 3)
+    cost, shared = _algorithm1.skeleton_costs(centers, dirs, valid, np.ascontiguousarray(variants),
                                               np.inf if cap_m is None else float(cap_m))
     return cost.reshape(n, V, K), shared.reshape(n, V, K)
 
@@ -496,19 +502,14 @@ def adopt_orphans(views: PoseViews, groups: dict[int, np.ndarray], tris: dict[in
     perms = skeleton.limb_orientations(swap_groups)
     S = np.stack([tris[r].points for r in roots])  # (R, J, 3)
     sp = np.asarray(single)
-    R = len(roots)
     # In orientation o the pose's joint perm[j] faces the skeleton's joint j: measure the poses as
     # detected against the skeletons with their joints permuted alike (perm is its own inverse).
-    mirrored = np.ascontiguousarray(S[:, perms].transpose(1, 0, 2, 3).reshape(-1, S.shape[1], 3))  # (O R, J, 3)
-    cap = np.inf if params.joint_cost_cap_m is None else float(params.joint_cost_cap_m)
-    cost_all, shared_all = _algorithm1.skeleton_costs(np.ascontiguousarray(views.centers[sp]),
-                                                      np.ascontiguousarray(views.dirs[sp]),
-                                                      np.ascontiguousarray(views.valid[sp]), mirrored, cap)
+    cost_all, shared_all = _oriented_costs(views.centers[sp], views.dirs[sp], views.valid[sp], S, perms,
+                                           params.joint_cost_cap_m)  # (S, O, R)
     cand = []
-    ok = (cost_all < params.tau_m) & (shared_all >= params.min_shared_joints)  # (S, O R)
-    for i, ok_k in zip(*np.nonzero(ok)):
-        o, k = divmod(int(ok_k), R)
-        cand.append((float(cost_all[i, ok_k]), o, int(sp[i]), roots[k]))
+    ok = (cost_all < params.tau_m) & (shared_all >= params.min_shared_joints)
+    for i, o, k in zip(*np.nonzero(ok)):
+        cand.append((float(cost_all[i, o, k]), int(o), int(sp[i]), roots[k]))
     cand.sort()
     taken: set[tuple[int, int]] = set()
     done: set[int] = set()

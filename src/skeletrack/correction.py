@@ -124,12 +124,12 @@ def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
     i, k, mean, _, _, _ = views.pair_summary(cap_m)
     if len(i) == 0:
         return out
-    cam = views.cam.astype(np.int64)
+    best, best_cost = _swap_consensus.best_matches(views.cam.astype(np.int64), int(num_cameras), i.astype(np.int64),
+                                                   k.astype(np.int64), np.ascontiguousarray(mean))
     for g, pairs in groups.items():
         limb = pairs.ravel().astype(np.int64)
         swap = pairs[:, ::-1].ravel().astype(np.int64)  # each left joint faces the right one and vice versa
-        out[g] = _swap_consensus.swap_scores(views.centers, views.dirs, views.valid, cam, int(num_cameras),
-                                             i.astype(np.int64), k.astype(np.int64), np.ascontiguousarray(mean),
+        out[g] = _swap_consensus.swap_scores(views.centers, views.dirs, views.valid, best, best_cost,
                                              float(tau_m_match), limb, swap)
     return out
 

@@ -282,43 +282,19 @@ class PoseViews:
         out._people = people.astype(np.intp)
         out._partners = int(max_partners)
         out._near = near
-        if self._pairs is not None:
+        if self._pairs is not None:  # keep the distances already computed of the pairs that remain
             i, k, d = self._pairs
-            keep = out._pair_mask(i, k)
+            ki, kk = out._kept_pairs()
+            keep = np.isin(i * n + k, ki * n + kk)
             out._pairs = (i[keep], k[keep], d[keep])
             out._summary = {}
         return out
 
-    def _pair_mask(self, i: np.ndarray, k: np.ndarray) -> np.ndarray:
-        """Which pairs (i, k) of poses of different cameras :meth:`only_pairs_within` keeps."""
-        people = self._people
-        pi, pk = people[i], people[k]
-        keep = (pi < 0) | (pk < 0) | (pi == pk)
-        if self._partners <= 0 or len(i) == 0:
-            return keep
-        own = np.flatnonzero(people >= 0)
-        size = np.bincount(people[own], minlength=1)
-        if size.max() <= self._partners + 1:
-            return keep
-        order = own[np.argsort(people[own], kind="stable")]  # by person, then pose
-        pos = np.zeros(len(people), dtype=np.intp)
-        starts = np.cumsum(size) - size
-        pos[order] = np.arange(len(order)) - starts[people[order]]
-        same = np.flatnonzero((pi == pk) & (pi >= 0))
-        m = size[pi[same]]
-        table = partner_offsets(int(size.max()), self._partners)
-        keep[same] = table[m, (pos[k[same]] - pos[i[same]]) % m]
-        if self._near is not None and self._near.size:
-            lone = np.flatnonzero((pi < 0) != (pk < 0))  # one pose of nobody, one of a person
-            u = np.where(pi[lone] < 0, i[lone], k[lone])
-            person = np.maximum(pi[lone], pk[lone])
-            keep[lone] = self._near[u, person]
-        return keep
-
     def _kept_pairs(self) -> tuple[np.ndarray, np.ndarray]:
-        """The pairs :meth:`_pair_mask` keeps, listed without going through all n^2 pairs (compiled:
-        each person's own pairs, those of a pose of nobody with the poses of the people it may
-        belong to, and those of two poses of nobody); (i, k), i < k, in ``np.triu_indices`` order."""
+        """The pairs of poses of different cameras :meth:`only_pairs_within` keeps, listed without
+        going through all n^2 pairs (compiled: each person's own pairs, those of a pose of nobody
+        with the poses of the people it may belong to, and those of two poses of nobody); (i, k),
+        i < k, in ``np.triu_indices`` order."""
         people = self._people.astype(np.int64)
         top = int(np.bincount(people[people >= 0]).max()) if np.any(people >= 0) else 0
         limit = 0 < self._partners < top - 1

@@ -24,6 +24,7 @@ computing them and gives the same output as an uninterrupted run.
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import json
 import logging
@@ -31,6 +32,7 @@ import os
 import pickle
 import time
 from collections import deque
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
@@ -91,10 +93,34 @@ class ChunkOutput:
 
 def associate_configured(rig, skeleton, frame: FrameDetections, config: Config,
                          predicted: np.ndarray | None = None) -> FrameResult:
-    """:func:`associate_frame` with ``config``'s stage parameters: the one per-frame call of the
-    serial and the chunked runs, so that both use the same settings."""
-    return associate_frame(rig, skeleton, frame, config.association, config.triangulation, config.correction,
-                           predicted, config.tracking.guide_gate_m)
+    """:func:`associate_frame` with ``config``'s stage parameters, the objects that existed before
+    kept out of the garbage collector's scans: the one per-frame call of the serial and the
+    chunked runs, so that both use the same settings."""
+    with _old_objects_frozen():
+        return associate_frame(rig, skeleton, frame, config.association, config.triangulation, config.correction,
+                               predicted, config.tracking.guide_gate_m)
+
+
+@contextmanager
+def _old_objects_frozen():
+    """Keep the objects that existed before a frame out of the cyclic garbage collector's scans.
+
+    Each frame allocates thousands of short-lived containers (the association graph, groups,
+    candidate lists); they trigger collections, and every full collection traverses all objects
+    of the process, some 10^5 once numba, scipy, networkx and GTSAM are imported: 3 of 24 ms per
+    frame at 32 cameras. ``gc.freeze`` sets them aside while the frame is associated and
+    ``gc.unfreeze`` gives them back (both move whole generation lists, O(1)); objects made
+    meanwhile are collected as usual, and nothing stays frozen between frames, when the caller
+    runs. Left alone when the collector is off or the caller froze objects itself.
+    """
+    if not gc.isenabled() or gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def run_chunk(rig, skeleton, config: Config, fps: float, frames: list[FrameDetections], first: int,

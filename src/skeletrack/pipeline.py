@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import gc
 import logging
 import os
 import time
 from collections import deque
-from contextlib import contextmanager
 from typing import Callable, Iterator
 
 import numpy as np
@@ -69,8 +67,7 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
             break
         t1 = clock()
         predicted = predict(frame.frame) if predict is not None else None
-        with _old_objects_frozen():
-            result = associate_configured(rig, skeleton, frame, config, predicted)
+        result = associate_configured(rig, skeleton, frame, config, predicted)
         t2 = clock()
         if timings is not None:
             timings["read"] = timings.get("read", 0.0) + (t1 - t0)
@@ -78,28 +75,6 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
         if on_frame is not None:
             on_frame(result)
         yield result
-
-
-@contextmanager
-def _old_objects_frozen():
-    """Keep the objects that existed before a frame out of the cyclic garbage collector's scans.
-
-    Each frame allocates thousands of short-lived containers (the association graph, groups,
-    candidate lists); they trigger collections, and every full collection traverses all objects
-    of the process, some 10^5 once numba, scipy, networkx and GTSAM are imported: 3 of 24 ms per
-    frame at 32 cameras. ``gc.freeze`` sets them aside while the frame is associated and
-    ``gc.unfreeze`` gives them back (both move whole generation lists, O(1)); objects made
-    meanwhile are collected as usual, and nothing stays frozen between frames, when the caller
-    runs. Left alone when the collector is off or the caller froze objects itself.
-    """
-    if not gc.isenabled() or gc.get_freeze_count():
-        yield
-        return
-    gc.freeze()
-    try:
-        yield
-    finally:
-        gc.unfreeze()
 
 
 def reconstruct(detections: DetectionSequence, config: Config = Config(),

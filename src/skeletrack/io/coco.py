@@ -404,8 +404,9 @@ class _Camera:
     poses: dict[int, np.ndarray] = field(default_factory=dict)
 
     @property
-    def frames(self) -> set[int]:
-        return set(self.sequence) if self.sequence is not None else set(self.files)
+    def frames(self):
+        """The camera's frame numbers (a set-like view of its dict's keys, not a copy)."""
+        return (self.sequence if self.sequence is not None else self.files).keys()
 
 
 def _camera_name(stem: str) -> str:
@@ -568,7 +569,7 @@ def read_coco(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | None
     sub_rig, cameras = _cameras(root, rig)
     frames = sorted(set().union(*(c.frames for c in cameras)))
     for cam in cameras:
-        have = cam.frames  # a set built on each access
+        have = cam.frames
         missing = len(frames) - len(have)
         if missing:
             first = next(f for f in frames if f not in have)

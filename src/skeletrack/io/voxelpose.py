@@ -27,7 +27,7 @@ from ..errors import InputError
 from ..skeleton import get_skeleton
 from ..structures import DetectionSequence, FrameDetections, check_keypoints
 from ._util import numeric_array, read_bytes, short_repr
-from .matching import match_folders
+from .matching import match_folders, match_rig
 
 __all__ = ["read_voxelpose_pkl", "load_restricted_pickle"]
 
@@ -185,19 +185,12 @@ def read_voxelpose_pkl(path: str | os.PathLike, rig: Rig) -> DetectionSequence:
             if c in nonempty:
                 raise InputError(e.message, path) from None
             logger.info("%s: camera key %r matches no camera and holds no detection; skipped", path, c)
-    try:
-        mapping = match_folders(rig.names, matchable, what="camera key")
-    except InputError as e:
-        raise InputError(e.message, path) from None
-    key_of = {cam: key for key, cam in mapping.items()}
-    used = [n for n in rig.names if n in key_of]
-    if not used:
+    if not matchable:  # (each matchable key matches a camera)
         raise InputError(f"no camera key matches the calibration's cameras {list(rig.names)}", path)
-    left_out = [n for n in rig.names if n not in key_of]
-    if left_out:
-        logger.info("%s: %d cameras have no detections and are left out: %s", path, len(left_out), left_out)
-    frames = sorted({f for c, f in entries if c in mapping})
-    per_camera = [{f: p for (c, f), p in entries.items() if c == key_of[n]} for n in used]
+    used, keys = match_rig(rig, {c: c for c in matchable}, path, what="camera key")
+    kept = set(keys)
+    frames = sorted({f for c, f in entries if c in kept})
+    per_camera = [{f: p for (c, f), p in entries.items() if c == key} for key in keys]
     frame_set = frozenset(frames)
 
     def load(frame: int) -> FrameDetections:
@@ -207,4 +200,4 @@ def read_voxelpose_pkl(path: str | os.PathLike, rig: Rig) -> DetectionSequence:
             frame, tuple(cam.get(frame, np.zeros((0, J, 3))).copy() for cam in per_camera)
         )
 
-    return DetectionSequence(rig.subset(used), skeleton, frames, load, source=str(path))
+    return DetectionSequence(used, skeleton, frames, load, source=str(path))
