@@ -44,7 +44,8 @@ def test_trimmed_tracker_predicts_and_links_as_the_full_one(scene):
         full.push(r)
     cut = full.trimmed()
     assert cut.window_state() == full.window_state()
-    assert len(cut._points) <= Config().tracking.max_gap_frames < len(full._points)
+    assert cut.memory_footprint().skeleton_frames <= Config().tracking.max_gap_frames \
+        < full.memory_footprint().skeleton_frames
     for r in results[60:]:
         for tracker in (full, cut):
             tracker.push(r)

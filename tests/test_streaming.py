@@ -64,13 +64,12 @@ def test_bounded_tracker_state_stays_small():
     for i, r in enumerate(per_frame(seq, predict=lambda f: tracker.predict(f)[1])):
         tracker.push(r)
         if i in (500, 1999):
-            longest = max(len(t.frames) for t in tracker._tracks.values())
-            sizes.append((len(tracker._frames), len(tracker._points), len(tracker._tid), len(tracker._tracks), longest))
+            sizes.append(tracker.memory_footprint())
     early, late = sizes
     gap = Config().tracking.max_gap_frames
-    assert late[0] <= 2 * gap + 3 and late[1] <= 2 * gap + 3
-    assert late[4] <= 64 + Config().tracking.reach + 3 + gap + 2  # trimmed in blocks
-    assert late[2] <= early[2] * 2 and late[3] <= early[3] + 5
+    assert late.frames <= 2 * gap + 3 and late.skeleton_frames <= 2 * gap + 3
+    assert late.longest_track <= 64 + Config().tracking.reach + 3 + gap + 2  # trimmed in blocks
+    assert late.skeletons <= early.skeletons * 2 and late.tracks <= early.tracks + 5
 
 
 def test_stream_gives_the_offline_tracks():

@@ -13,10 +13,10 @@ One module per part, in the order a skeleton meets them:
 """
 
 from .filters import postprocess_track
-from .incremental import IncrementalTracker, ReleasedFrame
+from .incremental import IncrementalTracker, ReleasedFrame, TrackerFootprint
 from .linking import link_offline, skeleton_cost
 from .offline import track
 from .params import TrackingParams
 
 __all__ = ["TrackingParams", "track", "link_offline", "IncrementalTracker", "ReleasedFrame",
-           "postprocess_track", "skeleton_cost"]
+           "TrackerFootprint", "postprocess_track", "skeleton_cost"]

@@ -25,6 +25,7 @@ from __future__ import annotations
 from bisect import bisect_left
 from collections import deque
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -33,7 +34,7 @@ from .filters import _cull_ok, _final_track, postprocess_track
 from .linking import _link_frames
 from .params import TrackingParams
 
-__all__ = ["IncrementalTracker", "ReleasedFrame"]
+__all__ = ["IncrementalTracker", "ReleasedFrame", "TrackerFootprint"]
 
 
 @dataclass
@@ -57,6 +58,25 @@ class ReleasedFrame:
     measured: np.ndarray
     provisional: np.ndarray
     skeleton: np.ndarray
+
+
+class TrackerFootprint(NamedTuple):
+    """What an :class:`IncrementalTracker` holds, as counts (:meth:`IncrementalTracker.memory_footprint`).
+
+    Attributes
+    ----------
+    frames : int, frame numbers kept for linking.
+    skeleton_frames : int, frames whose skeletons are kept.
+    skeletons : int, skeletons whose track id is kept.
+    tracks : int, tracks held: open, or ended and not forgotten yet.
+    longest_track : int, measured frames kept of the longest held track (0 without tracks).
+    """
+
+    frames: int
+    skeleton_frames: int
+    skeletons: int
+    tracks: int
+    longest_track: int
 
 
 @dataclass
@@ -201,6 +221,17 @@ class IncrementalTracker:
             drop = min(bisect_left(t.frames, first) - self.p.reach - 3, len(t.frames) - 2)
             if drop > 64:  # in blocks, so that the copying costs O(1) per frame
                 del t.frames[:drop], t.raw[:drop], t.keys[:drop]
+
+    def memory_footprint(self) -> TrackerFootprint:
+        """How much the tracker holds, as counts; flat over any length when ``bounded``.
+
+        Example
+        -------
+        >>> IncrementalTracker().memory_footprint()
+        TrackerFootprint(frames=0, skeleton_frames=0, skeletons=0, tracks=0, longest_track=0)
+        """
+        return TrackerFootprint(len(self._frames), len(self._points), len(self._tid), len(self._tracks),
+                                max((len(t.frames) for t in self._tracks.values()), default=0))
 
     def predict(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
         """Skeletons of the tracks that may continue into ``frame``, extrapolated to it.
