@@ -4,6 +4,7 @@ through ezc3d, CSV and NPZ round trips, Pose2Sim's pose-3d naming, fps checks, a
 from __future__ import annotations
 
 import logging
+import os
 import re
 from pathlib import Path
 
@@ -337,7 +338,7 @@ def test_interrupted_write_keeps_the_old_file(tmp_path, monkeypatch, fmt):
     def fail(src, dst):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(export.os, "replace", fail)
+    monkeypatch.setattr(os, "replace", fail)  # what every atomic write ends with (io._util)
     with pytest.raises(KeyboardInterrupt):
         write(make_rec(), path)
     assert path.read_text() == "old"
