@@ -1,57 +1,26 @@
-"""Skeletons drawn over camera images with OpenCV: one camera, a grid of all, a video.
+"""Skeletons drawn into one camera's picture, and the grid of all cameras.
 
 Every track's 3D skeleton at a frame is projected into a camera (lens distortion applied, so it
 lies over the original images) and drawn as bones and joints in the track's colour
 (:func:`track_color`), with its id beside the head. Bones of the body's left side are drawn in a
 lighter tint of that colour, so that a left/right swap shows. Images are ``(H, W, 3) uint8`` in
 OpenCV's BGR order: ``cv2.imwrite`` writes them as they are.
-
-Backgrounds (:class:`Backgrounds`) come from one image folder or one video per camera, matched to
-the cameras by name (:func:`skeletrack.io.matching.match_folders`, as detection folders are) and to
-frames by number:
-
-- an image folder: frame ``f`` is the image whose file name's last number is ``f + frame_offset``
-  (``cam01_000012.png``, ``00012.jpg``); when the names have no numbers, or repeat one, the images
-  sorted by name are frames 0, 1, 2...;
-- a video: frame ``f`` is the video's frame ``f + frame_offset`` (counted from 0).
-
-An image of another size than the calibration's is scaled to it (calibrations are of the full
-images), and a missing image leaves that camera's picture blank (dark grey).
 """
 
 from __future__ import annotations
 
-import logging
 import math
-import os
-import re
-import tempfile
-from pathlib import Path
-from typing import Callable, Iterable, Mapping, Sequence
+from typing import Iterable, Mapping, Sequence
 
 import cv2
 import numpy as np
 
-from ..camera import Camera, Rig
-from ..errors import InputError
-from ..io._util import discard_file, replace_file
-from ..io.matching import match_folders
-from ..skeleton import Skeleton
-from ..structures import Reconstruction, check_fps
+from ...camera import Camera, Rig
+from ...errors import InputError
+from ...skeleton import Skeleton
+from ...structures import Reconstruction
 
-__all__ = [
-    "PALETTE",
-    "BACKGROUND_BGR",
-    "track_color",
-    "render_frame",
-    "render_grid",
-    "render_sequence",
-    "Backgrounds",
-    "IMAGE_SUFFIXES",
-    "VIDEO_SUFFIXES",
-]
-
-log = logging.getLogger(__name__)
+__all__ = ["PALETTE", "BACKGROUND_BGR", "track_color", "render_frame", "render_grid"]
 
 #: Track colours, RGB 0-255: distinct on a dark image and on white paper (no grey, no black).
 PALETTE: tuple[tuple[int, int, int], ...] = (
@@ -61,9 +30,6 @@ PALETTE: tuple[tuple[int, int, int], ...] = (
 
 #: Colour of a blank picture, BGR.
 BACKGROUND_BGR = (40, 40, 40)
-
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg")
 
 # A joint whose undistorted projection lies further than this fraction of the image outside it is
 # not drawn: far outside the calibrated area a distortion polynomial folds points back inside.
@@ -419,283 +385,3 @@ def _grid(rec: Reconstruction, rig: Rig, frame: int, skeletons, images: Mapping,
         row += [np.zeros((h, width, 3), np.uint8)] * (columns - len(row))
         rows.append(np.concatenate(row, axis=1))
     return np.concatenate(rows, axis=0)
-
-
-# ----- backgrounds ----------------------------------------------------------------------------
-_NUMBER = re.compile(r"\d+")
-
-
-def _image_index(folder: Path) -> dict[int, Path]:
-    """Image number -> file of one camera's image folder (see the module docstring)."""
-    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
-    numbers = [(_NUMBER.findall(p.stem) or [None])[-1] for p in files]
-    if files and None not in numbers and len(set(int(n) for n in numbers)) == len(files):
-        return {int(n): p for n, p in zip(numbers, files)}
-    return dict(enumerate(files))
-
-
-class Backgrounds:
-    """Background images per camera and frame, read from image folders or videos.
-
-    Parameters
-    ----------
-    sources : mapping of camera name to path
-        One image folder or video file per camera (cameras absent get blank pictures).
-    frame_offset : int
-        Image (or video frame) number = reconstruction frame + ``frame_offset``.
-
-    A video is read forwards and re-positioned only on a jump, so reading frames in order costs
-    one decode each. Use as a context manager, or call :meth:`close`, to release the videos.
-    """
-
-    def __init__(self, sources: Mapping[str, str | os.PathLike], *, frame_offset: int = 0):
-        self.frame_offset = int(frame_offset)
-        self._folders: dict[str, dict[int, Path]] = {}
-        self._videos: dict[str, cv2.VideoCapture] = {}
-        self._next: dict[str, int] = {}
-        self.sources = {str(c): Path(p) for c, p in sources.items()}
-        for cam, path in self.sources.items():
-            if path.is_dir():
-                self._folders[cam] = _image_index(path)
-                if not self._folders[cam]:
-                    raise InputError("no images (" + ", ".join(IMAGE_SUFFIXES) + ") in the folder", path)
-            elif path.is_file():
-                cap = cv2.VideoCapture(str(path))
-                if not cap.isOpened():
-                    raise InputError("cannot open the video", path)
-                self._videos[cam] = cap
-                self._next[cam] = 0
-            else:
-                raise InputError("background not found", path)
-
-    @classmethod
-    def from_path(cls, path: str | os.PathLike, camera_names: Sequence[str], *,
-                  frame_offset: int = 0) -> "Backgrounds":
-        """Backgrounds from a folder holding one image folder or one video per camera.
-
-        The entries (sub-folders, and video files by their name without suffix) are matched to
-        ``camera_names`` as detection folders are (``cam01/`` or ``cam01.mp4`` for ``cam_01``).
-        With a single camera, ``path`` may also be that camera's video or image folder itself.
-
-        Raises
-        ------
-        InputError
-            When the path is missing, an entry matches no camera or several, or a single video or
-            image folder is given for several cameras.
-        """
-        root = Path(path)
-        names = [str(c) for c in camera_names]
-        if not root.exists():
-            raise InputError("background images or videos not found", root)
-        if root.is_file() or (root.is_dir() and _image_index(root) and not _entries(root)):
-            if len(names) != 1:
-                raise InputError(f"one video or image folder for {len(names)} cameras; give a folder "
-                                 "with one image folder or video per camera, or choose one camera", root)
-            return cls({names[0]: root}, frame_offset=frame_offset)
-        entries = _entries(root)
-        if not entries:
-            raise InputError("no image folders or videos (" + ", ".join(VIDEO_SUFFIXES) + ") in the folder", root)
-        keys = {(p.name if p.is_dir() else p.stem): p for p in entries}
-        matched = match_folders(names, list(keys), what="background")
-        missing = [c for c in names if c not in set(matched.values())]
-        if missing:
-            log.info("no background for cameras %s: drawn on blank pictures", missing)
-        return cls({cam: keys[key] for key, cam in matched.items()}, frame_offset=frame_offset)
-
-    def get(self, camera: str, frame: int) -> np.ndarray | None:
-        """(H, W, 3) uint8 BGR image of ``camera`` at ``frame``, or None when there is none."""
-        index = int(frame) + self.frame_offset
-        if camera in self._folders:
-            path = self._folders[camera].get(index)
-            if path is None:
-                return None
-            img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if img is None:
-                raise InputError("cannot read the image", path)
-            return img
-        cap = self._videos.get(camera)
-        if cap is None or index < 0:
-            return None
-        if self._next[camera] != index:
-            cap.set(cv2.CAP_PROP_POS_FRAMES, index)
-        ok, img = cap.read()
-        self._next[camera] = index + 1 if ok else -1
-        return img if ok else None
-
-    def at(self, frame: int, camera_names: Iterable[str]) -> dict[str, np.ndarray | None]:
-        """``{camera: image or None}`` at one frame (what :func:`render_grid` takes)."""
-        return {c: self.get(c, frame) for c in camera_names}
-
-    def close(self) -> None:
-        for cap in self._videos.values():
-            cap.release()
-        self._videos.clear()
-
-    def __enter__(self) -> "Backgrounds":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-def _entries(root: Path) -> list[Path]:
-    return sorted(p for p in root.iterdir()
-                  if not p.name.startswith(".")
-                  and (p.is_dir() or (p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES)))
-
-
-# ----- sequences ------------------------------------------------------------------------------
-
-
-class _Sink:
-    """Writes pictures to an MP4 file (atomically) or to a folder of PNG files."""
-
-    def __init__(self, out: Path, fps: float):
-        self.out = out
-        self.fps = fps
-        self.video = out.suffix.lower() == ".mp4"
-        self.written: list[Path] = []
-        self._writer = None
-        self._tmp: str | None = None
-        self._size: tuple[int, int] | None = None
-        if self.video:
-            out.parent.mkdir(parents=True, exist_ok=True)
-        else:
-            out.mkdir(parents=True, exist_ok=True)
-
-    def write(self, frame: int, picture: np.ndarray) -> None:
-        if not self.video:
-            path = self.out / f"frame_{frame:06d}.png"
-            if not cv2.imwrite(str(path), picture):
-                raise OSError(f"{path}: cannot write the PNG file")
-            self.written.append(path)
-            return
-        if self._writer is None:
-            h, w = picture.shape[:2]
-            self._size = (w + w % 2, h + h % 2)  # even sizes: most players and encoders need them
-            fd, self._tmp = tempfile.mkstemp(prefix=f".{self.out.stem}.", suffix=".mp4", dir=self.out.parent)
-            os.close(fd)
-            self._writer = cv2.VideoWriter(self._tmp, cv2.VideoWriter_fourcc(*"mp4v"), self.fps, self._size)
-            if not self._writer.isOpened():
-                raise OSError(f"{self.out}: OpenCV cannot write MP4 (mp4v) here; give a folder to write PNG files")
-        w, h = self._size
-        if picture.shape[:2] != (h, w):
-            ph, pw = picture.shape[:2]
-            if ph <= h and pw <= w:
-                picture = np.pad(picture, ((0, h - ph), (0, w - pw), (0, 0)))
-            else:
-                picture = cv2.resize(picture, (w, h), interpolation=cv2.INTER_AREA)
-        self._writer.write(np.ascontiguousarray(picture))
-
-    def close(self, ok: bool) -> list[Path]:
-        if self._writer is not None:
-            self._writer.release()
-            self._writer = None
-        if self._tmp is not None:
-            if ok:
-                replace_file(self._tmp, self.out)
-                self.written.append(self.out)
-            else:
-                discard_file(self._tmp)
-            self._tmp = None
-        return self.written
-
-
-def _outputs(out: Path, cameras: Sequence[str] | None) -> list[Path]:
-    """One output per camera: ``name_<camera>.mp4`` or ``folder/<camera>/``; else ``out`` itself."""
-    if cameras is None:
-        return [out]
-    if out.suffix.lower() == ".mp4":
-        return [out.with_name(f"{out.stem}_{c}{out.suffix}") for c in cameras]
-    return [out / c for c in cameras]
-
-
-def render_sequence(rec: Reconstruction, rig: Rig, out: str | os.PathLike, frames: Iterable[int] | None = None,
-                    grid: bool = True, camera: str | int | None = None,
-                    images: str | os.PathLike | Mapping[str, str | os.PathLike] | Backgrounds | None = None,
-                    fps: float | None = None, *, width: int | None = None, frame_offset: int = 0,
-                    on_frame: Callable[[int], None] | None = None) -> list[Path]:
-    """Render frames to an MP4 video or to a folder of PNG files.
-
-    Parameters
-    ----------
-    rec : Reconstruction
-    rig : Rig
-    out : path
-        ``*.mp4``: one video (mp4v codec); any other path without a suffix: a folder of
-        ``frame_000012.png`` files (frame numbers in the names), created when missing.
-    frames : iterable of int, optional
-        Frame numbers of ``rec.frames`` to render, in the order given; default all.
-    grid : bool
-        Without ``camera``: ``True`` renders the grid of all cameras (:func:`render_grid`);
-        ``False`` one output per camera (``out_<camera>.mp4`` or ``out/<camera>/``).
-    camera : str or int, optional
-        Render this camera alone (``grid`` is then ignored).
-    images : path, mapping or Backgrounds, optional
-        Backgrounds: a folder of one image folder or video per camera (matched by name, see
-        :meth:`Backgrounds.from_path`), with one camera its video or image folder itself, a mapping
-        camera name -> folder or video, or a :class:`Backgrounds`. Default: blank pictures.
-    fps : float, optional
-        Video frame rate; default ``rec.fps``, else 30.
-    width : int, optional
-        Width of each camera's picture in pixels; default 640 in a grid, else the camera's width.
-    frame_offset : int
-        Background image (or video frame) number = frame + ``frame_offset`` (a
-        :class:`Backgrounds` given as ``images`` keeps its own).
-    on_frame : callable(int), optional
-        Called after each frame is written (progress bars).
-
-    Returns
-    -------
-    list of Path
-        The video files written, or the PNG files.
-
-    Raises
-    ------
-    InputError
-        Unknown camera, frames not in the reconstruction, backgrounds that cannot be matched or read.
-    ValueError
-        An output path with a suffix other than ``.mp4``.
-    OSError
-        When a file cannot be written (an MP4 file is written atomically: never half).
-    """
-    out = Path(out)
-    if out.suffix and out.suffix.lower() != ".mp4":
-        raise ValueError(f"out must be a .mp4 file or a folder for PNG files; got {str(out)!r}")
-    frames = _check_frames(rec, frames)
-    if camera is not None:
-        views = [_check_camera(rig, camera).name]
-    else:
-        views = list(rig.names)
-    per_camera = camera is None and not grid
-    fps = check_fps(fps or rec.fps or 30.0)
-    own = not isinstance(images, Backgrounds) and images is not None
-    if images is None or isinstance(images, Backgrounds):
-        backgrounds = images
-    elif isinstance(images, Mapping):
-        backgrounds = Backgrounds(images, frame_offset=frame_offset)
-    else:
-        backgrounds = Backgrounds.from_path(images, views, frame_offset=frame_offset)
-    targets = _outputs(out, views if per_camera else None)
-    sinks = [_Sink(t, fps) for t in targets]
-    ok = False
-    skeletons = rec.by_frame()  # frames and cameras are checked above, once
-    cams = {name: _check_camera(rig, name) for name in views}
-    columns = int(math.ceil(math.sqrt(len(rig))))
-    try:
-        for f in frames:
-            if camera is None and grid:
-                imgs = backgrounds.at(f, views) if backgrounds is not None else None  # keyed by rig names
-                sinks[0].write(f, _grid(rec, rig, f, skeletons[f], dict(imgs or {}), width or 640, columns))
-            else:
-                for sink, name in zip(sinks, views):
-                    bg = backgrounds.get(name, f) if backgrounds is not None else None
-                    sink.write(f, _render(rec, cams[name], skeletons[f], bg, width))
-            if on_frame is not None:
-                on_frame(f)
-        ok = True
-    finally:
-        written = [p for s in sinks for p in s.close(ok)]
-        if own and backgrounds is not None:
-            backgrounds.close()
-    return written
