@@ -521,7 +521,7 @@ def main(argv=None) -> int:
                 text = profile_stage(scene, config, stage, args.profile_top)
                 print(text, end="")
                 report["profiles"][f"{r['cameras']}x{r['people']} {stage}"] = {"stage": stage, "text": text}
-        print("  (numba-compiled kernels appear as one entry each, e.g. skeletrack/_algorithm1.py run: its "
+        print("  (numba-compiled kernels appear as one entry each, e.g. skeletrack/_kernels/greedy.py _run: its "
               "own time is all the compiled loop, with no breakdown inside)")
     report["run_s"] = time.perf_counter() - start
     shares = [r["cpu_share"] for sw in report["sweeps"].values() for r in sw["rows"]]

@@ -30,9 +30,10 @@ from dataclasses import dataclass
 
 import networkx as nx
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
-from . import _algorithm1
+from ._kernels import greedy as _greedy
+from ._kernels import guidance as _guidance
+from ._kernels import observations as _observations
 from .camera import Rig
 from .costs import PoseViews
 from .correction import CorrectionParams, correct_swaps, exchange_flipped, swaps_against_skeletons
@@ -214,7 +215,7 @@ def groups_observations(views: PoseViews, groups, num_cameras: int) -> tuple[np.
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.intp)
     members = (np.concatenate([np.asarray(g, dtype=np.intp) for g in groups]) if len(groups)
                else np.zeros(0, np.intp))
-    return _algorithm1.gather_groups(views.cam.astype(np.intp), views.conf, views.dirs, views.xy, members, offsets,
+    return _observations.gather_groups(views.cam.astype(np.intp), views.conf, views.dirs, views.xy, members, offsets,
                                      int(num_cameras))
 
 
@@ -223,7 +224,7 @@ def run_algorithm1(views: PoseViews, num_cameras: int, skeleton: Skeleton,
                    seeds: np.ndarray | None = None) -> tuple[nx.Graph, dict[str, int]]:
     """Algorithm 1 on one frame's poses: the accepted associations as a networkx graph.
 
-    The greedy loop runs compiled (:mod:`skeletrack._algorithm1`); inside it a group's skeleton is
+    The greedy loop runs compiled (:mod:`skeletrack._kernels.greedy`); inside it a group's skeleton is
     the least-squares intersection of its rays, kept as summed normal equations so that a merge is
     one addition and one 3x3 solve per joint. Labels are the graph's connected components.
 
@@ -242,15 +243,14 @@ def run_algorithm1(views: PoseViews, num_cameras: int, skeleton: Skeleton,
     n = len(views)
     i, k, _, cost, shared, _ = views.pair_summary(params.joint_cost_cap_m)
     cap = np.inf if params.joint_cost_cap_m is None else float(params.joint_cost_cap_m)
-    edges, stats = _algorithm1.run(
-        views.cam.astype(np.int64), int(num_cameras), views.centers, views.dirs, views.valid, views.conf,
-        views.uv, skeleton.flip_index.astype(np.int64), i.astype(np.int64), k.astype(np.int64),
-        np.ascontiguousarray(cost, dtype=float), shared.astype(np.int64),
-        float(params.tau_m), int(params.min_shared_joints), float(params.rank_joint_exponent),
-        float(params.rank_group_exponent), bool(params.check_implied), bool(params.split_rule),
-        float(params.split_identical_px), cap, float(params.min_agreement), float(params.agreement_m),
-        bool(params.confirm_seeds), params.group_cost == "points",
-        np.zeros((0, 2), np.int64) if seeds is None else np.asarray(seeds, dtype=np.int64).reshape(-1, 2))
+    edges, stats = _greedy.algorithm1(
+        cam=views.cam, num_cameras=num_cameras, centers=views.centers, dirs=views.dirs, valid=views.valid,
+        conf=views.conf, uv=views.uv, flip=skeleton.flip_index, pairs_i=i, pairs_k=k, pair_costs=cost,
+        pair_shared=shared, tau=params.tau_m, min_shared=params.min_shared_joints,
+        alpha=params.rank_joint_exponent, beta=params.rank_group_exponent, check_implied=params.check_implied,
+        split_rule=params.split_rule, eps_px=params.split_identical_px, cap=cap,
+        min_agreement=params.min_agreement, agreement_m=params.agreement_m, confirm_seeds=params.confirm_seeds,
+        points_mode=params.group_cost == "points", seeds=seeds)
     graph = nx.Graph()
     graph.add_nodes_from(range(n))
     graph.add_edges_from(edges.tolist())
@@ -315,7 +315,7 @@ def _oriented_costs(centers, dirs, valid, skeletons, perms, cap_m):
     shared joints (N, V, K)."""
     n, K, V = len(valid), len(skeletons), len(perms)
     variants = np.asarray(skeletons, dtype=float)[:, perms].transpose(1, 0, 2, 3).reshape(V * K, -1, 3)
-    cost, shared = _algorithm1.skeleton_costs(centers, dirs, valid, np.ascontiguousarray(variants),
+    cost, shared = _guidance.skeleton_costs(centers, dirs, valid, np.ascontiguousarray(variants),
                                               np.inf if cap_m is None else float(cap_m))
     return cost.reshape(n, V, K), shared.reshape(n, V, K)
 
@@ -335,28 +335,8 @@ def guide_match(views: PoseViews, cost_all: np.ndarray, shared_all: np.ndarray, 
     -------
     seeds, matched : as :func:`guide_seeds`
     """
-    n = len(views)
-    cam = views.cam.astype(np.int64)
-    var = np.full(n, -1, np.int64) if variant is None else np.asarray(variant, dtype=np.int64)
-    if var.shape != (n,) or np.any((var < -1) | (var >= np.shape(cost_all)[1])):
-        raise ValueError(f"variant must be (N,) = ({n},) orientations in [0, {np.shape(cost_all)[1]}) or -1; "
-                         f"got shape {var.shape}, range [{var.min(initial=0)}, {var.max(initial=0)}]")
-    num_cameras = int(cam.max()) + 1 if n else 0
-    cost, matched, conflict = _algorithm1.guide_match(np.ascontiguousarray(cost_all), np.ascontiguousarray(shared_all),
-                                                      var, cam, num_cameras, float(gate_m), int(min_shared))
-    matched = matched.astype(np.intp)
-    for c in np.flatnonzero(conflict):  # two poses of one camera want one skeleton: Hungarian
-        rows = np.flatnonzero(views.cam == c)
-        sub = cost[rows]
-        r, k = linear_sum_assignment(np.where(np.isfinite(sub), sub, 1e6))
-        ok = np.isfinite(sub[r, k])
-        matched[rows[r[ok]]] = k[ok]
-    poses: dict[int, list[int]] = {}
-    for p, k in enumerate(matched.tolist()):
-        if k >= 0:
-            poses.setdefault(k, []).append(p)
-    seeds = [(m[0], p) for k in sorted(poses) for m in (poses[k],) for p in m[1:]]  # by skeleton, then pose
-    return np.array(seeds, dtype=np.int64).reshape(-1, 2), matched
+    matched = _guidance.match_poses(cost_all, shared_all, views.cam, variant, gate_m, min_shared)
+    return _guidance.seeds_of(matched), matched
 
 
 def near_tracks(cost_all: np.ndarray, shared_all: np.ndarray, params: AssociationParams) -> np.ndarray:

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _swap_consensus
+from ._kernels import swaps as _swaps
 from .costs import PoseViews
 from .skeleton import Skeleton
 
@@ -116,7 +116,7 @@ def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
     Returns
     -------
     dict group -> (original, swapped), each (N,) float64, metres (inf where no view counts).
-        Compiled: :func:`skeletrack._swap_consensus.swap_scores`.
+        Compiled: :func:`skeletrack._kernels.swaps.swap_scores`.
     """
     n = len(views)
     groups = skeleton.limb_pairs
@@ -124,12 +124,12 @@ def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
     i, k, mean, _, _, _ = views.pair_summary(cap_m)
     if len(i) == 0:
         return out
-    best, best_cost = _swap_consensus.best_matches(views.cam.astype(np.int64), int(num_cameras), i.astype(np.int64),
+    best, best_cost = _swaps.best_matches(views.cam.astype(np.int64), int(num_cameras), i.astype(np.int64),
                                                    k.astype(np.int64), np.ascontiguousarray(mean))
     for g, pairs in groups.items():
         limb = pairs.ravel().astype(np.int64)
         swap = pairs[:, ::-1].ravel().astype(np.int64)  # each left joint faces the right one and vice versa
-        out[g] = _swap_consensus.swap_scores(views.centers, views.dirs, views.valid, best, best_cost,
+        out[g] = _swaps.swap_scores(views.centers, views.dirs, views.valid, best, best_cost,
                                              float(tau_m_match), limb, swap)
     return out
 
@@ -235,7 +235,7 @@ def swaps_against_skeletons(views: PoseViews, groups: list[np.ndarray], skeleton
     offsets = np.cumsum([0] + [len(m) for m in groups], dtype=np.intp)
     members = np.concatenate(groups).astype(np.intp)
     for g, name in enumerate(names):
-        flipped[:, g] = _swap_consensus.consensus_groups(
+        flipped[:, g] = _swaps.consensus_groups(
             views.centers, views.dirs, views.valid, members, offsets, skeleton.limb_pairs[name].astype(np.int64),
             float(tau_m), float(params.tau_flip_3d), int(params.consensus_poses))
     return flipped

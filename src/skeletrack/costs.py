@@ -7,7 +7,11 @@
 
 Rays are half-lines starting at the camera centre: two rays that would meet behind a camera are
 measured between their nearest points in front of it, so they do not look like a match.
-Everything is vectorised over leading axes; metres throughout.
+Everything is vectorised over leading axes; metres throughout. The formulas themselves live once,
+in :mod:`skeletrack._kernels.geometry`; the functions here broadcast NumPy arrays over them.
+
+:class:`PoseViews` holds one frame's poses as rays, with their pair costs cached: every stage of
+the per-frame step reads it.
 """
 
 from __future__ import annotations
@@ -16,7 +20,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from skeletrack import _algorithm1
+from ._kernels import geometry as _geometry
+from ._kernels import pairs as _pairs
 
 __all__ = [
     "ray_ray_distance",
@@ -30,13 +35,18 @@ __all__ = [
 ]
 
 
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Dot product over the last axis (einsum: about twice as fast as ``(a * b).sum(-1)`` here)."""
-    return np.einsum("...i,...i->...", a, b)
+def _rows(*arrays: np.ndarray) -> tuple[tuple[int, ...], list[np.ndarray]]:
+    """Broadcast (..., 3) arrays together and flatten them to (P, 3) rows for the kernels."""
+    b = np.broadcast_arrays(*[np.asarray(a, dtype=float) for a in arrays])
+    shape = b[0].shape[:-1]
+    return shape, [np.ascontiguousarray(a.reshape(-1, 3)) for a in b]
 
 
 def ray_ray_distance(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray) -> np.ndarray:
     """Eq. 1: distance between two half-line rays ``o + s d`` (s >= 0).
+
+    Two rays that would meet behind a camera are measured between their nearest points in front
+    of it. Computed by the kernel the pipeline uses (:func:`skeletrack._kernels.geometry.ray_ray`).
 
     Parameters
     ----------
@@ -49,31 +59,13 @@ def ray_ray_distance(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndar
     -------
     (...,) float64, metres; NaN where a direction is NaN.
     """
-    w0 = o1 - o2
-    b = _dot(d1, d2)
-    d = _dot(d1, w0)
-    e = _dot(d2, w0)
-    denom = 1.0 - b * b
-    parallel = denom < 1e-12
-    with np.errstate(invalid="ignore", divide="ignore"):
-        inv = 1.0 / np.where(parallel, 1.0, denom)
-        s = np.where(parallel, 0.0, (b * e - d) * inv)
-        t = np.where(parallel, e, (e - b * d) * inv)
-    inside = (s >= 0) & (t >= 0)
-    r = w0 + s[..., None] * d1 - t[..., None] * d2
-    free = np.sqrt(_dot(r, r))
-    if np.all(inside | np.isnan(b)):
-        return free
-    # On the boundary: one parameter at 0, the other clamped to its half-line.
-    r = w0 - np.maximum(e, 0.0)[..., None] * d2
-    at_s0 = _dot(r, r)
-    r = w0 + np.maximum(-d, 0.0)[..., None] * d1
-    at_t0 = _dot(r, r)
-    return np.where(inside, free, np.sqrt(np.minimum(at_s0, at_t0)))
+    shape, (o1, d1, o2, d2) = _rows(o1, d1, o2, d2)
+    return _geometry.ray_ray_rows(o1, d1, o2, d2).reshape(shape)
 
 
 def point_ray_distance(X: np.ndarray, o: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Eq. 2: distance from points ``X`` to half-line rays ``o + s d`` (s >= 0).
+    """Eq. 2: distance from points ``X`` to half-line rays ``o + s d`` (s >= 0); behind the camera,
+    the distance to its centre.
 
     Parameters
     ----------
@@ -84,17 +76,14 @@ def point_ray_distance(X: np.ndarray, o: np.ndarray, d: np.ndarray) -> np.ndarra
     -------
     (...,) float64, metres
     """
-    v = X - o
-    s = _dot(v, d)
-    # |v|^2 - s^2 is the squared distance to the line; behind the camera it is |v|^2.
-    sq = _dot(v, v) - np.where(s > 0, s * s, 0.0)
-    return np.sqrt(np.maximum(sq, 0.0))
+    shape, (X, o, d) = _rows(X, o, d)
+    return _geometry.point_ray_rows(X, o, d).reshape(shape)
 
 
 def point_point_distance(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Eq. 3: Euclidean distance between 3D joints, (..., 3) -> (...,), metres."""
-    r = A - B
-    return np.sqrt(_dot(r, r))
+    r = np.asarray(A, dtype=float) - np.asarray(B, dtype=float)
+    return np.sqrt(np.einsum("...i,...i->...", r, r))
 
 
 def pose_cost(joint_costs: np.ndarray, cap_m: float | None = None,
@@ -117,15 +106,15 @@ def pose_cost(joint_costs: np.ndarray, cap_m: float | None = None,
     shared : (...,) int, the number of shared joints (the paper's omega).
     agree : (...,) int, shared joints whose cost is below ``agree_m`` (all of them without it).
     """
-    ok = np.isfinite(joint_costs)
-    shared = ok.sum(axis=-1)
-    c = np.where(ok, joint_costs, 0.0)
-    agree = shared if agree_m is None else (ok & (c < agree_m)).sum(axis=-1)
-    if cap_m is not None:
-        c = np.minimum(c, cap_m)
-    total = c.sum(axis=-1)
-    cost = np.divide(total, shared, out=np.full(np.shape(total), np.inf), where=shared > 0)
-    return cost, shared, agree
+    d = np.asarray(joint_costs, dtype=float)
+    shape = d.shape[:-1]
+    mean, capped, shared, agree = _pairs.pair_summary(np.ascontiguousarray(d.reshape(-1, d.shape[-1])),
+                                                      np.inf if cap_m is None else float(cap_m),
+                                                      np.inf if agree_m is None else float(agree_m))
+    cost = mean if cap_m is None else capped
+    if agree_m is None:
+        agree = shared
+    return cost.reshape(shape), shared.reshape(shape), agree.reshape(shape)
 
 
 def check_pose_shapes(rig, poses, num_joints: int, what: str = "poses") -> None:
@@ -300,7 +289,7 @@ class PoseViews:
         limit = 0 < self._partners < top - 1
         table = partner_offsets(max(top, 1), max(self._partners, 1))  # read-only, whether used or not
         near = self._near if limit and self._near is not None and self._near.size else np.zeros((0, 0), bool)
-        i, k = _algorithm1.guided_pairs(people, self.cam.astype(np.int64), limit, table,
+        i, k = _pairs.guided_pairs(people, self.cam.astype(np.int64), limit, table,
                                         np.ascontiguousarray(near, dtype=bool))
         return i.astype(np.intp), k.astype(np.intp)
 
@@ -322,7 +311,7 @@ class PoseViews:
     def _joint_distances(self, i: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Eq. 1 for every joint of the pose pairs (i, k): (P, J), NaN where either lacks it."""
         every = np.arange(self.valid.shape[1], dtype=np.intp)
-        return _algorithm1.joint_distances(self.centers, self.dirs, self.valid, np.asarray(i, np.intp),
+        return _pairs.joint_distances(self.centers, self.dirs, self.valid, np.asarray(i, np.intp),
                                            np.asarray(k, np.intp), every, every)
 
     def pair_distances(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -371,7 +360,7 @@ class PoseViews:
             i, k, d = self.pair_distances()
             cap = np.inf if cap_m is None else float(cap_m)
             gate = np.inf if agree_m is None else float(agree_m)
-            mean, cost, shared, agree = _algorithm1.pair_summary(np.ascontiguousarray(d), cap, gate)
+            mean, cost, shared, agree = _pairs.pair_summary(np.ascontiguousarray(d), cap, gate)
             if agree_m is None:
                 agree = shared
             self._summary[key] = (i, k, mean, cost, shared, agree)

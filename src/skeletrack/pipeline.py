@@ -10,7 +10,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from . import _algorithm1, _ransac, _swap_consensus
+from . import _kernels
 from .config import Config
 from .execution import ChunkParams, associate_configured, chunked_per_frame
 from .refinement import TrackProblem, refine_tracks
@@ -53,9 +53,7 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
     rig, skeleton = detections.rig, detections.skeleton
     clock = time.perf_counter
     t0 = clock()
-    _algorithm1.warm_up()
-    _ransac.warm_up()
-    _swap_consensus.warm_up()
+    _kernels.warm_up()
     if timings is not None and clock() - t0 > 0.5:
         timings["compile"] = clock() - t0  # the first run compiles the association kernel, once
     it = iter(detections)

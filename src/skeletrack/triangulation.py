@@ -18,7 +18,8 @@ from itertools import combinations
 
 import numpy as np
 
-from . import _ransac
+from ._kernels import observations as _observations
+from ._kernels import ransac as _ransac
 from .camera import Rig
 from .skeleton import Skeleton
 from .structures import JointStatus
@@ -121,7 +122,8 @@ def triangulate_rays(centers: np.ndarray, dirs: np.ndarray, w: np.ndarray,
     Minimises ``sum_v w_v (f_v / z_v)^2 dist(X, ray_v)^2``: a ray's distance divided by the
     point's depth ``z_v`` and multiplied by the focal length is its image distance in pixels, so
     after the reweighting passes this is the confidence-weighted reprojection error of Eq. 11
-    (to first order), solved as 3x3 normal equations in closed form.
+    (to first order), solved as 3x3 normal equations in closed form (the kernel
+    :func:`skeletrack._kernels.ransac.triangulate_rays`, which robust triangulation uses).
 
     Parameters
     ----------
@@ -140,50 +142,20 @@ def triangulate_rays(centers: np.ndarray, dirs: np.ndarray, w: np.ndarray,
     -------
     (..., 3) float64, metres; NaN where fewer than two views or the rays are parallel.
     """
-    seen = np.isfinite(w) & (w > 0)
-    w = np.where(seen, w, 0.0)
-    dirs = np.where(seen[..., None], dirs, 0.0)
-    centers = np.broadcast_to(centers, dirs.shape)
-    f2 = np.asarray(focal_px, dtype=float) ** 2
-    weight = w * f2
-    # Projection of each centre off its own ray: (I - d d^T) o.
-    off = centers - dirs * np.sum(dirs * centers, axis=-1, keepdims=True)
-    eye = np.eye(3)
-    enough = (seen.sum(axis=-1) >= 2)[..., None, None]
-    X = None
-    for it in range(iterations + 1):
-        wd = dirs * weight[..., None]
-        M = weight.sum(axis=-1)[..., None, None] * eye - np.swapaxes(wd, -1, -2) @ dirs
-        b = np.sum(off * weight[..., None], axis=-2)
-        X = solve3(np.where(enough, M, eye), b)
-        if it == iterations:
-            break
-        depth = np.sum((X[..., None, :] - centers) * dirs, axis=-1)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            weight = np.where(depth > 1e-6, w * f2 / (depth * depth), 0.0)
-        weight = np.where(np.isfinite(weight), weight, 0.0)
-    return np.where((seen.sum(axis=-1) >= 2)[..., None], X, np.nan)
-
-
-def _ray_distance(X: np.ndarray, centers: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-    """Distance, metres, of points X (..., 3) to half-line rays (centers, unit dirs) (..., 3)."""
-    v = X - centers
-    s = np.maximum(np.sum(v * dirs, axis=-1), 0.0)
-    return np.linalg.norm(v - s[..., None] * dirs, axis=-1)
-
-
-def _closest_midpoints(o1, d1, o2, d2):
-    """Midpoints of the common perpendiculars of line pairs, (..., 3); NaN when parallel."""
-    w0 = o1 - o2
-    b = np.sum(d1 * d2, axis=-1)
-    d = np.sum(d1 * w0, axis=-1)
-    e = np.sum(d2 * w0, axis=-1)
-    denom = 1.0 - b * b
-    with np.errstate(invalid="ignore", divide="ignore"):
-        inv = np.where(denom > 1e-12, 1.0 / denom, np.nan)
-    s = (b * e - d) * inv
-    t = (e - b * d) * inv
-    return 0.5 * (o1 + s[..., None] * d1 + o2 + t[..., None] * d2)
+    dirs = np.asarray(dirs, dtype=float)
+    V = dirs.shape[-2]
+    w = np.broadcast_to(np.asarray(w, dtype=float), dirs.shape[:-1])
+    shape = dirs.shape[:-2]
+    f2 = np.broadcast_to(np.asarray(focal_px, dtype=float) ** 2, (V,)).copy()
+    flat_dirs = np.ascontiguousarray(dirs.reshape(-1, V, 3))
+    flat_w = np.ascontiguousarray(w.reshape(-1, V))
+    centers = np.asarray(centers, dtype=float)
+    if centers.shape == (V, 3):  # one rig for every row
+        X = _ransac.triangulate_rays(np.ascontiguousarray(centers), flat_dirs, flat_w, f2, int(iterations))
+    else:
+        each = np.ascontiguousarray(np.broadcast_to(centers, dirs.shape).reshape(-1, V, 3))
+        X = _ransac.triangulate_rays_each(each, flat_dirs, flat_w, f2, int(iterations))
+    return X.reshape(shape + (3,))
 
 
 @dataclass(frozen=True)
@@ -235,7 +207,7 @@ def triangulate_views(dirs: np.ndarray, w: np.ndarray, centers: np.ndarray, foca
     a singular system: the last finite iterate is behind it), two views that disagree beyond the
     gate are ``NO_CONSENSUS`` (neither outvotes the other), inlier rays spanning less than
     ``min_ray_angle_deg`` (or another singular system) are ``DEGENERATE``. Compiled in one pass
-    (:mod:`skeletrack._ransac`).
+    (:mod:`skeletrack._kernels.ransac`).
 
     Parameters
     ----------
@@ -399,10 +371,10 @@ def reprojection_errors(rig: Rig, points: np.ndarray, inliers: np.ndarray, xy: n
 def reprojection_and_observations(rig: Rig, points: np.ndarray, inliers: np.ndarray, xy: np.ndarray
                                   ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`reprojection_errors`, and the observations in undistorted pixels (..., J, C, 2), in
-    one compiled pass (:func:`skeletrack._ransac.reprojection`)."""
+    one compiled pass (:func:`skeletrack._kernels.observations.reprojection`)."""
     C = len(rig)
     shape = np.shape(points)[:-1]
-    err, obs = _ransac.reprojection(rig.rotations, rig.translations, rig.focal_px, rig.intrinsics_2x2,
+    err, obs = _observations.reprojection(rig.rotations, rig.translations, rig.focal_px, rig.intrinsics_2x2,
                                     rig.principal_points,
                                     np.ascontiguousarray(points, dtype=float).reshape(-1, 3),
                                     np.ascontiguousarray(inliers, dtype=np.bool_).reshape(-1, C),

@@ -90,10 +90,9 @@ def _kernel_cached() -> bool:
     """Has numba cached the compiled association kernel next to the package?"""
     from pathlib import Path
 
-    from .. import _algorithm1
+    from .._kernels import cached
 
-    cache = Path(_algorithm1.__file__).parent / "__pycache__"
-    return any(cache.glob("_algorithm1.run-*.nbi")) if cache.is_dir() else False
+    return cached()
 
 
 def summary_lines(rec, seconds: float) -> list[str]:
