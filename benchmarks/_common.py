@@ -99,7 +99,8 @@ def read_shelf(data_dir):
 def pipeline_problems(seq, config):
     """The refinement problems of the default pipeline's tracks on ``seq`` (per-frame stages, guided
     when ``config.tracking.guided``, then tracking), as ``reconstruct`` builds them."""
-    from skeletrack.pipeline import frame_observations, per_frame, track_problems
+    from skeletrack.pipeline import per_frame
+    from skeletrack.refinement import frame_observations, track_problems
     from skeletrack.tracking import IncrementalTracker
 
     fps = seq.fps or config.tracking.fps

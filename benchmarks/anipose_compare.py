@@ -16,7 +16,7 @@ misses and 1 % gross errors stay in. Conditions:
 Methods (rows), each started as the tool does it:
 
 - ``truth``: the reference's own jitter (its bones are constant by construction);
-- ``per-frame triangulation``: skeletrack's robust per-frame step (``associate_frame``: RANSAC over
+- ``per-frame triangulation``: skeletrack's robust per-frame step (``reconstruct_frame``: RANSAC over
   views, bone check) on the person's poses, no gap filling; "init s" is that whole per-frame step;
 - ``aniposelib DLT init``: ``CameraGroup.triangulate``, triangulate_optim's own start (all views,
   DLT, no RANSAC; ``init_ransac=False`` is its default);
@@ -43,9 +43,9 @@ the track (mm, mean over the 24 bones), bone-length error (mm, mean over the bon
 ``|x[t-1] - 2 x[t] + x[t+1]| * fps^2``), times (s) and the optimisation's ms per frame. Both tools
 run on the same machine, one after the other, each after an untimed warm-up (JAX and numba compile
 on first use), each on one thread: skeletrack's ``refine_track`` is single-threaded (GTSAM without
-TBB, ``workers=1``), and aniposelib's process gets ``OMP/OPENBLAS/MKL/NUMBA_NUM_THREADS=1``
-(``--threads``; with the default thread pools, OpenBLAS's threads spin against each other on a
-2-core machine and its time grows 2-4x when anything else runs).
+TBB, called in this process: no pool), and aniposelib's process gets
+``OMP/OPENBLAS/MKL/NUMBA_NUM_THREADS=1`` (``--threads``; with the default thread pools, OpenBLAS's
+threads spin against each other on a 2-core machine and its time grows 2-4x when anything else runs).
 
 aniposelib lives in its own virtual environment (it must not enter skeletrack's); this script
 runs in skeletrack's and calls ``benchmarks/_anipose_worker.py`` in the other one through a
@@ -79,10 +79,9 @@ from pathlib import Path
 import numpy as np
 
 from _common import machine, parse_assignments
-from skeletrack.association import associate_frame
+from skeletrack.frame import FrameParams, reconstruct_frame
 from skeletrack.config import Config
-from skeletrack.pipeline import frame_observations, track_problems
-from skeletrack.refinement import RefinementParams, TrackProblem, refine_track
+from skeletrack.refinement import RefinementParams, TrackProblem, frame_observations, refine_track, track_problems
 from skeletrack.structures import FrameDetections
 from skeletrack.synthetic import make_scene
 from skeletrack.tracking import track
@@ -136,7 +135,7 @@ def skeletrack_side(scene, kp: np.ndarray, config: Config):
     Returns
     -------
     raw : (T, J, 3) per-frame triangulation (NaN where none)
-    seconds_frames : float, the per-frame step (``associate_frame``) over all frames
+    seconds_frames : float, the per-frame step (``reconstruct_frame``) over all frames
     problems : list of TrackProblem
     info : dict (tracks, frames with a skeleton)
     """
@@ -146,9 +145,9 @@ def skeletrack_side(scene, kp: np.ndarray, config: Config):
     dets = [FrameDetections(f, tuple(kp[i, c][None] if np.isfinite(kp[i, c, :, 0]).any() else np.zeros((0, J, 3))
                                      for c in range(C)))
             for i, f in enumerate(frames)]
-    associate_frame(rig, sk, dets[0], config.association, config.triangulation, config.correction)  # warm-up
+    reconstruct_frame(rig, sk, dets[0], FrameParams.from_config(config))  # warm-up
     t0 = time.perf_counter()
-    results = [associate_frame(rig, sk, d, config.association, config.triangulation, config.correction) for d in dets]
+    results = [reconstruct_frame(rig, sk, d, FrameParams.from_config(config)) for d in dets]
     seconds_frames = time.perf_counter() - t0
     raw = np.full((T, J, 3), np.nan)
     skeletons = []
@@ -187,7 +186,8 @@ def refine_all(problems: list[TrackProblem], frames: np.ndarray, params: Refinem
     seconds, info = 0.0, {"status": [], "iterations": 0, "initial_error": 0.0, "final_error": 0.0}
     # Longest track first: a frame two tracks share keeps the longer track's joints.
     for p in sorted(problems, key=lambda p: -len(p.frames)):
-        pts, res, _ = refine_track(p, params)
+        res = refine_track(p, params)
+        pts = res.points
         seconds += res.seconds
         info["status"].append(res.status)
         info["iterations"] += res.iterations

@@ -22,7 +22,7 @@ from collections import Counter
 import numpy as np
 
 from _common import add_config_args, config_from_args, machine
-from skeletrack.association import associate_frame
+from skeletrack.frame import FrameParams, reconstruct_frame
 from skeletrack.config import Config
 from skeletrack.metrics import association_scores, pool
 from skeletrack.synthetic import TABLE1_GRID, ErrorFlag, make_scene
@@ -55,8 +55,7 @@ def run_cell(people: int, cameras: int, baseline: str, seeds: int, frames: int, 
         scene = make_scene("table1", seed=seed, people=people, cameras=cameras, baseline=baseline, frames=frames)
         for frame, truth in zip(scene.detections, scene.truth):
             t0 = time.perf_counter()
-            result = associate_frame(scene.rig, scene.skeleton, frame, config.association, config.triangulation,
-                                     config.correction)
+            result = reconstruct_frame(scene.rig, scene.skeleton, frame, FrameParams.from_config(config))
             times.append(time.perf_counter() - t0)
             pred = np.concatenate(result.labels) if result.labels else np.zeros(0, int)
             scores.append(association_scores(pred, truth.flat_labels))

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from _common import add_config_args, config_from_args, machine, shelf_root
-from skeletrack.association import associate
+from skeletrack.frame import FrameParams, associate_views
 from skeletrack.config import Config, update_config
 from skeletrack.costs import PoseViews
 from skeletrack.evaluation import evaluate_scene
@@ -248,7 +248,7 @@ def run_case(name: str, seeds: int, frames: int, base: Config) -> dict:
             views = PoseViews.from_frame(scene.rig, frame.poses, scene.skeleton.num_joints, assoc.min_confidence)
             flips = []
             for p, corr in pass_cfg.items():
-                fa = associate(scene.rig, scene.skeleton, views, assoc, base.triangulation, corr)
+                fa = associate_views(scene.rig, scene.skeleton, views, FrameParams(corr, assoc, base.triangulation))
                 cams_per_group = {r: len(set(fa.views.cam[m].tolist())) for r, m in fa.groups.items()}
                 multi = np.array([cams_per_group[int(r)] >= 2 for r in fa.labels], dtype=bool)
                 tally_swaps(swaps[p], fa.flipped, limb_groups, fa.views, truth, multi)
@@ -378,9 +378,9 @@ def run_shelf(data_dir: str, base: Config) -> dict | None:
     assoc = base.association
     for frame in seq:
         views = PoseViews.from_frame(rig, frame.poses, seq.skeleton.num_joints, assoc.min_confidence)
-        two = associate(rig, seq.skeleton, views, assoc, base.triangulation,
-                        dataclasses.replace(base.correction, swaps_3d=False))
-        full = associate(rig, seq.skeleton, views, assoc, base.triangulation, base.correction)
+        two = associate_views(rig, seq.skeleton, views,
+                              FrameParams(dataclasses.replace(base.correction, swaps_3d=False), assoc, base.triangulation))
+        full = associate_views(rig, seq.skeleton, views, FrameParams(base.correction, assoc, base.triangulation))
         split_groups += len(full.split_groups)
         # Both runs share the 2D pass and the association, so the 3D check's flips are the difference.
         for k, f in (("2D pass", two.flipped), ("3D check", two.flipped ^ full.flipped), ("net", full.flipped)):

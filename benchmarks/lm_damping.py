@@ -120,7 +120,8 @@ def main(argv=None) -> int:
             best = np.inf
             for _ in range(args.repeat):
                 t0 = time.perf_counter()
-                pts, res, _ = refinement.refine_track(problem, params)
+                res = refinement.refine_track(problem, params)
+                pts = res.points
                 best = min(best, time.perf_counter() - t0)
             seconds += best
             lambdas, rej = lm_trace(problem, params)

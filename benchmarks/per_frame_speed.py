@@ -20,14 +20,16 @@ import networkx as nx
 import numpy as np
 
 from _common import add_config_args, config_from_args, machine
-from skeletrack.association import adopt_orphans, associate_frame, run_algorithm1, triangulate_groups
-from skeletrack.correction import correct_swaps, swaps_against_skeletons
+from skeletrack.association import limb_consensus, run_algorithm1
+from skeletrack.correction import correct_swaps
+from skeletrack.frame import FrameParams, reconstruct_frame
+from skeletrack.triangulation import adopt_orphans, triangulate_groups
 from skeletrack.costs import PoseViews
 from skeletrack.synthetic import make_scene
 
 
 def stage_times(scene, config):
-    """Per frame: seconds of each stage, run one after the other as associate_frame does."""
+    """Per frame: seconds of each stage, run one after the other as reconstruct_frame does."""
     rig, sk = scene.rig, scene.skeleton
     rows = []
     clock = time.perf_counter
@@ -41,7 +43,7 @@ def stage_times(scene, config):
         t3 = clock()
         groups = [np.array(sorted(c)) for c in nx.connected_components(graph)
                   if len(set(swapped.views.cam[list(c)].tolist())) >= 2]
-        swaps_against_skeletons(swapped.views, groups, sk, config.association.tau_m, config.correction)
+        limb_consensus(swapped.views, groups, sk, config.association.tau_m, config.correction)
         t4 = clock()
         tris = triangulate_groups(swapped.views, groups, rig, sk, config.triangulation)
         t5 = clock()
@@ -68,11 +70,11 @@ def main(argv=None) -> int:
     poses = np.mean([f.num_poses for f in scene.detections])
     # Warm up: the first frames compile the numba kernels and fill caches.
     for frame in list(scene.detections)[:3]:
-        associate_frame(scene.rig, scene.skeleton, frame, config.association, config.triangulation, config.correction)
+        reconstruct_frame(scene.rig, scene.skeleton, frame, FrameParams.from_config(config))
     totals = []
     for frame in scene.detections:
         t0 = time.perf_counter()
-        associate_frame(scene.rig, scene.skeleton, frame, config.association, config.triangulation, config.correction)
+        reconstruct_frame(scene.rig, scene.skeleton, frame, FrameParams.from_config(config))
         totals.append(time.perf_counter() - t0)
     totals = np.array(totals) * 1e3
     stages = stage_times(scene, config) * 1e3

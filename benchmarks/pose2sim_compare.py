@@ -81,6 +81,7 @@ import numpy as np
 
 from _common import add_config_args, config_from_args, machine, parse_assignments, source_state
 from _pose2sim_trc import read_pose3d
+from skeletrack.execution import PoolParams
 from skeletrack.evaluation import evaluate_scene
 from skeletrack.io import read_calibration, read_detections
 from skeletrack.io.reconstruction import read_reconstruction
@@ -195,7 +196,7 @@ def run_skeletrack(paths: dict, config, full_config, truth, frames, joint_idx) -
         rig = read_calibration(paths["calibration"])
         seq = read_detections(paths["detections"], rig)
         t1 = time.perf_counter()
-        rec = reconstruct(seq, cfg)
+        rec = reconstruct(seq, cfg, pool=PoolParams(workers=1))
         t2 = time.perf_counter()
         rep = evaluate_scene(rec, truth)
         row = {"seconds": t2 - t0, "read_s": rec.timings.get("read", 0.0), "list_s": t1 - t0,
@@ -230,7 +231,7 @@ def main(argv=None) -> int:
         ap.error("--frames must be > 10: Pose2Sim deletes people with 10 valid frames in a row or fewer")
     base = config_from_args(args)
     per_frame_cfg = dataclasses.replace(base, tracking=dataclasses.replace(base.tracking, enabled=False))
-    full_cfg = dataclasses.replace(base, refinement=dataclasses.replace(base.refinement, workers=1))
+    full_cfg = base  # refined in this process: run_skeletrack passes PoolParams(workers=1)
     env = worker_env(args.threads)
     if not Path(args.pose2sim_python).exists():
         print(f"error: no Pose2Sim Python at {args.pose2sim_python} (see the install step in --help)", file=sys.stderr)

@@ -56,7 +56,8 @@ def child(frames: int, window: int) -> dict:
                            sk.flip_index, 30.0)
     before = _rss_mb()
     t0 = time.perf_counter()
-    pts, res, _ = refine_track(problem, RefinementParams(window_frames=window, workers=1))
+    res = refine_track(problem, RefinementParams(window_frames=window))
+    pts = res.points
     seconds = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     err = float(np.nanmean(np.linalg.norm(pts - truth, axis=-1)))

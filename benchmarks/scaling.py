@@ -22,18 +22,19 @@ two cameras (truth labels), and the median time per frame of each stage, ms:
   back from disk: ``io.read_calibration`` + ``io.read_detections`` + parsing every frame (the
   reader is lazy), divided by the frames;
 - ``rays``: ``PoseViews.from_frame`` (undistortion, rays);
-- ``correct``: swap correction, Eq. 7-10 before the association and the consensus against the
-  skeletons after it (``correct_swaps``, ``swaps_against_skeletons``);
-- ``assoc``: Algorithm 1 (``run_algorithm1``: pairwise 2D-2D costs, then the compiled greedy loop)
-  and the offer of lone poses to the skeletons (``adopt_orphans``);
-- ``tri``: robust triangulation (``triangulate_groups``, and again for groups that adopted a pose);
-- ``other``: ``associate_frame`` timed on the same frame minus the stages above (building the
-  per-frame record: reprojection errors, observations); a large value means the decomposition
-  no longer mirrors ``association.associate``;
+- ``correct``: swap correction, Eq. 7-10 before the association and the second swap pass after
+  it (``correction.correct_swaps``, ``association.agree_on_limbs``);
+- ``assoc``: Algorithm 1 (``association.associate_poses``: pairwise 2D-2D costs, then the compiled
+  greedy loop) and the offer of lone poses to the skeletons, with the re-triangulation of the
+  groups that take one (``triangulation.adopt_lone_poses``);
+- ``tri``: robust triangulation (``triangulation.triangulate_people``);
+- ``other``: ``frame.reconstruct_frame`` timed on the same frame minus the stages above (building
+  the per-frame record: reprojection errors, observations); a large value means the
+  decomposition no longer mirrors ``frame.associate_views``;
 - ``track``: tracking as ``reconstruct`` runs it (``IncrementalTracker``: Algorithm 2 frame by
   frame, then gap filling and the filters in ``finish``) on the frames' results, divided by the
   frames;
-- ``refine``: the refinement inside the default ``reconstruct`` (GTSAM, ``workers=1``: one
+- ``refine``: the refinement inside the default ``reconstruct`` (GTSAM, ``PoolParams(workers=1)``: one
   process, no pool), timed around ``pipeline.refine_tracks``, divided by the frames;
 - ``total``: the sum of the columns; ``pipeline``: ``read`` plus the wall time of the default
   ``pipeline.reconstruct`` (track-guided association, tracking, refinement) divided by the frames;
@@ -67,7 +68,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import cProfile
-import dataclasses
 import io
 import json
 import pstats
@@ -76,12 +76,15 @@ import tempfile
 import time
 import warnings
 
-import networkx as nx
 import numpy as np
 
 from _common import add_config_args, config_from_args, machine, source_state
-from skeletrack.association import adopt_orphans, associate_frame, run_algorithm1, triangulate_groups
-from skeletrack.correction import correct_swaps, exchange_flipped, swaps_against_skeletons
+from skeletrack.association import agree_on_limbs, associate_poses
+from skeletrack.correction import correct_swaps
+from skeletrack.execution import PoolParams
+from skeletrack.frame import FrameParams, reconstruct_frame
+from skeletrack.guidance import guide_from_tracks
+from skeletrack.triangulation import adopt_lone_poses, triangulate_people
 from skeletrack.costs import PoseViews
 from skeletrack.io import read_calibration, read_detections
 from skeletrack.pipeline import per_frame, reconstruct
@@ -127,44 +130,22 @@ class _Sections:
 
 
 def frame_stages(rig, skeleton, frame, config, sections: _Sections) -> None:
-    """One frame through the stages of ``associate_frame``, in ``associate``'s order, each timed."""
+    """One frame through the steps of ``skeletrack.frame.associate_views`` (unguided), each timed."""
     a, tp, cp = config.association, config.triangulation, config.correction
     C = len(rig)
     with sections("rays"):
         views = PoseViews.from_frame(rig, frame.poses, skeleton.num_joints, a.min_confidence)
+        guidance = guide_from_tracks(views, None, skeleton, a, config.tracking.guide_gate_m)
     with sections("correct"):
-        swap = correct_swaps(views, skeleton, C, cp, a.joint_cost_cap_m)  # the cap: as associate, one pair summary
-    views = swap.views
+        swaps = correct_swaps(guidance.views, skeleton, C, cp, a.joint_cost_cap_m)
     with sections("assoc"):
-        graph, _ = run_algorithm1(views, C, skeleton, a)
-        groups = {}
-        for comp in nx.connected_components(graph):
-            members = np.array(sorted(comp), dtype=np.intp)
-            groups[int(members[0])] = members
-        multi = [r for r, m in groups.items() if len(set(views.cam[m].tolist())) >= 2]
+        assoc = associate_poses(swaps, guidance, skeleton, C, a)
     with sections("correct"):
-        if cp.swaps and cp.swaps_3d:
-            again = swaps_against_skeletons(views, [groups[r] for r in multi], skeleton, a.tau_m, cp)
-            if np.any(again):
-                views = views.copy()
-                exchange_flipped(views, again, skeleton, swap.groups)
+        assoc = agree_on_limbs(assoc, skeleton, a.tau_m, cp)
     with sections("tri"):
-        tris = dict(zip(multi, triangulate_groups(views, [groups[r] for r in multi], rig, skeleton, tp)))
-    changed: list[int] = []
+        assoc = triangulate_people(assoc, rig, skeleton, tp)
     with sections("assoc"):
-        if a.adopt_orphans and tris:
-            adopted, turn = adopt_orphans(views, groups, tris, skeleton, a, swap.groups if cp.swaps else ())
-            if adopted:
-                if np.any(turn):
-                    views = views.copy()
-                    exchange_flipped(views, turn, skeleton, swap.groups)
-                for pose, root in adopted:
-                    del groups[int(pose)]
-                    groups[root] = np.sort(np.append(groups[root], pose))
-                changed = sorted({root for _, root in adopted})
-    with sections("tri"):
-        if changed:
-            tris.update(zip(changed, triangulate_groups(views, [groups[r] for r in changed], rig, skeleton, tp)))
+        adopt_lone_poses(assoc, rig, skeleton, a, tp, turn_limbs=cp.swaps)
 
 
 def make_family_scene(family: str, people: int, cameras: int, frames: int, seed: int):
@@ -204,9 +185,13 @@ def time_reading(scene, tmp: str, profiler: cProfile.Profile | None = None) -> f
     return dt
 
 
+#: Refinement in this process (no pool: one process, timed alone).
+ONE_PROCESS = PoolParams(workers=1)
+
+
 def pipeline_config(config):
-    """The configuration with refinement in this process (no pool: one process, timed alone)."""
-    return dataclasses.replace(config, refinement=dataclasses.replace(config.refinement, workers=1))
+    """The configuration the pipeline rows run (refined in one process: ``pool=ONE_PROCESS``)."""
+    return config
 
 
 def measure(scene, config, warmup: int = 2) -> dict:
@@ -215,13 +200,13 @@ def measure(scene, config, warmup: int = 2) -> dict:
     frames = list(scene.detections)
     T = len(frames)
     for frame in frames[:warmup]:
-        associate_frame(rig, sk, frame, config.association, config.triangulation, config.correction)
+        reconstruct_frame(rig, sk, frame, FrameParams.from_config(config))
     rows, results = [], []
     for frame in frames:
         sec = _Sections()
         frame_stages(rig, sk, frame, config, sec)
         t0 = clock()
-        results.append(associate_frame(rig, sk, frame, config.association, config.triangulation, config.correction))
+        results.append(reconstruct_frame(rig, sk, frame, FrameParams.from_config(config)))
         whole = clock() - t0
         parts = [sec.seconds.get(s, 0.0) for s in FRAME_STAGES[:-1]]
         rows.append(parts + [whole - sum(parts), whole])
@@ -243,7 +228,7 @@ def measure(scene, config, warmup: int = 2) -> dict:
     with _timing(pl, "refine_tracks", refine_s) as has_refine, \
             _timing(pl, "associate_configured", step_s, steps) as has_step:
         t0 = clock()
-        rec = reconstruct(scene.detections, cfg)
+        rec = reconstruct(scene.detections, cfg, pool=ONE_PROCESS)
         whole = clock() - t0
     if not has_step:
         raise RuntimeError("skeletrack.pipeline no longer calls associate_configured: update this benchmark")
@@ -258,7 +243,7 @@ def measure(scene, config, warmup: int = 2) -> dict:
     out["refine"] = (refine_s[0] if has_refine else tm.get("refine", 0.0)) * 1e3 / T
     out["total"] = float(sum(out[s] for s in STAGES))
     out["pipeline"] = read_ms + whole * 1e3 / T
-    out["associate_frame_median"] = float(np.median(rows[:, -1]))
+    out["reconstruct_frame_median"] = float(np.median(rows[:, -1]))
     out["pipeline_associate_ms"] = float(np.median(guided)) * 1e3 if guided else float("nan")
     out["pipeline_associate_mean_ms"] = step_s[0] * 1e3 / T  # every frame, the unguided first ones too
     out["guided_frames"] = len(guided)
@@ -357,7 +342,7 @@ def profile_stage(scene, config, stage: str, top: int) -> str:
     elif stage == "other":
         prof.enable()
         for frame in frames:
-            associate_frame(rig, sk, frame, config.association, config.triangulation, config.correction)
+            reconstruct_frame(rig, sk, frame, FrameParams.from_config(config))
         prof.disable()
     elif stage == "track":
         results = list(per_frame(scene.detections, config))
@@ -390,7 +375,7 @@ def _profile_refinement(scene, config) -> cProfile.Profile:
     original = getattr(pl, "refine_tracks", None)
     if original is None:  # the pipeline changed: profile all of reconstruct instead
         prof.enable()
-        reconstruct(scene.detections, config)
+        reconstruct(scene.detections, config, pool=ONE_PROCESS)
         prof.disable()
         return prof
 
@@ -403,7 +388,7 @@ def _profile_refinement(scene, config) -> cProfile.Profile:
 
     pl.refine_tracks = wrapped
     try:
-        reconstruct(scene.detections, config)
+        reconstruct(scene.detections, config, pool=ONE_PROCESS)
     finally:
         pl.refine_tracks = original
     return prof
@@ -492,8 +477,8 @@ def main(argv=None) -> int:
     # Compile the numba kernels and import GTSAM's paths before anything is timed.
     warm = make_family_scene(args.family, 2, 2, 5, args.seed)
     for frame in warm.detections:
-        associate_frame(warm.rig, warm.skeleton, frame, config.association, config.triangulation, config.correction)
-    reconstruct(warm.detections, pipeline_config(config))
+        reconstruct_frame(warm.rig, warm.skeleton, frame, FrameParams.from_config(config))
+    reconstruct(warm.detections, pipeline_config(config), pool=ONE_PROCESS)
 
     sweeps = (("cameras", cam_values, {"people": args.fixed_people}),
               ("people", ppl_values, {"cameras": args.fixed_cameras}))

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from _common import add_config_args, config_from_args, machine, shelf_root
-from skeletrack.association import associate_frame
+from skeletrack.frame import FrameParams, reconstruct_frame
 from skeletrack.io import read_calibration, read_detections
 from skeletrack.io.shelf import read_shelf_gt
 from skeletrack.metrics import PART_JOINTS, PART_NAMES, evaluate_pcp
@@ -48,8 +48,7 @@ def run_per_frame(rig, seq, config):
         except StopIteration:
             break
         t1 = time.perf_counter()
-        results.append((frame, associate_frame(rig, seq.skeleton, frame, config.association, config.triangulation,
-                                               config.correction)))
+        results.append((frame, reconstruct_frame(rig, seq.skeleton, frame, FrameParams.from_config(config))))
         t2 = time.perf_counter()
         t_read += t1 - t0
         t_assoc += t2 - t1

@@ -1,7 +1,7 @@
 """The speed targets of issue 7, measured as the pipeline runs them (one process).
 
 - Shelf (5 cameras, 4D Association's OpenPose detections, up to 4 people, frames 0-300):
-  association + triangulation per frame, i.e. ``associate_frame`` (swap correction, track-guided
+  association + triangulation per frame, i.e. ``reconstruct_frame`` (swap correction, track-guided
   Algorithm 1, robust triangulation, the adoption of lone poses) with the tracker's predictions, as
   :func:`skeletrack.pipeline.reconstruct` runs it. Target: median <= 1 ms.
 - The ``pitch`` preset with 12 cameras and 24 players (``--pitch-frames`` frames): the same step,
@@ -30,22 +30,22 @@ import time
 import numpy as np
 
 from _common import machine, read_shelf
-from skeletrack.association import associate_frame
 from skeletrack.config import Config
+from skeletrack.frame import FrameParams, reconstruct_frame
 from skeletrack.synthetic import make_scene
 from skeletrack.tracking import IncrementalTracker
 
 
 def step_times(seq, config: Config, guided: bool):
-    """Per frame: (wall s, CPU s) of associate_frame, and (CPU s) of the tracker's push."""
+    """Per frame: (wall s, CPU s) of reconstruct_frame, and (CPU s) of the tracker's push."""
     rig, sk = seq.rig, seq.skeleton
     tracker = IncrementalTracker(config.tracking, seq.fps or config.tracking.fps, release=False)
     wall, cpu, track = [], [], []
+    params = FrameParams.from_config(config)
     for frame in seq:
         predicted = tracker.predict(frame.frame)[1] if guided else None
         t0, c0 = time.perf_counter(), time.thread_time()
-        result = associate_frame(rig, sk, frame, config.association, config.triangulation, config.correction,
-                                 predicted, config.tracking.guide_gate_m)
+        result = reconstruct_frame(rig, sk, frame, params, predicted)
         t1, c1 = time.perf_counter(), time.thread_time()
         tracker.push(result)
         c2 = time.thread_time()

@@ -1,7 +1,8 @@
 """Associate and triangulate the 2D poses of one frame, and print the 3D joints.
 
-``associate_frame`` is the per-frame pipeline in one call: it undoes left/right swaps, groups the
-frame's 2D poses across cameras into people and triangulates each person's joints. It returns a
+``reconstruct_frame`` is the per-frame step in one call: it undoes left/right swaps, groups the
+frame's 2D poses across cameras into people and triangulates each person's joints (with a
+tracker's predictions it lets tracked people claim their poses first; none here). It returns a
 ``FrameResult``: ``points`` (K, J, 3) in metres, world frame; ``status`` (K, J), a ``JointStatus``
 per joint (a joint that could not be triangulated is NaN with a reason, never an exception); and
 ``labels``, per camera the skeleton each 2D pose went to (-1: none).
@@ -21,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from skeletrack.association import associate_frame
+from skeletrack.frame import reconstruct_frame
 from skeletrack.io import read_calibration, read_detections
 from skeletrack.metrics import match_skeletons
 from skeletrack.structures import JointStatus
@@ -46,7 +47,7 @@ def main(args) -> None:
     rig, skeleton, frame, truth = load_frame(args)
     print(f"frame {frame.frame}: {frame.num_poses} 2D poses in {len(rig)} cameras")
 
-    result = associate_frame(rig, skeleton, frame)  # default parameters; see `skeletrack config`
+    result = reconstruct_frame(rig, skeleton, frame)  # default FrameParams; see `skeletrack config`
     print(f"{result.num_skeletons} skeletons")
     for k in range(result.num_skeletons):
         ok = result.status[k] == JointStatus.OK

@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 
 from helpers import look_at, place, project_all, ring_rig
-from skeletrack.association import associate_frame
+from skeletrack.frame import reconstruct_frame
 from skeletrack.camera import Camera, Rig
 from skeletrack.config import Config
 from skeletrack.errors import InputError
@@ -1140,7 +1140,7 @@ def test_reconstruct_camera_facing_away_from_every_point(scene):
 
 def test_reconstruct_every_camera_facing_away(scene):
     rig = Rig([_facing_away(c) for c in scene.rig])
-    result = associate_frame(rig, scene.skeleton, scene.detections[0])
+    result = reconstruct_frame(rig, scene.skeleton, scene.detections[0])
     assert result.num_skeletons == 0 and all(np.all(lab == -1) for lab in result.labels)
 
 
@@ -1183,7 +1183,7 @@ def _crowd_frame(rig: Rig, people: list[np.ndarray], frame: int = 0) -> FrameDet
 def test_frame_with_100_people():
     rig, people = _crowd_rig(), _crowd()
     result_frame = _crowd_frame(rig, people)
-    result = associate_frame(rig, BODY25, result_frame)
+    result = reconstruct_frame(rig, BODY25, result_frame)
     assert result.num_skeletons == 100
     truth = np.stack(people)
     assert np.all(_matched_error_m(result.points, truth) < 1e-6)
@@ -1204,25 +1204,25 @@ def test_reconstruct_100_people_over_two_frames():
     assert len(rec.tracks) == 100 and all(len(t) == 2 for t in rec.tracks)
 
 
-# ----- associate_frame -------------------------------------------------------------------------------
+# ----- reconstruct_frame -----------------------------------------------------------------------------
 
-def test_associate_frame_camera_count(scene):
+def test_reconstruct_frame_camera_count(scene):
     with pytest.raises(ValueError, match=r"frame 0 has poses for 3 cameras; the rig has 4"):
-        associate_frame(scene.rig, scene.skeleton, FrameDetections(0, scene.detections[0].poses[:3]))
+        reconstruct_frame(scene.rig, scene.skeleton, FrameDetections(0, scene.detections[0].poses[:3]))
 
 
-def test_associate_frame_nobody(scene):
-    result = associate_frame(scene.rig, scene.skeleton, FrameDetections(0, tuple(np.zeros((0, 25, 3)) for _ in scene.rig)))
+def test_reconstruct_frame_nobody(scene):
+    result = reconstruct_frame(scene.rig, scene.skeleton, FrameDetections(0, tuple(np.zeros((0, 25, 3)) for _ in scene.rig)))
     assert result.points.shape == (0, 25, 3) and result.status.shape == (0, 25)
     assert all(lab.shape == (0,) for lab in result.labels)
 
 
 @pytest.mark.parametrize("kind", ["nan-confidence", "infinite-coordinate", "negative-confidence"])
-def test_associate_frame_unusable_joints_count_as_undetected(scene, kind):
-    """associate_frame does not check its input (DetectionSequence.from_frames and the readers
+def test_reconstruct_frame_unusable_joints_count_as_undetected(scene, kind):
+    """reconstruct_frame does not check its input (DetectionSequence.from_frames and the readers
     do): a joint without a usable coordinate or confidence is not used, the others are."""
     frame = _frames(scene, lambda c, p: _whole_pose_bad(p, kind) if c == 1 else p)[0]
-    result = associate_frame(scene.rig, scene.skeleton, frame)
+    result = reconstruct_frame(scene.rig, scene.skeleton, frame)
     assert result.num_skeletons == 3 and result.labels[1][0] == -1
     assert np.all(_matched_error_m(result.points, scene.truth[0].points) < 1e-6)
 
@@ -1234,11 +1234,11 @@ def _whole_pose_bad(p, kind):
 
 
 @pytest.mark.parametrize("kind", ["wrong-joint-count", "one-pose-2d"])
-def test_associate_frame_wrong_pose_shape(scene, kind):
+def test_reconstruct_frame_wrong_pose_shape(scene, kind):
     poses = list(scene.detections[0].poses)
     poses[1] = poses[1][:, :17] if kind == "wrong-joint-count" else poses[1][0]
     with pytest.raises(ValueError, match=r"cam_02.*\(D, 25, 3\)"):
-        associate_frame(scene.rig, scene.skeleton, FrameDetections(0, tuple(poses)))
+        reconstruct_frame(scene.rig, scene.skeleton, FrameDetections(0, tuple(poses)))
 
 
 # ----- triangulate_poses ---------------------------------------------------------------------------
@@ -1304,7 +1304,7 @@ def test_triangulate_poses_point_behind_a_camera_status():
 
 @pytest.fixture(scope="module")
 def results(scene):
-    return [associate_frame(scene.rig, scene.skeleton, f) for f in scene.detections]
+    return [reconstruct_frame(scene.rig, scene.skeleton, f) for f in scene.detections]
 
 
 def test_track_degenerate_input(results):
@@ -1343,20 +1343,24 @@ def _problem(scene, **changes) -> TrackProblem:
 
 def test_refine_track_degenerate_input(scene):
     truth = np.stack([scene.truth[f].points[0] for f in scene.frames])
-    pts, res, _ = refine_track(_problem(scene))
+    res = refine_track(_problem(scene))
+    pts = res.points
     assert res.status == "converged" and np.max(np.linalg.norm(pts - truth, axis=-1)) < 0.005
     p = _problem(scene)
     empty = dataclasses.replace(p, frames=p.frames[:0], initial=p.initial[:0], obs_px=p.obs_px[:0],
                                 obs_conf=p.obs_conf[:0])
-    pts, res, _ = refine_track(empty)
+    res = refine_track(empty)
+    pts = res.points
     assert pts.shape == (0, 25, 3) and res.status == "converged"
-    pts, res, _ = refine_track(dataclasses.replace(p, initial=np.full_like(p.initial, np.nan)))
+    res = refine_track(dataclasses.replace(p, initial=np.full_like(p.initial, np.nan)))
+    pts = res.points
     assert np.all(np.isnan(pts)) and res.variables == 0
 
 
 def test_refine_track_without_observations_keeps_the_initial_joints(scene):
     p = _problem(scene, obs_conf=np.zeros((4, 25, 4), np.float32))
-    pts, res, _ = refine_track(p, RefinementParams())
+    res = refine_track(p, RefinementParams())
+    pts = res.points
     assert np.max(np.linalg.norm(pts - p.initial, axis=-1)) < 1e-6
 
 

@@ -1,11 +1,10 @@
-import warnings
-
 import numpy as np
 import pytest
 
-from skeletrack.association import associate
-from skeletrack.correction import CorrectionParams, correct_swaps, exchange_limbs, swaps_against_skeletons
+from skeletrack.association import limb_consensus
+from skeletrack.correction import CorrectionParams, correct_swaps, exchange_limbs
 from skeletrack.costs import PoseViews
+from skeletrack.frame import associate_views
 from skeletrack.skeleton import get_skeleton
 from skeletrack.synthetic import ErrorFlag, make_scene
 
@@ -64,9 +63,9 @@ def test_3d_check_finds_swap_and_association_reports_it():
     people = [walker(-1.0, 0.3, 0.4), walker(1.0, -0.2, 2.5)]
     views, row = frame_views(rig, people, swap_cam=3, group="legs")
     groups = [np.flatnonzero(np.arange(len(views)) % 2 == p) for p in range(2)]  # project_all order
-    flips = swaps_against_skeletons(views, groups, SK, tau_m=0.1)
+    flips = limb_consensus(views, groups, SK, tau_m=0.1)
     assert flips[row, list(SK.limb_pairs).index("legs")] and flips.sum() == 1
-    assoc = associate(rig, SK, views)
+    assoc = associate_views(rig, SK, views)
     assert assoc.flipped[row].any() and assoc.flipped.sum() == 1
     assert len(assoc.triangulations) == 2
 
@@ -78,7 +77,7 @@ def test_repair_rates_on_the_lab_preset():
         scene = make_scene("lab", seed=seed, frames=20)
         for frame, truth in zip(scene.detections, scene.truth):
             views = PoseViews.from_frame(scene.rig, frame.poses, 25)
-            flipped = associate(scene.rig, SK, views).flipped
+            flipped = associate_views(scene.rig, SK, views).flipped
             errs = np.concatenate([c.errors for c in truth.cameras])
             real = (errs & ErrorFlag.FALSE_POSITIVE) == 0
             swapped = np.stack([(errs & ErrorFlag.SWAP_ARMS) != 0, (errs & ErrorFlag.SWAP_LEGS) != 0], axis=1)

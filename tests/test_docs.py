@@ -303,7 +303,8 @@ def test_parameter_tables_match_the_dataclasses_and_skeletrack_config(stage):
             obj = Config()
             for part in section.split("."):
                 obj = getattr(obj, part)
-            fields = {f.name for f in dataclasses.fields(obj) if not dataclasses.is_dataclass(getattr(obj, f.name))}
+            fields = {f.name for f in dataclasses.fields(obj)
+                      if not dataclasses.is_dataclass(getattr(obj, f.name)) and "deprecated" not in f.metadata}
             assert set(values) == fields, f"`skeletrack config` [{section}] is not {type(obj).__name__}"
     expected = {}
     for section, values in defaults.items():
@@ -702,3 +703,28 @@ def test_every_page_is_in_the_index():
     for page in PAGES:
         if page.name != "README.md":
             assert f"]({page.name})" in index, f"{page.name} is not linked from docs/README.md"
+
+
+def test_how_a_frame_flows_lists_the_steps_as_associate_views_calls_them():
+    """docs/README.md's table of a frame's steps is associate_views' calls, in its order."""
+    import ast
+    import importlib
+    import inspect
+
+    from skeletrack import frame
+
+    text = _text(DOCS / "README.md")
+    table = text.split("<!-- frame-steps -->", 1)[1].split("\n\n", 1)[0]
+    documented = re.findall(r"^\| \d+ \| `([\w.]+)` \|", table, re.M)
+    tree = ast.parse(inspect.getsource(frame.associate_views))
+    called = [node.func.id for node in ast.walk(tree) if isinstance(node, ast.Call) and isinstance(node.func, ast.Name)]
+    steps = []
+    for name in called:
+        obj = getattr(frame, name, None)
+        module = getattr(obj, "__module__", "")
+        if callable(obj) and module.startswith("skeletrack.") and module != "skeletrack.frame":
+            steps.append(f"{module}.{name}")
+    assert documented == steps
+    for dotted in documented:  # and each names a real function
+        module, _, name = dotted.rpartition(".")
+        assert callable(getattr(importlib.import_module(module), name))

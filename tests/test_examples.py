@@ -143,7 +143,7 @@ def test_refinement_vs_triangulation(tmp_path):
     plain = table_row(out, "plain triangulation", 4)  # MPJPE mm, bone sd mm, jitter, seconds
     refined = table_row(out, "refined", 4)
     truth = table_row(out, "truth", 2)  # bone sd, jitter
-    assert refined[0] < 0.8 * plain[0]
+    assert refined[0] < 0.75 * plain[0]
     assert refined[1] < 0.3 * plain[1]
     assert 0.6 * truth[1] < refined[2] < plain[2]  # smoother than plain, accelerations not flattened
     assert (tmp_path / "out" / "plain.json").is_file() and (tmp_path / "out" / "refined.json").is_file()
@@ -161,17 +161,16 @@ def test_refinement_vs_triangulation_on_own_files(tmp_path):
 def test_custom_factor(tmp_path):
     out = run(tmp_path, "custom_factor.py")
     added, = figure(out, r"\+ (\d+) floor factors")
-    per_frame = table_row(out, "per-frame", 3)  # MPJPE, feet and lowest-foot height error, mm
-    reference = table_row(out, "refine_track", 3)
-    builders = table_row(out, "builders", 3)
-    floor = table_row(out, "builders + floor", 3)
-    assert added == 60
-    assert abs(builders[0] - reference[0]) <= 0.5  # the builders rebuild refine_track's graph
-    assert builders[0] < 0.6 * per_frame[0]
-    assert floor[2] < 0.6 * builders[2]  # the factor does what it says...
-    assert floor[0] <= builders[0] + 0.2  # ...without costing accuracy elsewhere
+    plain = table_row(out, "triangulation", 3)  # MPJPE, feet and lowest-foot height error, mm
+    refined = table_row(out, "refined", 3)
+    floor = table_row(out, "refined + floor", 3)
+    assert added == 60  # one per frame: the hook's factors reached the graph
+    assert refined[0] < 0.75 * plain[0]
+    assert floor[2] < 0.6 * refined[2]  # the factor does what it says...
+    assert floor[0] <= refined[0] + 0.2  # ...without costing accuracy elsewhere
     saved = np.load(default_out(tmp_path) / "floor.npz")
-    assert saved["floor"].shape == saved["truth"].shape == (60, 25, 3)
+    assert saved["floor"].shape == saved["refined"].shape == saved["truth"].shape == (60, 25, 3)
+    assert not np.array_equal(saved["floor"], saved["refined"])
 
 
 def test_evaluate_against_truth(tmp_path):
@@ -184,9 +183,10 @@ def test_evaluate_against_truth(tmp_path):
     repaired, swapped, _, wrong = figure(
         out, r"(\d+) of (\d+) injected limb-pair swaps undone \(([\d.]+) %\), (\d+) limb pairs flipped")
     from_files = figure(out, r"from the files: MPJPE ([\d.]+) mm, association F1 ([\d.]+)")
-    assert mpjpe < 20 and f1 > 0.98 and idf1 > 95 and switches == 0
-    assert 95 <= strict <= average <= 100
-    assert swapped > 0 and repaired > 0.8 * swapped and wrong < 0.1 * swapped
+    # Golden (measured: 12.2 mm, F1 0.9920, IDF1 100 %, PCP 100 / 100, 76 of 87 swaps undone, 3 wrong).
+    assert mpjpe <= 12.6 and f1 >= 0.990 and idf1 == 100.0 and switches == 0
+    assert 99 <= strict <= average <= 100
+    assert swapped > 0 and repaired >= 0.85 * swapped and wrong <= 0.05 * swapped
     assert from_files == (mpjpe, f1)  # the files score as the objects
     worst = re.search(r"largest joint errors: (\w+) ([\d.]+) mm, (\w+) ([\d.]+) mm, (\w+) ([\d.]+) mm", out)
     assert worst, out
@@ -213,6 +213,7 @@ def test_evaluate_against_truth_on_shelf(tmp_path):
                                          r"MPJPE ([\d.]+) mm")
     idf1, switches = figure(out, r"annotated people: IDF1 ([\d.]+) %, ID switches (\d+)")
     assert frames == 301 and tracks >= 4
-    assert 90 < average <= 100 and 80 < strict <= average and 20 < mpjpe < 80  # the field's range
-    assert idf1 > 80 and switches <= 5
+    # Golden (measured: average 96.7 %, strict 92.2 %, MPJPE 51.6 mm, IDF1 100 %, no switch).
+    assert average >= 96.5 and strict >= 92.0 and mpjpe <= 52.5
+    assert idf1 == 100.0 and switches == 0
     assert (tmp_path / "out" / "shelf.json").is_file()

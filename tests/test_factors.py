@@ -4,14 +4,18 @@ Per family: the residual and ``graph.error`` against numpy at a chosen point, th
 (``graph.linearize``: whitened A and b) against central differences of the hand residual, and the
 noise scaling (for reprojection, the metric sigma worked out by hand from the focal length, the
 depth and the confidence, rounded to 5 % steps; each kernel at its own default threshold). Then the
-catalogue's consistency with the code, the LM settings and windows the catalogue describes, and
-end-to-end refinements of a noise-free synthetic track, including one from coincident joints.
+catalogue's consistency with the code. The refinement that assembles these factors (LM settings,
+windows, end-to-end refinements of a noise-free synthetic track) is checked in test_refinement.py;
+the catalogue cites tests of both files.
 """
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import importlib
 import inspect
+import pkgutil
 import re
 from pathlib import Path
 
@@ -30,10 +34,10 @@ from skeletrack.factors import (
     add_smoothness_factors,
     joint_key,
 )
-from skeletrack.refinement import RefinementParams, TrackProblem, refine_track
-from skeletrack.synthetic import make_scene
+from skeletrack.refinement import RefinementParams
 
 CATALOGUE = Path(__file__).resolve().parents[1] / "factors"
+REFINEMENT_TESTS = Path(__file__).with_name("test_refinement.py")  # the catalogue cites its tests too
 NOISE = FactorNoise()
 
 # A camera with skew and fx != fy, so that make_cameras' use of every K entry is checked.
@@ -456,23 +460,6 @@ def test_bone_jacobian_is_nan_at_coincident_joints():
     assert np.all(np.isnan(A))
 
 
-def test_refinement_separates_coincident_joints_by_1_mm():
-    bones = np.array([[0, 1], [1, 2], [2, 3]])
-    points = np.array([[XA, XB, XB + [0.0, 0.0, 0.0005], XB + [0.0, 0.002, 0.0]],  # bone 1: 0.5 mm; bone 2: 2 mm
-                       [XA, XA, XB, [np.nan] * 3]])  # bone 0 at one point; joint 3 missing
-    before = points.copy()
-    out = refinement._separate_coincident(points, bones)
-    np.testing.assert_array_equal(points, before)  # the input is not changed
-    moved = np.zeros(points.shape[:2], bool)
-    moved[0, 2] = moved[1, 1] = True  # the second joint of each bone closer than 1 mm
-    np.testing.assert_array_equal(out[~moved], before[~moved])
-    np.testing.assert_allclose(out[0, 2], out[0, 1] + [1e-3, 0.0, 0.0], rtol=0, atol=1e-15)
-    np.testing.assert_allclose(out[1, 1], out[1, 0] + [1e-3, 0.0, 0.0], rtol=0, atol=1e-15)
-    # Apart, the bone factor has a finite Jacobian again.
-    A, _ = bone_graph(0.3).linearize(values_of({0: out[1, 0], 1: out[1, 1]})).at(0).jacobian()
-    assert np.isfinite(A).all()
-
-
 # ---------------------------------------------------------------------------------------------
 # prior
 
@@ -622,12 +609,15 @@ def test_quoted_defaults_equal_factor_noise():
 
 
 def test_readme_quoted_defaults_equal_refinement_params():
-    defaults = {f.name: f.default for f in dataclasses.fields(RefinementParams)
-                if f.default is not dataclasses.MISSING}
+    fields = dataclasses.fields(RefinementParams)
+    deprecated = {f.name: f.metadata["deprecated"] for f in fields if "deprecated" in f.metadata}
+    defaults = {f.name: f.default for f in fields if f.default is not dataclasses.MISSING and f.name not in deprecated}
     quoted = dict(DEFAULT_LINE.findall(page("README")))
     assert {"max_iterations", "first_pass_iterations", "relative_error_tol", "absolute_error_tol",
             "window_frames", "overlap_frames"} <= set(quoted)
     for field, value in quoted.items():
+        assert field not in deprecated, (
+            f"factors/README.md quotes the deprecated RefinementParams.{field}: it is {deprecated[field]} now")
         assert field in defaults, f"factors/README.md quotes {field}, which RefinementParams does not have"
         assert same_value(value, defaults[field]), (
             f"factors/README.md quotes {field} = {value}; RefinementParams() has {defaults[field]!r}")
@@ -640,8 +630,16 @@ def test_pages_name_the_gtsam_class_the_builder_uses():
         assert f"gtsam.{classes[0]}(" in inspect.getsource(BUILDERS[name])
 
 
+def refinement_source() -> str:
+    """The source of every module of the skeletrack.refinement package."""
+    modules = [importlib.import_module(m.name)
+               for m in pkgutil.iter_modules(refinement.__path__, refinement.__name__ + ".")]
+    assert modules, "skeletrack.refinement is no package"
+    return "\n".join(inspect.getsource(m) for m in [refinement, *modules])
+
+
 def test_pages_say_whether_refine_track_uses_the_family():
-    source = inspect.getsource(refinement)
+    source = refinement_source()
     for name in FAMILIES:
         said = re.findall(r"^Used by refine_track: (yes|no)\s*$", page(name), re.M)
         assert len(said) == 1, f"factors/{name}.md needs one 'Used by refine_track: yes|no' line"
@@ -652,298 +650,11 @@ def test_pages_say_whether_refine_track_uses_the_family():
 
 def test_pages_cite_existing_tests():
     here = {n for n, f in globals().items() if n.startswith("test_") and callable(f)}
+    here |= {node.name for node in ast.parse(REFINEMENT_TESTS.read_text(encoding="utf-8")).body
+             if isinstance(node, ast.FunctionDef) and node.name.startswith("test_")}
     for name in FAMILIES:
         cited = set(re.findall(r"`(test_\w+)`", section(page(name), "Test")))
         assert cited, f"factors/{name}.md cites no test"
         assert cited <= here, f"factors/{name}.md cites missing tests {sorted(cited - here)}"
     cited = set(re.findall(r"`(test_\w+)`", page("README")))
     assert cited <= here, f"factors/README.md cites missing tests {sorted(cited - here)}"
-
-
-# ---------------------------------------------------------------------------------------------
-# the assembly: LM settings and windows
-
-
-def test_lm_absolute_tolerance_bounds_the_decrease_not_the_error():
-    params = RefinementParams()
-    lm = refinement._lm_params(params, params.max_iterations)
-    assert lm.getMaxIterations() == 30 and lm.getOrderingType() == "COLAMD"
-    rel, abs_, err = lm.getRelativeErrorTol(), lm.getAbsoluteErrorTol(), lm.getErrorTol()
-    assert (rel, abs_, err) == (params.relative_error_tol, params.absolute_error_tol, 0.0)
-    # An error that drops below absolute_error_tol by a large step does not stop LM...
-    assert not gtsam.checkConvergence(rel, abs_, err, 10.0, 1e-7)
-    # ...a decrease at most absolute_error_tol does, and so does a relative decrease <= 1e-3.
-    assert gtsam.checkConvergence(0.0, abs_, err, 1e-7, 0.5e-7)
-    assert gtsam.checkConvergence(rel, 0.0, err, 100.0, 99.95)
-    assert not gtsam.checkConvergence(rel, abs_, err, 100.0, 99.0)
-
-
-def test_lm_damping_floor_sets_the_first_and_lowest_lambda():
-    params = RefinementParams()
-    lm = refinement._lm_params(params, params.max_iterations)
-    assert lm.getlambdaInitial() == params.lambda_floor == 0.01 and lm.getlambdaLowerBound() == 0.01
-    own = gtsam.LevenbergMarquardtParams()
-    lm0 = refinement._lm_params(RefinementParams(lambda_floor=0.0), 30)
-    assert (lm0.getlambdaInitial(), lm0.getlambdaLowerBound()) == (own.getlambdaInitial(), own.getlambdaLowerBound())
-    for bad in (-1.0, float("inf"), float("nan"), 1e5):
-        with pytest.raises(ValueError, match="lambda_floor"):
-            RefinementParams(lambda_floor=bad)
-
-
-def test_damping_floor_leaves_a_well_observed_track_where_it_was():
-    """The floor only spares LM's climbs back from tiny damping: on a well observed track (no
-    rejected step) it refines to the same joints, within 0.1 mm."""
-    scene = make_scene("lab", seed=1, frames=40)
-    problems = _pipeline_problems(scene)
-    assert problems
-    for problem in problems[:2]:
-        a, ra, _ = refine_track(problem, RefinementParams(lambda_floor=0.0))
-        b, rb, _ = refine_track(problem, RefinementParams())
-        assert rb.status == "converged" and rb.final_error <= ra.final_error * (1 + 1e-6)
-        assert np.nanmax(np.linalg.norm(a - b, axis=-1)) < 1e-4
-
-
-def _pipeline_problems(scene):
-    from skeletrack.config import Config
-    from skeletrack.pipeline import frame_observations, per_frame, track_problems
-    from skeletrack.tracking import IncrementalTracker
-
-    config = Config()
-    tracker = IncrementalTracker(config.tracking, scene.detections.fps, release=False)
-    measured = {}
-    for result in per_frame(scene.detections, config, predict=lambda f: tracker.predict(f)[1]):
-        measured.update(frame_observations([result]))
-        tracker.push(result)
-    tracks, membership = tracker.finish()
-    return track_problems(tracks, membership, measured, scene.rig, scene.skeleton, scene.detections.fps)
-
-
-def test_parallel_threshold_follows_how_processes_start(monkeypatch):
-    import threading
-
-    mp = refinement.multiprocessing
-    assert refinement.parallel_threshold(RefinementParams(parallel_min_person_frames=50)) == 50
-    monkeypatch.setattr(refinement.threading, "active_count", lambda: 1)
-    monkeypatch.setattr(mp, "get_start_method", lambda allow_none=False: "fork")
-    assert refinement.parallel_threshold(RefinementParams()) == 200
-    monkeypatch.setattr(mp, "get_start_method", lambda allow_none=False: "spawn")
-    assert refinement.parallel_threshold(RefinementParams()) == 2000
-    # no method set yet: the platform's default, first of get_all_start_methods()
-    monkeypatch.setattr(mp, "get_start_method", lambda allow_none=False: None)
-    monkeypatch.setattr(mp, "get_all_start_methods", lambda: ["forkserver", "spawn", "fork"])  # Python 3.14 Linux
-    assert refinement.parallel_threshold(RefinementParams()) == 2000
-    monkeypatch.setattr(mp, "get_all_start_methods", lambda: ["fork", "spawn", "forkserver"])
-    assert refinement.parallel_threshold(RefinementParams()) == 200
-    monkeypatch.setattr(refinement.threading, "active_count", lambda: 2)  # forking with threads: no
-    assert refinement.parallel_threshold(RefinementParams()) == 2000
-    with pytest.raises(ValueError, match="parallel_min_person_frames"):
-        RefinementParams(parallel_min_person_frames=-1)
-    assert threading.active_count() >= 1
-
-
-def test_pool_refines_as_this_process_does():
-    problems = _pipeline_problems(make_scene("lab", seed=2, frames=30))[:3]
-    assert len(problems) >= 2
-    serial = refinement.refine_tracks(problems, RefinementParams(workers=1))
-    pooled = refinement.refine_tracks(problems, RefinementParams(workers=2))
-    for (a, ra, _), (b, rb, _) in zip(serial, pooled):
-        np.testing.assert_array_equal(a, b)
-        assert (ra.track_id, ra.iterations, ra.final_error) == (rb.track_id, rb.iterations, rb.final_error)
-
-
-def _daemon_refines(problems, out):
-    out.put([r.status for _, r, _ in refinement.refine_tracks(problems, RefinementParams(workers=2))])
-
-
-def test_a_daemon_process_refines_in_itself():
-    """A daemon process may not start processes: refine_tracks stays in it instead of failing."""
-    import multiprocessing as mp
-
-    problems = _pipeline_problems(make_scene("lab", seed=2, frames=20))[:2]
-    ctx = mp.get_context("fork")
-    out = ctx.Queue()
-    proc = ctx.Process(target=_daemon_refines, args=(problems, out), daemon=True)
-    proc.start()
-    statuses = out.get(timeout=120)
-    proc.join(timeout=30)
-    assert proc.exitcode == 0 and statuses and all(st == "converged" for st in statuses)
-
-
-def fewest_windows(T: int, W: int, O: int) -> int:
-    """The fewest windows of at most W frames, neighbours sharing at least O, that cover T frames."""
-    n = 1
-    while n * W - (n - 1) * O < T:  # n windows reach at most n W - (n - 1) O frames
-        n += 1
-    return n
-
-
-@pytest.mark.parametrize(("W", "O"), [(300, 30), (8, 2), (10, 0), (5, 1), (7, 2), (50, 24), (3, 0)])
-def test_windows_are_the_fewest_that_cover_the_track_spread_evenly(W, O):
-    params = RefinementParams(window_frames=W, overlap_frames=O)
-    for T in [*range(1, 8 * W), 10 * W + 7, 33 * W + 1]:
-        windows = refinement._windows(T, params)
-        starts = [w[0] for w in windows]
-        lengths = {e - s for s, e, _, _ in windows}
-        assert len(windows) == fewest_windows(T, W, O), T
-        assert windows[0][0] == 0 and windows[-1][1] == T and windows[0][2] == 0 and windows[-1][3] == T, T
-        assert len(lengths) == 1 and lengths.pop() <= W, T  # one length, at most window_frames
-        gaps = np.diff(starts)
-        assert len(gaps) == 0 or (gaps.min() > 0 and gaps.max() - gaps.min() <= 1), T  # evenly spread:
-        if len(starts) > 1:  # each start is the nearest frame to its even share of the track
-            ideal = np.arange(len(starts)) * (T - (windows[0][1] - windows[0][0])) / (len(starts) - 1)
-            assert np.abs(np.array(starts) - ideal).max() <= 0.5, T
-        for (s, e, kf, kt), nxt in zip(windows, windows[1:]):
-            assert e - nxt[0] >= O, T  # neighbours share at least overlap_frames
-            assert kt == nxt[2] and kt == (nxt[0] + e) // 2, T  # the kept parts tile, switching mid-overlap
-            assert s <= kf < kt <= e, T
-
-
-def test_windows_examples():
-    params = RefinementParams()  # 300 frames, 30 shared
-    assert refinement._windows(300, params) == [(0, 300, 0, 300)]
-    # 301 frames: two windows of 166, sharing [135, 166) and switching at 150.
-    assert refinement._windows(301, params) == [(0, 166, 0, 150), (135, 301, 150, 301)]
-    assert refinement._windows(700, params) == [(0, 254, 0, 238), (223, 477, 238, 461), (446, 700, 461, 700)]
-    # 1000 frames: 4 windows of 273, starting at 0, 242.3, 484.7 and 727, to the nearest frame.
-    assert refinement._windows(1000, params) == [(0, 273, 0, 257), (242, 515, 257, 500), (485, 758, 500, 742),
-                                                 (727, 1000, 742, 1000)]
-    assert refinement._windows(20, RefinementParams(window_frames=8, overlap_frames=2)) == [
-        (0, 8, 0, 7), (6, 14, 7, 13), (12, 20, 13, 20)]
-
-
-# ---------------------------------------------------------------------------------------------
-# end to end
-
-
-@pytest.fixture(scope="module")
-def walking():
-    """20 frames of one walking person seen by 4 cameras, with exact (undistorted) projections."""
-    scene = make_scene("clean", seed=0, people=1, frames=20, fps=30.0)
-    X = np.array(scene.truth.points[:, 0], dtype=float)  # (T, J, 3), m
-    T, J, _ = X.shape
-    rig = scene.rig
-    obs = np.stack([cam.project(X.reshape(-1, 3), distort=False).reshape(T, J, 2) for cam in rig], axis=2)
-    assert all(cam.in_front(X.reshape(-1, 3)).all() for cam in rig)
-
-    def problem(initial):
-        return TrackProblem(0, np.arange(T), initial, obs.astype(np.float32), np.ones((T, J, len(rig)), np.float32),
-                            np.stack([c.K for c in rig]), rig.rotations, rig.translations,
-                            scene.skeleton.bone_array, scene.skeleton.flip_index, scene.fps)
-
-    return X, problem
-
-
-# The constant-velocity prior biases real motion: on this scene, refined from the truth itself
-# without bones, joints end up to 1.44 mm (mean 0.07 mm) away from it (factors/smoothness.md).
-SMOOTHNESS_BIAS_M = 1.5e-3
-# With adaptive_smoothness the second solve's prior is this walker's own acceleration (clipped at
-# 5 m/s^2, against the fixed 20): tighter, so on noise-free images the bias grows, to 7.1 mm at
-# most (mean 0.32 mm) on this scene (factors/smoothness.md).
-ADAPTIVE_BIAS_M = 7.5e-3
-
-
-@pytest.mark.parametrize(("params", "start_sd_m", "windows", "max_m", "mean_m"), [
-    (RefinementParams(smoothness=False, bones=False), 0.05, 1, 1e-5, 1e-6),
-    (RefinementParams(), 0.001, 1, SMOOTHNESS_BIAS_M, 3e-4),
-    (RefinementParams(adaptive_smoothness=True), 0.01, 1, ADAPTIVE_BIAS_M, 5e-4),
-    (RefinementParams(window_frames=8, overlap_frames=2), 0.001, 3, SMOOTHNESS_BIAS_M, 3e-4),
-    (RefinementParams(bones=False), 0.02, 1, SMOOTHNESS_BIAS_M, 1e-4),
-], ids=["reprojection-only", "defaults", "adaptive-sigma", "three-windows", "coarse-start-no-bones"])
-def test_refine_track_recovers_noise_free_truth(walking, params, start_sd_m, windows, max_m, mean_m):
-    X, problem = walking
-    initial = X + np.random.default_rng(1).normal(scale=start_sd_m, size=X.shape)
-    start = np.linalg.norm(initial - X, axis=-1)
-    assert start.max() > 0.002
-    points, result, cov = refine_track(problem(initial), params)
-    assert result.status == "converged" and result.windows == windows and cov is None
-    assert result.variables == X.shape[0] * X.shape[1] and result.iterations > 0
-    assert result.final_error < result.initial_error
-    err = np.linalg.norm(points - X, axis=-1)
-    assert err.max() < max_m and err.mean() < mean_m
-    assert err.mean() < start.mean() / 5
-
-
-def test_refine_track_reaches_the_same_optimum_from_a_coarse_start(walking):
-    """Without bones (whose lengths are measured on the start), the start does not matter."""
-    X, problem = walking
-    params = RefinementParams(bones=False)
-    from_truth, _, _ = refine_track(problem(X.copy()), params)
-    coarse = X + np.random.default_rng(2).normal(scale=0.02, size=X.shape)
-    from_coarse, result, _ = refine_track(problem(coarse), params)
-    assert result.status == "converged"
-    assert np.linalg.norm(from_coarse - from_truth, axis=-1).max() < 1e-4
-    # The optimum is not the truth: that is the smoothness bias.
-    assert 1e-4 < np.linalg.norm(from_truth - X, axis=-1).max() < SMOOTHNESS_BIAS_M
-
-
-def test_refine_track_takes_reprojection_depths_from_the_initial_values(walking, monkeypatch):
-    """Every window's reprojection sigmas, in both passes, come from the initial joints' depths."""
-    X, problem = walking
-    initial = X + np.random.default_rng(3).normal(scale=0.01, size=X.shape)
-    seen = []
-
-    def spy(graph, cameras, obs_px, obs_conf, present, noise, initial):
-        seen.append(initial.copy())
-        return add_reprojection_factors(graph, cameras, obs_px, obs_conf, present, noise, initial)
-
-    monkeypatch.setattr(refinement, "add_reprojection_factors", spy)
-    params = RefinementParams(window_frames=8, overlap_frames=2)
-    windows = refinement._windows(len(X), params)
-    _, result, _ = refine_track(problem(initial), params)
-    assert result.status == "converged" and result.windows == 3
-    assert len(seen) >= len(windows)
-    slices = [initial[s:e] for s, e, _, _ in windows]
-    for got in seen:
-        assert any(got.shape == want.shape and np.array_equal(got, want) for want in slices)
-
-
-def test_refine_track_makes_progress_from_coincident_joints(walking):
-    """A bone's two joints at one point (NaN bone Jacobian) no longer stall LM (factors/bone.md)."""
-    X, problem = walking
-    initial = X + np.random.default_rng(2).normal(scale=0.005, size=X.shape)
-    bones = problem(initial).bones
-    a, b = bones[0]
-    initial[7, b] = initial[7, a]  # joint b of frame 7 starts 0.5 m from the truth, on joint a
-    assert np.linalg.norm(initial[7, b] - X[7, b]) > 0.1
-    points, result, _ = refine_track(problem(initial), RefinementParams())
-    assert result.status == "converged" and result.iterations > 0
-    assert result.final_error < 1e-3 * result.initial_error
-    assert np.linalg.norm(points - X, axis=-1).max() < 0.005
-    assert np.linalg.norm(points[7, b] - X[7, b]) < 0.005
-
-
-def test_adaptive_acceleration_sigma_is_the_tracks_own_mean_acceleration_clipped():
-    from skeletrack.refinement import adaptive_acceleration_sigma
-
-    params = RefinementParams(adaptive_smoothness=True)
-    fps = 30.0
-    t = np.arange(10) / fps
-    still = np.zeros((10, 2, 3))
-    assert adaptive_acceleration_sigma(still, fps, params) == params.adaptive_min_mps2
-    # Constant acceleration a on every joint: the mean second difference * fps^2 is a.
-    for a, want in ((12.0, 12.0), (500.0, params.adaptive_max_mps2)):
-        moving = np.zeros((10, 2, 3))
-        moving[..., 0] = 0.5 * a * t[:, None] ** 2
-        assert adaptive_acceleration_sigma(moving, fps, params) == pytest.approx(want)
-    moving[3, 0] = np.nan  # missing joints are left out, not spread
-    assert adaptive_acceleration_sigma(moving, fps, params) == pytest.approx(params.adaptive_max_mps2)
-    assert adaptive_acceleration_sigma(np.full((10, 2, 3), np.nan), fps, params) == params.noise.acceleration_sigma_mps2
-    with pytest.raises(ValueError, match="adaptive_min_mps2"):
-        RefinementParams(adaptive_min_mps2=10.0, adaptive_max_mps2=5.0)
-
-
-def test_adaptive_smoothness_tightens_a_slow_walkers_prior(walking):
-    X, problem = walking
-    rng = np.random.default_rng(2)
-    initial = X + rng.normal(scale=0.02, size=X.shape)
-    base = problem(initial)
-    # A walker (accelerations up to 3 m/s^2) seen through 3 px of detector noise: the default
-    # sigma (20 m/s^2) lets the noise through, the track's own acceleration does not.
-    noisy = dataclasses.replace(base, obs_px=(base.obs_px + rng.normal(scale=3.0, size=base.obs_px.shape)).astype(np.float32))
-    fixed, _, _ = refine_track(noisy, RefinementParams(adaptive_smoothness=False))
-    adapted, result, _ = refine_track(noisy, RefinementParams(adaptive_smoothness=True))
-    assert result.acceleration_sigma_mps2 < RefinementParams().noise.acceleration_sigma_mps2
-    assert result.status == "converged"
-    assert not np.array_equal(fixed, adapted)  # the second solve used another sigma
-    err = lambda P: float(np.linalg.norm(P - X, axis=-1).mean())
-    assert err(adapted) < err(fixed)

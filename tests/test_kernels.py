@@ -12,7 +12,8 @@ import pytest
 
 from helpers import ref_midpoints, ref_point_ray, ref_pose_cost, ref_ray_distance, ref_ray_ray, ref_triangulate_rays
 from skeletrack._kernels import geometry, greedy, pairs, ransac, swaps
-from skeletrack.association import AssociationParams, associate, run_algorithm1
+from skeletrack.association import AssociationParams, run_algorithm1
+from skeletrack.frame import associate_views
 from skeletrack.costs import PoseViews, point_ray_distance, pose_cost, ray_ray_distance
 from skeletrack.skeleton import get_skeleton
 from skeletrack.structures import JointStatus
@@ -125,7 +126,8 @@ def test_pair_rows_look_up_every_listed_pair_in_any_order():
 def test_algorithm1_is_indifferent_to_the_order_of_its_pairs():
     """With and without seeds (the previous frame's skeletons take their poses first, as in a
     guided frame): the same associations whatever the order the pairs come in."""
-    from skeletrack.association import associate_frame, guide_seeds
+    from skeletrack.frame import FrameParams, reconstruct_frame
+    from skeletrack.guidance import guide_seeds
 
     scene = make_scene("lab", seed=2, frames=6)
     sk = get_skeleton("body25")
@@ -140,7 +142,7 @@ def test_algorithm1_is_indifferent_to_the_order_of_its_pairs():
             seeds, _ = guide_seeds(views, previous, 0.1, params.min_shared_joints, params.joint_cost_cap_m)
             seeds = seeds.astype(np.int64)
             seeded += len(seeds)
-        previous = associate_frame(scene.rig, sk, frame, params).points
+        previous = reconstruct_frame(scene.rig, sk, frame, FrameParams(association=params)).points
         i, kk, _, cost, shared, _ = views.pair_summary(params.joint_cost_cap_m)
         rules = dict(cam=views.cam, num_cameras=len(scene.rig), centers=views.centers, dirs=views.dirs,
                      valid=views.valid, conf=views.conf, uv=views.uv, flip=sk.flip_index, tau=params.tau_m,
@@ -181,7 +183,7 @@ def _msac_reference(dirs, seen, centers, pairs, gate):
 
 @pytest.mark.parametrize("seed", range(4))
 def test_compiled_msac_matches_its_numpy_form(seed):
-    from skeletrack.triangulation import _view_pairs
+    from skeletrack.triangulation import view_pairs as hypothesis_pairs
 
     rng = np.random.default_rng(seed)
     C, M = 9, 300
@@ -193,7 +195,7 @@ def test_compiled_msac_matches_its_numpy_form(seed):
     dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
     seen = rng.random((M, C)) < 0.75
     dirs[1, 2] = dirs[1, 3]                                                      # parallel pair
-    view_pairs = _view_pairs(C, 20)
+    view_pairs = hypothesis_pairs(C, 20)
     got = ransac.best_inliers(dirs, seen, centers, view_pairs, 0.1)
     want = _msac_reference(dirs, seen, centers, view_pairs, 0.1)
     np.testing.assert_array_equal(got[1], want[1])
@@ -227,7 +229,7 @@ def test_compiled_ray_intersection_matches_its_numpy_form():
 
 def _triangulate_views_reference(dirs, w, centers, focal_px, params):
     """The NumPy statement of what ``_kernels.ransac.triangulate_joints`` computes in one pass."""
-    from skeletrack.triangulation import _view_pairs
+    from skeletrack.triangulation import view_pairs as hypothesis_pairs
 
     J, C = w.shape
     seen = (w > 0) & np.all(np.isfinite(dirs), axis=-1)
@@ -240,7 +242,7 @@ def _triangulate_views_reference(dirs, w, centers, focal_px, params):
     gate = params.inlier_m
     multi = np.flatnonzero(nviews >= 3)
     if params.ransac and len(multi):
-        best, failed = _msac_reference(dirs[multi], seen[multi], centers, _view_pairs(C, params.max_hypotheses), gate)
+        best, failed = _msac_reference(dirs[multi], seen[multi], centers, hypothesis_pairs(C, params.max_hypotheses), gate)
         inliers[multi] = best
         status[multi[failed]] = JointStatus.NO_CONSENSUS
     wi = np.where(inliers, w, 0.0)
@@ -342,13 +344,13 @@ def test_compiled_consensus_matches_its_numpy_specification(preset, frames, max_
     checked = 0
     for frame in scene.detections:
         views = PoseViews.from_frame(scene.rig, frame.poses, 25)
-        for members in associate(scene.rig, SK, views).groups.values():
+        for members in associate_views(scene.rig, SK, views).groups.values():
             if len(set(views.cam[members].tolist())) < 3:
                 continue
-            for name, pairs in SK.limb_pairs.items():
-                want = _reference_consensus(views, members, pairs, 0.1, 0.5, max_poses)
+            for name, limb in SK.limb_pairs.items():
+                want = _reference_consensus(views, members, limb, 0.1, 0.5, max_poses)
                 got = swaps.consensus(views.centers[members], views.dirs[members], views.valid[members],
-                                                pairs.astype(np.int64), 0.1, 0.5, max_poses)
+                                      limb.astype(np.int64), 0.1, 0.5, max_poses)
                 np.testing.assert_array_equal(got, want)
                 checked += 1
     assert checked > 100
@@ -364,8 +366,8 @@ def _reference_swap_scores(views, num_cameras, tau):
     full = np.full((n, n), np.inf)
     full[i, k] = full[k, i] = mean
     out = {}
-    for name, pairs in SK.limb_pairs.items():
-        limb, swap = pairs.ravel(), pairs[:, ::-1].ravel()
+    for name, limb_pairs in SK.limb_pairs.items():
+        limb, swap = limb_pairs.ravel(), limb_pairs[:, ::-1].ravel()
         tot, cnt = np.zeros((2, n)), np.zeros(n)
         for p in range(n):
             for b in range(num_cameras):

@@ -4,7 +4,7 @@ import json
 import numpy as np
 
 from skeletrack.association import AssociationParams
-from skeletrack.config import Config
+from skeletrack.config import Config, update_config
 from skeletrack.evaluation import evaluate_scene
 from skeletrack.io import read_calibration, read_detections
 from skeletrack.io.reconstruction import read_reconstruction, write_reconstruction
@@ -26,12 +26,18 @@ def test_clean_scene_is_recovered_exactly():
 
 
 def test_demo_scene_accuracy_golden():
-    """Golden figures of the demo scene; they must not get worse."""
+    """Golden figures of the demo scene (measured: 13.83 mm refined, 21.82 mm plain, association F1
+    0.99726, IDF1 1.0); they must not get worse than that plus a small margin."""
     scene = make_scene("demo", seed=0)
-    report = evaluate_scene(reconstruct(scene.detections), truth_reconstruction(scene))
-    assert report.mpjpe_m < 0.020  # 15.4 mm with refinement (21.8 without)
-    assert report.association.f1 > 0.95
-    assert report.missed == 0  # every person-frame reconstructed
+    truth = truth_reconstruction(scene)
+    report = evaluate_scene(reconstruct(scene.detections), truth)
+    assert report.mpjpe_m < 0.0142
+    assert report.association.f1 > 0.9970
+    assert report.missed == 0 and report.false_positives == 0  # every person-frame, nothing else
+    if report.identity is not None:  # py-motmetrics installed
+        assert report.identity.idf1 == 1.0 and report.identity.num_switches == 0
+    plain = evaluate_scene(reconstruct(scene.detections, update_config(Config(), refinement={"enabled": False})), truth)
+    assert plain.mpjpe_m < 0.0222 and plain.association.f1 > 0.9970
 
 
 def test_every_pose_appears_once_in_assignments():
@@ -72,33 +78,3 @@ def test_config_is_used():
     rec = reconstruct(scene.detections, strict)
     assert len(rec.tracks) == 0  # nothing is that consistent with detector noise
     assert np.all(rec.assignments[:, 3] == -1)
-
-
-def test_per_frame_freezes_old_objects_only_while_it_associates_a_frame():
-    import gc
-
-    from skeletrack import execution
-    from skeletrack.pipeline import per_frame
-    from skeletrack.synthetic import make_scene
-
-    scene = make_scene("demo", seed=0, frames=3)
-    assert gc.get_freeze_count() == 0
-    seen = []
-    real = execution.associate_frame  # what the serial and the chunked runs call for each frame
-    try:
-        execution.associate_frame = lambda *a, **k: (seen.append(gc.get_freeze_count()), real(*a, **k))[1]
-        frames = per_frame(scene.detections)
-        next(frames)
-        assert gc.get_freeze_count() == 0  # nothing frozen while the caller has the frame
-        assert len(list(frames)) == 2
-    finally:
-        execution.associate_frame = real
-    assert len(seen) == 3 and min(seen) > 0  # set aside while each frame was associated
-    assert gc.get_freeze_count() == 0
-    gc.freeze()  # a caller's own freeze is left as it is
-    try:
-        frozen = gc.get_freeze_count()
-        list(per_frame(scene.detections))
-        assert gc.get_freeze_count() > 0.9 * frozen  # not unfrozen (a few frozen objects may be freed)
-    finally:
-        gc.unfreeze()

@@ -29,7 +29,7 @@ from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
 from helpers import look_at
-from skeletrack.association import associate_frame
+from skeletrack.frame import reconstruct_frame
 from skeletrack.camera import Camera, Rig
 from skeletrack.config import Config
 from skeletrack.io import read_calibration, read_openpose, write_calibration_toml
@@ -283,8 +283,8 @@ def test_pose_order_within_a_frame_changes_only_the_indices(which, seed):
     rng = np.random.default_rng(seed)
     orders = [rng.permutation(len(p)) for p in frame.poses]
     shuffled = FrameDetections(frame.frame, tuple(p[o] for p, o in zip(frame.poses, orders)))
-    base = associate_frame(sc.rig, sc.skeleton, frame)
-    out = associate_frame(sc.rig, sc.skeleton, shuffled)
+    base = reconstruct_frame(sc.rig, sc.skeleton, frame)
+    out = reconstruct_frame(sc.rig, sc.skeleton, shuffled)
     perm = skeleton_matching(base.points, out.points)
     np.testing.assert_array_equal(out.status[perm], base.status)
     for lab, new, order in zip(base.labels, out.labels, orders):
@@ -299,8 +299,8 @@ def test_camera_names_and_order_do_not_change_the_result(which, seed, new_names)
     frame = sc.detections[sc.frames[t]]
     order = np.random.default_rng(seed).permutation(len(sc.rig))
     rig = Rig(dataclasses.replace(sc.rig[int(c)], name=new_names[i]) for i, c in enumerate(order))
-    base = associate_frame(sc.rig, sc.skeleton, frame)
-    out = associate_frame(rig, sc.skeleton, FrameDetections(frame.frame, tuple(frame.poses[c] for c in order)))
+    base = reconstruct_frame(sc.rig, sc.skeleton, frame)
+    out = reconstruct_frame(rig, sc.skeleton, FrameDetections(frame.frame, tuple(frame.poses[c] for c in order)))
     perm = skeleton_matching(base.points, out.points)
     np.testing.assert_array_equal(out.status[perm], base.status)
     for i, c in enumerate(order):
@@ -317,8 +317,8 @@ def test_rigid_motion_of_the_world_moves_the_result_with_it(which, rot_seed, shi
     frame = sc.detections[sc.frames[t]]
     Q, s = rotation(rot_seed), np.array(shift_m)
     rig = Rig(c.with_pose(c.R @ Q.T, c.t - c.R @ Q.T @ s) for c in sc.rig)
-    base = associate_frame(sc.rig, sc.skeleton, frame)
-    out = associate_frame(rig, sc.skeleton, frame)
+    base = reconstruct_frame(sc.rig, sc.skeleton, frame)
+    out = reconstruct_frame(rig, sc.skeleton, frame)
     perm = skeleton_matching(base.points @ Q.T + s, out.points, atol=1e-6)
     np.testing.assert_array_equal(out.status[perm], base.status)
     for lab, new in zip(base.labels, out.labels):

@@ -21,7 +21,7 @@ NO_REFINE = dataclasses.replace(Config(), refinement=dataclasses.replace(Config(
 def looped(scene, frames):
     """The scene played forwards and backwards up to ``frames`` frames (constant memory)."""
     base, period = list(scene.detections.frames), 2 * len(scene.detections) - 2
-    load = scene.detections._loader
+    load = scene.detections.__getitem__  # frame number -> FrameDetections
 
     def loader(f):
         i = f % period

@@ -130,3 +130,34 @@ def test_params_are_validated():
         TriangulationParams(inlier_m=0)
     with pytest.raises(ValueError, match="bone_ratio"):
         TriangulationParams(bone_ratio=(2.0, 1.0))
+
+
+def test_group_observations_keep_the_more_confident_part_of_a_split():
+    from skeletrack.costs import PoseViews
+    from skeletrack.triangulation import group_observations, groups_observations
+
+    rng = np.random.default_rng(2)
+    rig = ring_rig(3)
+    J = 25
+    kp = [rng.uniform(100, 900, size=(2, J, 3)) for _ in range(3)]
+    for k in kp:
+        k[..., 2] = rng.uniform(0.2, 1.0, size=(2, J))
+    kp[1][0, :10, 2] = 0.0  # camera 1's two poses: parts of one person
+    kp[1][1, 10:, 2] = 0.0
+    kp[1][1, 3, 2] = 0.99   # and one joint both have
+    views = PoseViews.from_frame(rig, kp, J)
+    members = np.array([0, 2, 3, 4])  # camera 0 pose 0, camera 1 both poses, camera 2 pose 0
+    dirs, w, xy = group_observations(views, members, 3)
+    np.testing.assert_array_equal(w[:, 0], views.conf[0])
+    want1 = np.maximum(views.conf[2], views.conf[3])
+    np.testing.assert_array_equal(w[:, 1], want1)
+    from_part = np.where(views.conf[3] > views.conf[2], 3, 2)
+    np.testing.assert_array_equal(dirs[:, 1], views.dirs[from_part, np.arange(J)])
+    np.testing.assert_array_equal(xy[:, 2], views.xy[4])
+    assert np.isnan(dirs[:, 2][views.conf[4] == 0]).all()
+    batch = groups_observations(views, [members, np.array([1, 5])], 3)
+    np.testing.assert_array_equal(batch[1][0], w)
+    assert batch[0].shape == (2, J, 3, 3) and np.all(batch[1][1][:, 1] == 0)
+
+
+

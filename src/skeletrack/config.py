@@ -242,6 +242,8 @@ def _table_lines(name: str, params) -> list[str]:
     lines = [f"[{name}]  # {summary}"]
     nested = []
     for pf in fields(params):
+        if "deprecated" in pf.metadata:  # still read from a file, with a warning; no longer printed
+            continue
         value = getattr(params, pf.name)
         if is_dataclass(value):
             nested.append((f"{name}.{pf.name}", value))

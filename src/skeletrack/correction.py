@@ -11,7 +11,7 @@ the average minimum cost, its squared denominator favouring poses that match in 
 pair (arms, legs) of p is exchanged when L(p with the pair swapped) / L(p) < tau_flip (Eq. 7), both
 computed over the same views. Arms and legs are tested independently against the other poses as
 detected. After the association, every person's views are made to agree on each limb pair
-(:func:`swaps_against_skeletons`, beyond the paper).
+(the second swap pass, :func:`skeletrack.association.agree_on_limbs`, beyond the paper).
 
 **Split people** are repaired inside the association (its split rule): two poses of one image that
 share no joint may join one person when both match a third pose of another view.
@@ -27,12 +27,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._compat import deprecated_names
 from ._kernels import swaps as _swaps
 from .costs import PoseViews
 from .skeleton import Skeleton
 
-__all__ = ["CorrectionParams", "SwapResult", "swap_scores", "correct_swaps", "swaps_against_skeletons",
-           "exchange_flipped", "exchange_limbs"]
+__all__ = ["CorrectionParams", "SwapResult", "swap_scores", "correct_swaps", "exchange_flipped", "exchange_limbs"]
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,8 @@ class CorrectionParams:
         Swap a limb pair when it lowers L(p) to below this fraction (Eq. 7; empirical in the paper).
     swaps_3d : bool
         After association, test every pose's limb pairs again against its person's skeleton
-        triangulated from the other views (beyond the paper; see :func:`swaps_against_skeletons`).
+        triangulated from the other views (beyond the paper; see
+        :func:`skeletrack.association.limb_consensus`).
     tau_flip_3d : float
         Swap when the limb pair's mean distance to that skeleton (Eq. 2) falls below this fraction.
     consensus_poses : int
@@ -135,22 +136,15 @@ def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
 
 
 def exchange_flipped(views: PoseViews, flipped: np.ndarray, skeleton: Skeleton, groups: tuple[str, ...]) -> None:
-    """Exchange, in place, the limb groups ``groups[g]`` of the poses where ``flipped[:, g]`` ((N, G) bool)."""
-    for g, name in enumerate(groups):
-        rows = np.flatnonzero(flipped[:, g])
-        if len(rows):
-            exchange_limbs(views, rows, skeleton.limb_pairs[name])
+    """Exchange, in place, the limb groups ``groups[g]`` of the poses where ``flipped[:, g]`` ((N, G) bool)
+    (:meth:`PoseViews.exchange_groups`)."""
+    views.exchange_groups(flipped, skeleton.limb_pairs, groups)
 
 
 def exchange_limbs(views: PoseViews, rows: np.ndarray, pairs: np.ndarray) -> None:
-    """Exchange the joints of ``pairs`` ((P, 2) left/right indices) in poses ``rows``, in place."""
-    left, right = pairs[:, 0], pairs[:, 1]
-    for name in ("uv", "conf", "xy", "dirs", "valid"):
-        arr = getattr(views, name)
-        a = arr[rows[:, None], left[None, :]].copy()
-        arr[rows[:, None], left[None, :]] = arr[rows[:, None], right[None, :]]
-        arr[rows[:, None], right[None, :]] = a
-    views.reset_cache(rows)
+    """Exchange the joints of ``pairs`` ((P, 2) left/right indices) in poses ``rows``, in place
+    (:meth:`PoseViews.exchange_limbs`)."""
+    views.exchange_limbs(rows, pairs)
 
 
 def correct_swaps(views: PoseViews, skeleton: Skeleton, num_cameras: int,
@@ -188,54 +182,9 @@ def correct_swaps(views: PoseViews, skeleton: Skeleton, num_cameras: int,
         # Eq. 7, over the views where both orientations can be compared.
         flipped[:, g] = np.isfinite(swapped) & np.isfinite(original) & (ratio < params.tau_flip)
         score = np.minimum(score, original) if g else original
-    exchange_flipped(out, flipped, skeleton, groups)
+    out.exchange_groups(flipped, skeleton.limb_pairs, groups)
     return SwapResult(out, flipped, groups, score)
 
 
-def swaps_against_skeletons(views: PoseViews, groups: list[np.ndarray], skeleton: Skeleton, tau_m: float,
-                            params: CorrectionParams = CorrectionParams()) -> np.ndarray:
-    """Find limb swaps by making each person's views agree (beyond the paper; after association).
-
-    For every person (a group of poses from three or more cameras) and limb pair (arms, legs), each
-    pose may show the pair as labelled or exchanged. RANSAC over pose pairs: two poses, in one of
-    their two relative orientations, triangulate the left and right joints of the pair; every other
-    pose then takes the orientation that fits those joints (Eq. 2 distances) and counts as an
-    inlier when it fits within ``tau_m``. The hypothesis with most inliers (then least distance)
-    fixes the relative orientation of all poses. The left/right labelling itself is the one that
-    exchanges fewer poses (a tie changes nothing): the detector is usually right. A pose decides
-    only when both orientations can be measured (two joints or more), one fits (within ``tau_m``)
-    and the other does not and is at least 1 / ``params.tau_flip_3d`` times farther: legs together,
-    or a limb hidden behind the other one along the camera's rays, fit both ways and are left as
-    detected. Unlike the 2D test (Eq. 7) this stays sharp when several
-    views are swapped at once and with close-together cameras, whose rays nearly meet anyway.
-
-    Parameters
-    ----------
-    views : PoseViews
-    groups : list of (M,) int arrays
-        Pose indices of each person (from the association).
-    skeleton : Skeleton
-    tau_m : float
-        Inlier distance, metres (the association's validity threshold).
-    params : CorrectionParams
-
-    Returns
-    -------
-    (N, G) bool: limb group g (``skeleton.limb_pairs`` order) of pose n is exchanged.
-    """
-    names = tuple(skeleton.limb_pairs)
-    n = len(views)
-    flipped = np.zeros((n, len(names)), dtype=bool)
-    if not params.swaps_3d or n == 0:
-        return flipped
-    cam = views.cam.tolist()
-    groups = [m for m in groups if len({cam[p] for p in m}) >= 3]
-    if not groups:
-        return flipped
-    offsets = np.cumsum([0] + [len(m) for m in groups], dtype=np.intp)
-    members = np.concatenate(groups).astype(np.intp)
-    for g, name in enumerate(names):
-        flipped[:, g] = _swaps.consensus_groups(
-            views.centers, views.dirs, views.valid, members, offsets, skeleton.limb_pairs[name].astype(np.int64),
-            float(tau_m), float(params.tau_flip_3d), int(params.consensus_poses))
-    return flipped
+# Moved in 0.1 (issue 14: the second swap pass is a step of the association); removed in 0.2.
+__getattr__ = deprecated_names(__name__, {"swaps_against_skeletons": "skeletrack.association.limb_consensus"})

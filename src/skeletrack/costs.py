@@ -308,6 +308,25 @@ class PoseViews:
         rows = np.asarray(rows, dtype=np.intp)
         self._stale = rows if self._stale is None else np.union1d(self._stale, rows)
 
+    def exchange_limbs(self, rows: np.ndarray, pairs: np.ndarray) -> None:
+        """Exchange, in place, the joints of ``pairs`` ((P, 2) left/right indices) in poses ``rows``
+        (a left/right swap repaired); their pair distances are recomputed when next asked for."""
+        left, right = pairs[:, 0], pairs[:, 1]
+        for name in ("uv", "conf", "xy", "dirs", "valid"):
+            arr = getattr(self, name)
+            a = arr[rows[:, None], left[None, :]].copy()
+            arr[rows[:, None], left[None, :]] = arr[rows[:, None], right[None, :]]
+            arr[rows[:, None], right[None, :]] = a
+        self.reset_cache(rows)
+
+    def exchange_groups(self, flipped: np.ndarray, limb_pairs, groups: tuple[str, ...]) -> None:
+        """Exchange, in place, limb group ``groups[g]`` (``limb_pairs[name]``: (P, 2) joints, as
+        ``Skeleton.limb_pairs``) of the poses where ``flipped[:, g]`` ((N, G) bool)."""
+        for g, name in enumerate(groups):
+            rows = np.flatnonzero(flipped[:, g])
+            if len(rows):
+                self.exchange_limbs(rows, limb_pairs[name])
+
     def _joint_distances(self, i: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Eq. 1 for every joint of the pose pairs (i, k): (P, J), NaN where either lacks it."""
         every = np.arange(self.valid.shape[1], dtype=np.intp)

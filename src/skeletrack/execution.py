@@ -24,7 +24,6 @@ computing them and gives the same output as an uninterrupted run.
 
 from __future__ import annotations
 
-import gc
 import hashlib
 import json
 import logging
@@ -32,7 +31,6 @@ import os
 import pickle
 import time
 from collections import deque
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
@@ -40,14 +38,15 @@ from typing import Callable, Iterator
 import numpy as np
 
 from . import __version__
-from .association import associate_frame
 from .config import Config, config_to_toml
 from .errors import InputError
+from .frame import FrameParams, frames as frame_steps
 from .io.export import atomic_write_bytes
-from .structures import DetectionSequence, FrameDetections, FrameResult
+from .refinement import PoolParams  # the refinement pool's settings: part of the execution's configuration
+from .structures import DetectionSequence, FrameDetections, FrameResult, decide_frame_rate
 from .tracking import IncrementalTracker
 
-__all__ = ["ChunkParams", "DaskExecutor", "chunked_per_frame", "local_executor", "run_chunk"]
+__all__ = ["ChunkParams", "PoolParams", "DaskExecutor", "chunked_per_frame", "local_executor", "run_chunk"]
 
 log = logging.getLogger(__name__)
 
@@ -91,38 +90,6 @@ class ChunkOutput:
     seconds: float = 0.0
 
 
-def associate_configured(rig, skeleton, frame: FrameDetections, config: Config,
-                         predicted: np.ndarray | None = None) -> FrameResult:
-    """:func:`associate_frame` with ``config``'s stage parameters, the objects that existed before
-    kept out of the garbage collector's scans: the one per-frame call of the serial and the
-    chunked runs, so that both use the same settings."""
-    with _old_objects_frozen():
-        return associate_frame(rig, skeleton, frame, config.association, config.triangulation, config.correction,
-                               predicted, config.tracking.guide_gate_m)
-
-
-@contextmanager
-def _old_objects_frozen():
-    """Keep the objects that existed before a frame out of the cyclic garbage collector's scans.
-
-    Each frame allocates thousands of short-lived containers (the association graph, groups,
-    candidate lists); they trigger collections, and every full collection traverses all objects
-    of the process, some 10^5 once numba, scipy, networkx and GTSAM are imported: 3 of 24 ms per
-    frame at 32 cameras. ``gc.freeze`` sets them aside while the frame is associated and
-    ``gc.unfreeze`` gives them back (both move whole generation lists, O(1)); objects made
-    meanwhile are collected as usual, and nothing stays frozen between frames, when the caller
-    runs. Left alone when the collector is off or the caller froze objects itself.
-    """
-    if not gc.isenabled() or gc.get_freeze_count():
-        yield
-        return
-    gc.freeze()
-    try:
-        yield
-    finally:
-        gc.unfreeze()
-
-
 def run_chunk(rig, skeleton, config: Config, fps: float, frames: list[FrameDetections], first: int,
               tracker: IncrementalTracker | None = None) -> ChunkOutput:
     """The per-frame stages of ``frames[first:]``, after ``frames[:first]`` as warm-up.
@@ -135,15 +102,15 @@ def run_chunk(rig, skeleton, config: Config, fps: float, frames: list[FrameDetec
     if guided and tracker is None:
         tracker = IncrementalTracker(config.tracking, fps, release=False)
     results, start_state = [], ()
-    for i, frame in enumerate(frames):
-        if i == first and guided:
-            start_state = tracker.window_state()
-        predicted = tracker.predict(frame.frame)[1] if guided else None
-        result = associate_configured(rig, skeleton, frame, config, predicted)
-        if guided:
-            tracker.push(result)
+    if guided and first == 0:
+        start_state = tracker.window_state()
+    steps = frame_steps(frames, [f.frame for f in frames], rig, skeleton, FrameParams.from_config(config),
+                        tracker if guided else None, guided)
+    for i, (result, _) in enumerate(steps):
         if i >= first:
             results.append(result)
+        if guided and i + 1 == first:  # the tracker's state before the chunk's first frame
+            start_state = tracker.window_state()
     end = tracker.trimmed() if guided else None
     return ChunkOutput(results, start_state, end, time.perf_counter() - t0)
 
@@ -216,7 +183,7 @@ def _chunks_of(detections: DetectionSequence, size: int, warmup: int) -> Iterato
 def chunked_per_frame(detections: DetectionSequence, config: Config, executor, params: ChunkParams = ChunkParams(),
                       checkpoint: str | os.PathLike | None = None, workers: int = 1,
                       on_frame: Callable[[FrameResult], None] | None = None,
-                      stats: dict | None = None) -> Iterator[FrameResult]:
+                      stats: dict | None = None, fps: float | None = None) -> Iterator[FrameResult]:
     """The per-frame results of every frame, in order, computed in chunks on ``executor``.
 
     Parameters
@@ -235,13 +202,18 @@ def chunked_per_frame(detections: DetectionSequence, config: Config, executor, p
     stats : dict, optional
         Filled with ``chunks``, ``rerun`` (chunks run again from the previous one's state),
         ``from_checkpoint`` and ``seconds`` (summed task time).
+    fps : float, optional
+        The run's frame rate (:func:`skeletrack.pipeline.frame_rate`); None decides it here the
+        same way.
 
     Yields
     ------
-    FrameResult, identical to what the serial :func:`skeletrack.pipeline.per_frame` gives.
+    FrameResult, identical to what the serial run (:func:`skeletrack.frame.frames`) gives.
     """
     rig, skeleton = detections.rig, detections.skeleton
-    fps = detections.fps or config.tracking.fps
+    if fps is None:
+        fps = decide_frame_rate((detections.fps, "the input"), default=config.tracking.fps,
+                                default_source="tracking.fps").hz
     guided = config.tracking.guided
     warmup = params.warmup_frames if guided else 0
     n_chunks = -(-len(detections) // params.chunk_frames)

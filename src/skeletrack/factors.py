@@ -1,8 +1,8 @@
 """The factors of a track's factor graph, one builder per family (catalogue: ``factors/`` in the repo).
 
 Every family uses a built-in GTSAM C++ factor: Python custom factors inside a large graph call back
-into Python with the whole Values on every linearisation (``notes/gtsam.md``: 17 s instead of
-0.09 s on a 5,100-point chain), so there are none here.
+into Python with the whole Values on every linearisation (``benchmarks/gtsam_custom_factor.py``:
+133 times the built-in factor's solve on a 5,100-point chain), so there are none here.
 
 Variables: one ``Point3`` per (frame, joint) of a track, metres, world frame, key
 :func:`joint_key` ``(t, j) = t * J + j`` with t the frame's index in the window.
@@ -99,7 +99,8 @@ class FactorNoise:
 
 
 def joint_key(t: int, j: int, num_joints: int) -> int:
-    """The key of joint j at window frame t: plain ints are the fastest keys (notes/gtsam.md).
+    """The key of joint j at window frame t: plain ints are the fastest keys (about 2 us per factor
+    built, ``benchmarks/gtsam_custom_factor.py``).
     Works on int arrays too."""
     return t * num_joints + j
 

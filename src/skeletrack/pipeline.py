@@ -1,4 +1,11 @@
-"""The whole pipeline, stage by stage: :func:`reconstruct` reads like its table of contents."""
+"""The whole pipeline: :func:`reconstruct` reads as its table of contents.
+
+collect (every frame's step, :mod:`skeletrack.frame`, each frame's skeletons pushed into the
+tracker, whose predictions guide the next frame) -> track (cull, filter, fill) -> refine (every
+track in a GTSAM factor graph, :mod:`skeletrack.refinement`) -> summarise (the
+:class:`~skeletrack.structures.Reconstruction`). :func:`stream` shares the frame rate, the frames
+and the tracker, in bounded memory.
+"""
 
 from __future__ import annotations
 
@@ -6,37 +13,76 @@ import logging
 import os
 import time
 from collections import deque
+from dataclasses import dataclass, field
 from typing import Callable, Iterator
 
 import numpy as np
 
-from . import _kernels
+from ._compat import deprecated_names
 from .config import Config
-from .execution import ChunkParams, associate_configured, chunked_per_frame
-from .refinement import TrackProblem, refine_tracks
-from .structures import DetectionSequence, FrameResult, Reconstruction, Track
+from .execution import ChunkParams, chunked_per_frame
+from .frame import FrameParams, frames
+from .refinement import ExtraFactors, PoolParams, RefinementResult, refine_tracks
+from .refinement import problem as _problem
+from .structures import DetectionSequence, FrameRate, FrameResult, Reconstruction, Track, decide_frame_rate
 from .tracking import IncrementalTracker, ReleasedFrame
 
-__all__ = ["reconstruct", "per_frame", "stream", "track_problems", "frame_observations"]
+__all__ = ["reconstruct", "stream", "per_frame", "frame_rate", "collect", "finish_tracks", "refine", "summarise",
+           "Collected"]
 
 log = logging.getLogger(__name__)
 
 
-def _frame_rate(detections: DetectionSequence, config: Config) -> float:
-    """The input's frame rate, else ``tracking.fps``, saying so: tracking's thresholds are speeds."""
-    if detections.fps:
-        return float(detections.fps)
-    if config.tracking.enabled:
+def frame_rate(detections: DetectionSequence, config: Config) -> FrameRate:
+    """The run's frame rate: the input's, else ``tracking.fps`` (logged: tracking's thresholds are
+    speeds). The command line sets the input's rate from ``--fps`` or a project's Config.toml
+    before this, with the same :func:`skeletrack.structures.decide_frame_rate`."""
+    rate = decide_frame_rate((detections.fps, "the input"), default=config.tracking.fps,
+                             default_source="tracking.fps")
+    if rate.assumed and config.tracking.enabled:
         log.info("the input states no frame rate: tracking and refinement assume tracking.fps = %g Hz "
-                 "(give --fps, or set tracking.fps)", config.tracking.fps)
-    return float(config.tracking.fps)
+                 "(give --fps, or set tracking.fps)", rate.hz)
+    return rate
+
+
+@dataclass
+class Collected:
+    """What the per-frame steps of a run leave for the rest of the pipeline.
+
+    Attributes
+    ----------
+    frames : list of int, the frames processed
+    labels : list of (frame, per-camera labels, per-camera swaps), as in ``FrameResult``
+    measured : dict (frame, skeleton) -> (points, obs_px, obs_conf), for refinement
+    tracker : IncrementalTracker or None (tracking off)
+    per_frame_tracks : list of Track, with tracking off: each frame's skeletons as tracks of one frame
+    reprojection : (sum, count) of the triangulated joints' reprojection errors, px
+    timings : dict of seconds per stage
+    chunk_stats : dict, the chunked run's counts (empty for a serial run)
+    """
+
+    frames: list[int] = field(default_factory=list)
+    labels: list = field(default_factory=list)
+    measured: dict = field(default_factory=dict)
+    tracker: IncrementalTracker | None = None
+    per_frame_tracks: list[Track] = field(default_factory=list)
+    reprojection: list = field(default_factory=lambda: [0.0, 0])
+    timings: dict = field(default_factory=dict)
+    chunk_stats: dict = field(default_factory=dict)
+
+    def add_reprojection(self, result: FrameResult) -> float:
+        """Count a frame's reprojection errors; the mean so far, px (NaN before any)."""
+        ok = np.isfinite(result.reproj_px)
+        self.reprojection[0] += float(result.reproj_px[ok].sum())
+        self.reprojection[1] += int(ok.sum())
+        return self.reprojection[0] / self.reprojection[1] if self.reprojection[1] else float("nan")
 
 
 def per_frame(detections: DetectionSequence, config: Config = Config(),
               on_frame: Callable[[FrameResult], None] | None = None,
               timings: dict[str, float] | None = None,
-              predict: Callable[[int], np.ndarray] | None = None):
-    """Correct, associate and triangulate every frame (stages 1-3), yielding :class:`FrameResult`.
+              predict: Callable[[int], np.ndarray] | None = None) -> Iterator[FrameResult]:
+    """Every frame's step (:func:`skeletrack.frame.reconstruct_frame`), yielding :class:`FrameResult`.
 
     Parameters
     ----------
@@ -46,45 +92,169 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
         Called with each frame's result (progress reporting).
     timings : dict, optional
         Accumulates seconds spent in ``"read"`` and ``"associate"`` (and ``"compile"`` on the very
-        first run, when numba compiles the association kernel).
+        first run, when numba compiles the kernels).
     predict : callable(frame) -> (K, J, 3), optional
-        Tracked skeletons extrapolated to a frame, to guide its association.
+        Tracked skeletons extrapolated to a frame, to guide it (the tracker of a script of its own;
+        :func:`reconstruct` guides with its own tracker).
     """
-    rig, skeleton = detections.rig, detections.skeleton
-    clock = time.perf_counter
-    t0 = clock()
-    _kernels.warm_up()
-    if timings is not None and clock() - t0 > 0.5:
-        timings["compile"] = clock() - t0  # the first run compiles the association kernel, once
-    it = iter(detections)
-    while True:
-        t0 = clock()
-        try:
-            frame = next(it)
-        except StopIteration:
-            break
-        t1 = clock()
-        predicted = predict(frame.frame) if predict is not None else None
-        result = associate_configured(rig, skeleton, frame, config, predicted)
-        t2 = clock()
-        if timings is not None:
-            timings["read"] = timings.get("read", 0.0) + (t1 - t0)
-            timings["associate"] = timings.get("associate", 0.0) + (t2 - t1)
+    guide = _Predictor(predict) if predict is not None else None
+    for result, _ in frames(detections, detections.frames, detections.rig, detections.skeleton,
+                            FrameParams.from_config(config), guide, True, timings):
         if on_frame is not None:
             on_frame(result)
         yield result
 
 
+class _Predictor:
+    """A prediction callable as the tracker :func:`skeletrack.frame.frames` asks for."""
+
+    def __init__(self, predict: Callable[[int], np.ndarray]):
+        self._predict = predict
+
+    def predict(self, frame: int):
+        return None, self._predict(frame)
+
+    def push(self, result: FrameResult) -> None:
+        return None
+
+
+def collect(detections: DetectionSequence, config: Config, fps: float, *,
+            on_frame: Callable[[FrameResult], None] | None = None, executor=None, workers: int = 1,
+            chunks: ChunkParams | None = None, checkpoint: str | os.PathLike | None = None) -> Collected:
+    """Run every frame's step, each frame's skeletons pushed into the tracker as they come.
+
+    Serial: the tracker's predictions guide each next frame. Chunked (an executor or a
+    checkpoint, :func:`skeletrack.execution.chunked_per_frame`): each chunk guides itself and the
+    results, identical to the serial ones, are pushed here in order.
+    """
+    out = Collected()
+    tracking = config.tracking.enabled
+    tracker = IncrementalTracker(config.tracking, fps, release=False) if tracking else None
+    out.tracker = tracker
+    refine = tracking and config.refinement.enabled
+    chunked = executor is not None or checkpoint is not None
+    if chunked:
+        t_start = time.perf_counter()
+        results = ((r, None) for r in chunked_per_frame(detections, config, executor, chunks or ChunkParams(),
+                                                         checkpoint, workers, None, out.chunk_stats, fps))
+    else:
+        results = frames(detections, detections.frames, detections.rig, detections.skeleton,
+                         FrameParams.from_config(config), tracker, config.tracking.guided, out.timings)
+    t_track = 0.0
+    for result, _ in results:
+        out.frames.append(result.frame)
+        out.add_reprojection(result)
+        if refine:
+            out.measured.update(_problem.frame_observations([result]))
+        if tracker is not None:
+            if chunked:  # (the serial run's frames pushed it already)
+                t0 = time.perf_counter()
+                tracker.push(result)
+                t_track += time.perf_counter() - t0
+            out.labels.append((result.frame, result.labels, result.swapped))
+        else:
+            first = len(out.per_frame_tracks)
+            for k in range(result.num_skeletons):
+                out.per_frame_tracks.append(Track(first + k, np.array([result.frame]),
+                                                  result.points[k:k + 1].copy()))
+            out.labels.append((result.frame, tuple(np.where(lab >= 0, lab + first, -1) for lab in result.labels),
+                               result.swapped))
+        if on_frame is not None:
+            on_frame(result)
+    out.timings["track"] = out.timings.get("track", 0.0) + t_track
+    if chunked:
+        out.timings["associate"] = time.perf_counter() - t_start - t_track  # wall time, all workers together
+    return out
+
+
+def finish_tracks(collected: Collected) -> tuple[list[Track], dict | None]:
+    """The tracks (culled, filtered, filled; :meth:`IncrementalTracker.finish`) and which track
+    each (frame, skeleton) joined; with tracking off, each frame's skeletons and no membership."""
+    if collected.tracker is None:
+        return collected.per_frame_tracks, None
+    t0 = time.perf_counter()
+    tracks, membership = collected.tracker.finish()
+    collected.timings["track"] = collected.timings.get("track", 0.0) + time.perf_counter() - t0
+    return tracks, membership
+
+
+def refine(tracks: list[Track], membership: dict, collected: Collected, detections: DetectionSequence, config: Config,
+           fps: float, on_track: Callable[[RefinementResult], None] | None = None, executor=None,
+           extra_factors: ExtraFactors | None = None, pool: PoolParams | None = None
+           ) -> tuple[list[Track], list[RefinementResult], float]:
+    """Refine every track (:func:`skeletrack.refinement.refine_tracks`).
+
+    Returns
+    -------
+    tracks : the refined tracks
+    results : one RefinementResult per track
+    reprojection_px : the mean distance of the refined joints' projections to the detections they
+        came from, px
+    """
+    rig, skeleton = detections.rig, detections.skeleton
+    t0 = time.perf_counter()
+    problems = _problem.track_problems(tracks, membership, collected.measured, rig, skeleton, fps)
+    results = refine_tracks(problems, config.refinement, on_track, executor, pool=pool, extra_factors=extra_factors)
+    refined_tracks = [Track(tr.id, tr.frames, r.points) for tr, r in zip(tracks, results)]
+    failed = sum(r.status == "failed" for r in results)
+    if failed:
+        log.warning("refinement failed for %d of %d tracks (kept their plain triangulation)", failed, len(results))
+    total, count = 0.0, 0
+    for prob, r in zip(problems, results):
+        px = np.moveaxis(rig.project(r.points, distort=False), 0, 2)  # (T, J, C, 2), undistorted as obs_px
+        d = np.linalg.norm(px - prob.obs_px, axis=-1)
+        seen = (prob.obs_conf > 0) & np.isfinite(d)
+        total += float(d[seen].sum())
+        count += int(seen.sum())
+    collected.timings["refine"] = time.perf_counter() - t0
+    return refined_tracks, results, (total / count if count else float("nan"))
+
+
+def summarise(detections: DetectionSequence, collected: Collected, tracks: list[Track], membership: dict | None,
+              refined: list[RefinementResult], refined_px: float, fps: float) -> Reconstruction:
+    """The :class:`Reconstruction`: tracks, every 2D pose's track, timings and statistics."""
+    rows, swaps = [], []
+    for frame, per_cam, swapped in collected.labels:
+        for c, lab in enumerate(per_cam):
+            if len(lab) == 0:
+                continue
+            swaps.append(swapped[c] if swapped else np.zeros(len(lab), np.uint8))
+            if membership is not None:
+                ids = np.array([membership.get((frame, int(k)), -1) if k >= 0 else -1 for k in lab])
+            else:
+                ids = lab
+            rows.append(np.stack([np.full(len(lab), frame), np.full(len(lab), c), np.arange(len(lab)), ids], axis=1))
+    assignments = np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 4), np.int64)
+    swapped = np.concatenate(swaps).astype(np.uint8) if swaps else np.zeros(0, np.uint8)
+    log.info("reconstructed %d frames: %d tracks", len(collected.frames), len(tracks))
+    rec = Reconstruction(detections.skeleton, detections.rig.names, collected.frames, tracks, assignments, fps,
+                         collected.timings, swapped)
+    rec.refinement = refined
+    total, count = collected.reprojection
+    if count:
+        rec.stats["reprojection_px"] = total / count
+    if refined:
+        rec.stats["refined_reprojection_px"] = refined_px
+    if collected.chunk_stats:
+        s = collected.chunk_stats
+        rec.stats.update({"chunks": float(s["chunks"]), "chunks_rerun": float(s["rerun"]),
+                          "chunks_from_checkpoint": float(s["from_checkpoint"]),
+                          "chunks_task_seconds": float(s["seconds"])})
+    return rec
+
+
 def reconstruct(detections: DetectionSequence, config: Config = Config(),
                 on_frame: Callable[[FrameResult], None] | None = None,
-                on_track: Callable[[object], None] | None = None, *,
+                on_track: Callable[[RefinementResult], None] | None = None, *,
                 executor=None, workers: int = 1, chunks: ChunkParams | None = None,
-                checkpoint: str | os.PathLike | None = None) -> Reconstruction:
+                checkpoint: str | os.PathLike | None = None, extra_factors: ExtraFactors | None = None,
+                pool: PoolParams | None = None) -> Reconstruction:
     """Reconstruct tracked 3D skeletons from multi-view 2D detections.
 
-    Stages: 2D error correction, cross-view association and triangulation per frame, then
-    tracking with gap filling and filtering, then the refinement of every track in a factor
-    graph (see ``config``; ``config.refinement.enabled = False`` gives the plain triangulation).
+    Stages: every frame's step (track guidance, 2D error correction, cross-view association,
+    triangulation; :mod:`skeletrack.frame`), then tracking with gap filling and filtering, then the
+    refinement of every track in a factor graph (see ``config``; ``config.refinement.enabled =
+    False`` gives the plain triangulation).
 
     Parameters
     ----------
@@ -97,7 +267,7 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     on_track : callable, optional
         Called once per refined track with its :class:`~skeletrack.refinement.RefinementResult`.
     executor : optional
-        Run the per-frame stages in chunks and refine the tracks on it: a
+        Run the per-frame steps in chunks and refine the tracks on it: a
         :class:`concurrent.futures.Executor` (:func:`skeletrack.execution.local_executor`) or a
         ``dask.distributed.Client``; the output is the serial run's (:mod:`skeletrack.execution`).
     workers : int
@@ -107,6 +277,13 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     checkpoint : folder, optional
         Save each finished chunk there; a rerun with the same input and configuration resumes
         from the saved chunks and gives the same output.
+    extra_factors : callable, optional
+        ``fn(track_id, frames, key)`` returning GTSAM factors to add to each window's graph of the
+        refinement (:func:`skeletrack.refinement.refine_track`); it runs in the worker processes
+        too, so it must be picklable (a module-level function or a ``functools.partial`` of one).
+    pool : PoolParams, optional
+        The processes that refine the tracks when no ``executor`` is given (default: one per core
+        from 200 person-frames where processes fork, :class:`skeletrack.execution.PoolParams`).
 
     Returns
     -------
@@ -121,93 +298,26 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     >>> len(rec.tracks)
     3
     """
-    timings: dict[str, float] = {}
-    one_camera = len(detections.rig) < 2
-    if one_camera:
+    if len(detections.rig) < 2:
         log.warning("the rig has one camera (%s): a single camera cannot triangulate: the output will be empty",
                     detections.rig.names[0])
-    fps = _frame_rate(detections, config)
-    tracking = config.tracking.enabled
-    tracker = IncrementalTracker(config.tracking, fps, release=False) if tracking else None
-    guided = config.tracking.guided
-    predict = (lambda f: tracker.predict(f)[1]) if guided else None
-    frames: list[int] = []
-    labels: list[tuple[int, tuple[np.ndarray, ...]]] = []
-    refine = tracking and config.refinement.enabled
-    measured: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-    per_frame_tracks: list[Track] = []
-    t_track = 0.0
-    reproj_sum, reproj_n = 0.0, 0
-    chunked = executor is not None or checkpoint is not None
-    if chunked:
-        chunk_stats: dict = {}
-        t_start = time.perf_counter()
-        stream = chunked_per_frame(detections, config, executor, chunks or ChunkParams(), checkpoint, workers,
-                                   on_frame, chunk_stats)
-    else:
-        stream = per_frame(detections, config, on_frame, timings, predict)
-    for result in stream:
-        frames.append(result.frame)
-        ok = np.isfinite(result.reproj_px)
-        reproj_sum += float(result.reproj_px[ok].sum())
-        reproj_n += int(ok.sum())
-        if refine:
-            measured.update(frame_observations([result]))
-        if tracker is not None:
-            t0 = time.perf_counter()
-            tracker.push(result)
-            t_track += time.perf_counter() - t0
-            labels.append((result.frame, result.labels, result.swapped))
-        else:
-            first = len(per_frame_tracks)
-            for k in range(result.num_skeletons):
-                per_frame_tracks.append(Track(first + k, np.array([result.frame]), result.points[k:k + 1].copy()))
-            labels.append((result.frame, tuple(np.where(lab >= 0, lab + first, -1) for lab in result.labels),
-                           result.swapped))
-    if chunked:
-        timings["associate"] = time.perf_counter() - t_start - t_track  # wall time, all workers together
-    with_poses = {c for _, per_cam, _ in labels for c, lab in enumerate(per_cam) if len(lab)}
-    if not one_camera and len(with_poses) == 1:
+    fps = frame_rate(detections, config).hz
+    collected = collect(detections, config, fps, on_frame=on_frame, executor=executor, workers=workers,
+                        chunks=chunks, checkpoint=checkpoint)
+    _warn_single_camera(detections, collected)
+    tracks, membership = finish_tracks(collected)
+    refined, refined_px = [], float("nan")
+    if config.tracking.enabled and config.refinement.enabled and tracks:
+        tracks, refined, refined_px = refine(tracks, membership, collected, detections, config, fps, on_track,
+                                             executor, extra_factors, pool)
+    return summarise(detections, collected, tracks, membership, refined, refined_px, fps)
+
+
+def _warn_single_camera(detections: DetectionSequence, collected: Collected) -> None:
+    with_poses = {c for _, per_cam, _ in collected.labels for c, lab in enumerate(per_cam) if len(lab)}
+    if len(detections.rig) >= 2 and len(with_poses) == 1:
         log.warning("only camera %s has detections: a single camera cannot triangulate: the output will be empty",
                     detections.rig.names[with_poses.pop()])
-    if tracker is not None:
-        t0 = time.perf_counter()
-        tracks, membership = tracker.finish()
-        timings["track"] = t_track + time.perf_counter() - t0
-    else:
-        tracks, membership = per_frame_tracks, None
-    refined = []
-    if refine and tracks:
-        t0 = time.perf_counter()
-        tracks, refined, refined_px = _refine(tracks, membership, measured, detections, config, fps, on_track,
-                                              executor)
-        timings["refine"] = time.perf_counter() - t0
-    rows, swaps = [], []
-    for frame, per_cam, swapped in labels:
-        for c, lab in enumerate(per_cam):
-            if len(lab) == 0:
-                continue
-            swaps.append(swapped[c] if swapped else np.zeros(len(lab), np.uint8))
-            if membership is not None:
-                ids = np.array([membership.get((frame, int(k)), -1) if k >= 0 else -1 for k in lab])
-            else:
-                ids = lab
-            rows.append(np.stack([np.full(len(lab), frame), np.full(len(lab), c), np.arange(len(lab)), ids], axis=1))
-    assignments = np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 4), np.int64)
-    swapped = np.concatenate(swaps).astype(np.uint8) if swaps else np.zeros(0, np.uint8)
-    log.info("reconstructed %d frames: %d tracks", len(frames), len(tracks))
-    rec = Reconstruction(detections.skeleton, detections.rig.names, frames, tracks, assignments, fps, timings,
-                         swapped)
-    rec.refinement = refined
-    if reproj_n:
-        rec.stats["reprojection_px"] = reproj_sum / reproj_n
-    if refined:
-        rec.stats["refined_reprojection_px"] = refined_px
-    if chunked:
-        rec.stats.update({"chunks": float(chunk_stats["chunks"]), "chunks_rerun": float(chunk_stats["rerun"]),
-                          "chunks_from_checkpoint": float(chunk_stats["from_checkpoint"]),
-                          "chunks_task_seconds": float(chunk_stats["seconds"])})
-    return rec
 
 
 def stream(detections: DetectionSequence, config: Config = Config(),
@@ -215,11 +325,11 @@ def stream(detections: DetectionSequence, config: Config = Config(),
            stats: dict | None = None) -> Iterator[ReleasedFrame]:
     """Reconstruct frame by frame in bounded memory, yielding each frame once its tracks are final.
 
-    Correction, association (guided by the tracks, as in :func:`reconstruct`), triangulation,
-    tracking, gap filling and the filters, with a :class:`~skeletrack.tracking.IncrementalTracker`
-    that forgets what no later frame needs: memory stays flat however long the sequence, as long
-    as the reader streams (the OpenPose and synthetic readers do). Frames come out in order, a few
-    dozen frames behind the input (``max_gap_frames``, more while a new track waits for its cull).
+    The frames' steps (guided by the tracks, as in :func:`reconstruct`), tracking, gap filling and
+    the filters, with a :class:`~skeletrack.tracking.IncrementalTracker` that forgets what no later
+    frame needs: memory stays flat however long the sequence, as long as the reader streams (the
+    OpenPose and synthetic readers do). Frames come out in order, a few dozen frames behind the
+    input (``max_gap_frames``, more while a new track waits for its cull).
 
     Differences from :func:`reconstruct`: no refinement (it needs whole tracks: run
     :func:`reconstruct` for it), no 2D assignments, and the cull of short or sparse tracks is
@@ -247,13 +357,12 @@ def stream(detections: DetectionSequence, config: Config = Config(),
         log.info("streaming: the output is the tracked and filtered triangulation (refinement needs whole tracks)")
     stats = {} if stats is None else stats
     stats.update(frames=0, released=0, tracks_kept=0, tracks_culled=0, reprojection_px=float("nan"))
-    fps = _frame_rate(detections, config)
+    fps = frame_rate(detections, config).hz
     tracking = config.tracking.enabled
     tracker = IncrementalTracker(config.tracking, fps, release=True, bounded=True) if tracking else None
-    predict = (lambda f: tracker.predict(f)[1]) if config.tracking.guided else None
     waiting: deque[ReleasedFrame] = deque()  # released, but a track in it has no cull verdict yet
     newest = -1  # track ids grow with a track's first frame, and frames come out in order
-    reproj_sum, reproj_n = 0.0, 0
+    counts = Collected()
 
     def ready(done: ReleasedFrame) -> bool:
         return all(tracker.verdict(int(t)) is not None for t in done.ids)
@@ -269,19 +378,19 @@ def stream(detections: DetectionSequence, config: Config = Config(),
         return ReleasedFrame(done.frame, done.ids[keep], done.points[keep], done.measured[keep],
                              np.zeros(int(keep.sum()), dtype=bool), done.skeleton[keep])
 
-    for result in per_frame(detections, config, on_frame, None, predict):
+    for result, released in frames(detections, detections.frames, detections.rig, detections.skeleton,
+                                   FrameParams.from_config(config), tracker, config.tracking.guided):
         stats["frames"] += 1
-        ok = np.isfinite(result.reproj_px)
-        reproj_sum += float(result.reproj_px[ok].sum())
-        reproj_n += int(ok.sum())
-        stats["reprojection_px"] = reproj_sum / reproj_n if reproj_n else float("nan")
+        stats["reprojection_px"] = counts.add_reprojection(result)
+        if on_frame is not None:
+            on_frame(result)
         if tracker is None:
             K = result.num_skeletons
             stats["released"] += 1
             yield ReleasedFrame(result.frame, np.full(K, -1, np.int64), result.points, np.ones(K, bool),
                                 np.zeros(K, bool), np.arange(K))
             continue
-        waiting.extend(tracker.push(result))
+        waiting.extend(released)
         while waiting and ready(waiting[0]):
             yield emit(waiting.popleft())
     if tracker is not None:
@@ -290,72 +399,6 @@ def stream(detections: DetectionSequence, config: Config = Config(),
             yield emit(waiting.popleft())
 
 
-def frame_observations(results) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """What :func:`track_problems` needs of per-frame results: for each ``(frame, skeleton)`` its
-    robust triangulation ``(J, 3)``, undistorted 2D joints ``(J, C, 2)`` and confidences ``(J, C)``."""
-    return {(r.frame, k): (r.points[k], r.obs_px[k], r.obs_conf[k]) for r in results for k in range(r.num_skeletons)}
-
-
-def track_problems(tracks: list[Track], membership: dict[tuple[int, int], int], measured: dict, rig,
-                   skeleton, fps: float) -> list[TrackProblem]:
-    """One :class:`~skeletrack.refinement.TrackProblem` per track, as the pipeline refines them.
-
-    Parameters
-    ----------
-    tracks : list of Track
-        From the tracker (``tracking.track`` or ``IncrementalTracker.finish``).
-    membership : dict (frame, skeleton index) -> track id
-    measured : dict (frame, skeleton index) -> (points, obs_px, obs_conf), see :func:`frame_observations`
-    rig : Rig
-    skeleton : Skeleton
-    fps : float
-
-    Returns
-    -------
-    list of TrackProblem: initial joints from the robust per-frame triangulation (the tracker's
-    values where it had none: interpolated joints and frames), and the 2D joints behind them.
-    """
-    J, C = skeleton.num_joints, len(rig)
-    K = np.stack([c.K for c in rig])
-    R, t = rig.rotations, rig.translations
-    by_track: dict[int, dict[int, int]] = {}
-    for (f, k), tid in membership.items():
-        by_track.setdefault(tid, {})[f] = k
-    problems = []
-    for tr in tracks:
-        T = len(tr.frames)
-        init = tr.points.copy()
-        obs_px = np.full((T, J, C, 2), np.nan, dtype=np.float32)
-        obs_conf = np.zeros((T, J, C), dtype=np.float32)
-        mine = by_track.get(tr.id, {})
-        for i, f in enumerate(tr.frames.tolist()):
-            k = mine.get(f)
-            if k is None:
-                continue
-            raw, px, conf = measured[(f, k)]
-            init[i] = np.where(np.isfinite(raw), raw, init[i])
-            obs_px[i], obs_conf[i] = px, conf
-        problems.append(TrackProblem(tr.id, tr.frames, init, obs_px, obs_conf, K, R, t, skeleton.bone_array,
-                                     skeleton.flip_index, float(fps)))
-    return problems
-
-
-def _refine(tracks, membership, measured, detections, config, fps, on_track=None, executor=None):
-    """Refine every track: the refined tracks, their RefinementResults, and the mean distance (px)
-    of the refined joints' projections to the detections they came from."""
-    rig, skeleton = detections.rig, detections.skeleton
-    problems = track_problems(tracks, membership, measured, rig, skeleton, fps)
-    out = refine_tracks(problems, config.refinement, on_track, executor)
-    refined_tracks = [Track(tr.id, tr.frames, pts) for tr, (pts, _, _) in zip(tracks, out)]
-    results = [r for _, r, _ in out]
-    failed = sum(r.status == "failed" for r in results)
-    if failed:
-        log.warning("refinement failed for %d of %d tracks (kept their plain triangulation)", failed, len(results))
-    total, count = 0.0, 0
-    for prob, (pts, _, _) in zip(problems, out):
-        px = np.moveaxis(rig.project(pts, distort=False), 0, 2)  # (T, J, C, 2), undistorted as obs_px
-        d = np.linalg.norm(px - prob.obs_px, axis=-1)
-        seen = (prob.obs_conf > 0) & np.isfinite(d)
-        total += float(d[seen].sum())
-        count += int(seen.sum())
-    return refined_tracks, results, (total / count if count else float("nan"))
+# Moved in 0.1 (issue 14); removed in 0.2.
+__getattr__ = deprecated_names(__name__, {"track_problems": "skeletrack.refinement.track_problems",
+                                          "frame_observations": "skeletrack.refinement.frame_observations"})

@@ -25,6 +25,8 @@ __all__ = [
     "Reconstruction",
     "check_keypoints",
     "check_fps",
+    "FrameRate",
+    "decide_frame_rate",
     "SWAP_BITS",
 ]
 
@@ -54,6 +56,51 @@ def check_fps(fps, what: str = "fps", *, required: bool = False) -> float | None
             or not 0 < fps < np.inf:
         raise ValueError(f"{what} must be a positive, finite number of frames per second; got {fps!r}")
     return float(fps)
+
+@dataclass(frozen=True)
+class FrameRate:
+    """The frame rate a run uses, and where it comes from.
+
+    Attributes
+    ----------
+    hz : float
+    source : str
+        What gave it (``"--fps"``, ``"the detections"``, ``"the project's Config.toml"``...), or
+        the setting it was assumed from.
+    assumed : bool
+        No input gave a rate: ``hz`` is a default.
+    """
+
+    hz: float
+    source: str
+    assumed: bool = False
+
+
+def decide_frame_rate(*sources: tuple[object, str], default: float, default_source: str) -> FrameRate:
+    """The frame rate of a run: the first of ``sources`` that gives one, else ``default``.
+
+    The one place every frame rate is decided (the command line, the pipeline, chunked runs):
+    tracking's thresholds are speeds, so a wrong rate is a wrong threshold.
+
+    Parameters
+    ----------
+    *sources : (value, name) pairs, in order of precedence; a value None gives nothing
+    default : float
+        Assumed when no source gives a rate (``tracking.fps``).
+    default_source : str
+        How to name the assumption (``"tracking.fps"``).
+
+    Raises
+    ------
+    ValueError
+        A source's value is not a positive, finite rate (naming the source).
+    """
+    for value, name in sources:
+        hz = check_fps(value, name)
+        if hz is not None:
+            return FrameRate(hz, name)
+    return FrameRate(check_fps(default, default_source, required=True), default_source, assumed=True)
+
 
 #: Bits of a swap mask: which left/right limb pairs swap correction exchanged in a 2D pose.
 SWAP_BITS = {"arms": 1, "legs": 2}

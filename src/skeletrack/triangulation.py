@@ -8,19 +8,29 @@ exceptions (:class:`~skeletrack.structures.JointStatus`).
 
 Observations are given in undistorted normalised image coordinates (``Camera.normalize``), so that
 every camera is a plain ``[R | t]`` here.
+
+In a frame (:mod:`skeletrack.frame`) this is the last step: every group the association formed is
+triangulated (:func:`triangulate_people`), the poses left alone are offered to the skeletons in
+every left/right orientation and the groups they join triangulated again (:func:`adopt_lone_poses`),
+and the skeletons with enough joints are reported with the observations behind them
+(:func:`measured_skeletons`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import lru_cache
 from itertools import combinations
 
 import numpy as np
 
+from ._kernels import guidance as _guidance
 from ._kernels import observations as _observations
 from ._kernels import ransac as _ransac
+from .association import AssociationParams, FrameAssociation
 from .camera import Rig
+from .costs import PoseViews
 from .skeleton import Skeleton
 from .structures import JointStatus
 
@@ -30,9 +40,18 @@ __all__ = [
     "solve3",
     "triangulate_rays",
     "triangulate_views",
+    "view_pairs",
     "reject_bone_outliers",
     "triangulate_poses",
     "reprojection_and_observations",
+    "group_observations",
+    "groups_observations",
+    "triangulate_groups",
+    "triangulate_people",
+    "adopt_orphans",
+    "adopt_lone_poses",
+    "MeasuredSkeletons",
+    "measured_skeletons",
     "reprojection_errors",
 ]
 
@@ -182,8 +201,9 @@ class GroupTriangulation:
 _PAIRS_CACHE: dict[tuple[int, int], np.ndarray] = {}
 
 
-def _view_pairs(num_views: int, max_pairs: int) -> np.ndarray:
-    """(H, 2) int: the view pairs RANSAC tries (all, or a fixed spread-out subset)."""
+def view_pairs(num_views: int, max_pairs: int) -> np.ndarray:
+    """(H, 2) int: the view pairs RANSAC tries (all, or a fixed subset of ``max_pairs`` drawn with
+    seed 0; cached: do not modify it)."""
     key = (num_views, max_pairs)
     if key not in _PAIRS_CACHE:
         pairs = np.array(list(combinations(range(num_views), 2)), dtype=np.intp).reshape(-1, 2)
@@ -198,7 +218,7 @@ def triangulate_views(dirs: np.ndarray, w: np.ndarray, centers: np.ndarray, foca
                       params: TriangulationParams = TriangulationParams()) -> GroupTriangulation:
     """Triangulate J joints seen by up to C cameras, robustly (RANSAC over views).
 
-    A joint seen by three views or more: every view pair of :func:`_view_pairs` makes a hypothesis
+    A joint seen by three views or more: every view pair of :func:`view_pairs` makes a hypothesis
     (the midpoint of the common perpendicular of its two rays), scored by MSAC over all its views
     (squared ray distance, truncated at ``inlier_m``); the best one's inliers are kept
     (``NO_CONSENSUS`` with fewer than two). The inliers are intersected by
@@ -226,7 +246,7 @@ def triangulate_views(dirs: np.ndarray, w: np.ndarray, centers: np.ndarray, foca
     GroupTriangulation (bone lengths are not checked here; see :func:`reject_bone_outliers`).
     """
     J, C = w.shape
-    pairs = _view_pairs(C, params.max_hypotheses)
+    pairs = view_pairs(C, params.max_hypotheses)
     f2 = np.asarray(focal_px, dtype=float) ** 2
     if f2.shape != (C,):
         f2 = np.broadcast_to(f2, (C,)).copy()
@@ -380,3 +400,195 @@ def reprojection_and_observations(rig: Rig, points: np.ndarray, inliers: np.ndar
                                     np.ascontiguousarray(inliers, dtype=np.bool_).reshape(-1, C),
                                     np.ascontiguousarray(xy, dtype=float).reshape(-1, C, 2))
     return err.reshape(shape), obs.reshape(shape + (C, 2))
+
+
+# ----- the triangulation step of a frame -----------------------------------------------------
+
+def group_observations(views: PoseViews, members, num_cameras: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Observations of one group, camera by camera.
+
+    Split parts of one camera are merged joint by joint, keeping the more confident detection.
+
+    Returns
+    -------
+    dirs : (J, C, 3) float64, unit world rays (NaN where unseen)
+    w : (J, C) float64, confidences (0 where unseen)
+    xy : (J, C, 2) float64, undistorted normalised coordinates
+    """
+    dirs, w, xy = groups_observations(views, [members], num_cameras)
+    return dirs[0], w[0], xy[0]
+
+
+def groups_observations(views: PoseViews, groups, num_cameras: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`group_observations` of several groups at once: (G, J, C, 3), (G, J, C), (G, J, C, 2)."""
+    sizes = np.array([len(g) for g in groups], dtype=np.intp)
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.intp)
+    members = (np.concatenate([np.asarray(g, dtype=np.intp) for g in groups]) if len(groups)
+               else np.zeros(0, np.intp))
+    return _observations.gather_groups(views.cam.astype(np.intp), views.conf, views.dirs, views.xy, members, offsets,
+                                       int(num_cameras))
+
+
+def triangulate_groups(views: PoseViews, groups: list[np.ndarray], rig: Rig, skeleton: Skeleton,
+                       params: TriangulationParams = TriangulationParams()) -> list[GroupTriangulation]:
+    """Robust triangulation (paper 3.3) of several groups at once, batched over their joints."""
+    if not groups:
+        return []
+    C, J = len(rig), skeleton.num_joints
+    dirs, w, _ = groups_observations(views, groups, C)
+    tri = triangulate_views(dirs.reshape(-1, C, 3), w.reshape(-1, C), rig.centers, rig.focal_px, params)
+    G = len(groups)
+    points, status, inliers = tri.points.reshape(G, J, 3), tri.status.reshape(G, J), tri.inliers.reshape(G, J, C)
+    check = implausible_bones(points, skeleton, params) if params.reject_bones else np.zeros(G, dtype=bool)
+    out = []
+    for i in range(G):
+        pts, st, inl = points[i], status[i], inliers[i]
+        if check[i]:
+            pts, st = reject_bone_outliers(pts, st, skeleton, params)
+            inl = inl & (st == JointStatus.OK)[:, None]
+        out.append(GroupTriangulation(pts, st, inl))
+    return out
+
+
+def triangulate_people(assoc: FrameAssociation, rig: Rig, skeleton: Skeleton,
+                       params: TriangulationParams = TriangulationParams()) -> FrameAssociation:
+    """Triangulate every group seen by at least two cameras: ``assoc`` with its ``triangulations``."""
+    views = assoc.views
+    multi = [r for r, m in assoc.groups.items() if len(set(views.cam[m].tolist())) >= 2]
+    tris = dict(zip(multi, triangulate_groups(views, [assoc.groups[r] for r in multi], rig, skeleton, params)))
+    return dataclasses.replace(assoc, triangulations=tris)
+
+
+def adopt_orphans(views: PoseViews, groups: dict[int, np.ndarray], tris: dict[int, GroupTriangulation],
+                  skeleton: Skeleton, params: AssociationParams, swap_groups: tuple[str, ...] = ()
+                  ) -> tuple[list[tuple[int, int]], np.ndarray]:
+    """Which poses left alone by Algorithm 1 join which skeleton, in which left/right orientation.
+
+    A pose whose limbs are all swapped (a mirror image: arms and legs) costs just above ``tau_m``
+    against its own person and never joins it, so no swap check can see it. Here every single
+    pose is measured against every skeleton whose group lacks its camera (Eq. 2, capped mean over
+    at least ``min_shared_joints`` joints), as detected and with each combination of its limb
+    pairs exchanged, and joins the best skeleton below ``tau_m`` (one pose per camera and
+    skeleton, best pairs first). Beyond the paper.
+
+    Returns
+    -------
+    adopted : list of (pose, group root)
+    turn : (N, G) bool, limb groups to exchange in the adopted poses (``swap_groups`` order)
+    """
+    n = len(views)
+    turn = np.zeros((n, len(swap_groups)), dtype=bool)
+    single = [int(m[0]) for m in groups.values() if len(m) == 1]
+    roots = [r for r in tris if np.isfinite(tris[r].points[:, 0]).sum() >= params.min_skeleton_joints]
+    if not single or not roots:
+        return [], turn
+    # Orientations: as detected, then every combination of exchanged limb groups (bit g: group g).
+    perms = skeleton.limb_orientations(swap_groups)
+    S = np.stack([tris[r].points for r in roots])  # (R, J, 3)
+    sp = np.asarray(single)
+    # In orientation o the pose's joint perm[j] faces the skeleton's joint j: measure the poses as
+    # detected against the skeletons with their joints permuted alike (perm is its own inverse).
+    cost_all, shared_all = _guidance.oriented_costs(views.centers[sp], views.dirs[sp], views.valid[sp], S, perms,
+                                                    params.joint_cost_cap_m)  # (S, O, R)
+    cand = []
+    ok = (cost_all < params.tau_m) & (shared_all >= params.min_shared_joints)
+    for i, o, k in zip(*np.nonzero(ok)):
+        cand.append((float(cost_all[i, o, k]), int(o), int(sp[i]), roots[k]))
+    cand.sort()
+    taken: set[tuple[int, int]] = set()
+    done: set[int] = set()
+    adopted = []
+    cams = {r: set(views.cam[groups[r]].tolist()) for r in roots}
+    for cost, o, pose, root in cand:
+        c = int(views.cam[pose])
+        if pose in done or c in cams[root] or (root, c) in taken:
+            continue
+        done.add(pose)
+        taken.add((root, c))
+        adopted.append((pose, root))
+        turn[pose] = [(o >> g) & 1 for g in range(len(swap_groups))]
+    return adopted, turn
+
+
+def adopt_lone_poses(assoc: FrameAssociation, rig: Rig, skeleton: Skeleton, params: AssociationParams,
+                     tri_params: TriangulationParams = TriangulationParams(), turn_limbs: bool = True
+                     ) -> FrameAssociation:
+    """The poses Algorithm 1 left alone join the skeletons they fit (:func:`adopt_orphans`), and
+    the groups they join are triangulated again. Off with ``params.adopt_orphans`` false.
+
+    Parameters
+    ----------
+    assoc : FrameAssociation
+        With its triangulations (:func:`triangulate_people`).
+    turn_limbs : bool
+        Try every left/right orientation of a lone pose (swap correction on), else as detected.
+
+    Returns
+    -------
+    FrameAssociation
+        ``assoc`` itself when no pose is adopted, else a new record (labels, groups, graph,
+        views, flips and triangulations updated).
+    """
+    if not params.adopt_orphans or not assoc.triangulations:
+        return assoc
+    swap_groups = assoc.swap_groups if turn_limbs else ()
+    adopted, turn = adopt_orphans(assoc.views, assoc.groups, assoc.triangulations, skeleton, params, swap_groups)
+    if not adopted:
+        return assoc
+    views, flipped = assoc.views, assoc.flipped
+    if np.any(turn):
+        views = views.copy()
+        views.exchange_groups(turn, skeleton.limb_pairs, assoc.swap_groups)
+        flipped = flipped ^ turn
+    groups, labels, graph = dict(assoc.groups), assoc.labels.copy(), assoc.graph.copy()
+    changed = sorted({root for _, root in adopted})
+    for pose, root in adopted:
+        graph.add_edge(int(groups[root][0]), int(pose))
+        del groups[int(pose)]
+        groups[root] = np.sort(np.append(groups[root], pose))
+        labels[pose] = root
+    tris = dict(assoc.triangulations)
+    tris.update(zip(changed, triangulate_groups(views, [groups[r] for r in changed], rig, skeleton, tri_params)))
+    return dataclasses.replace(assoc, views=views, labels=labels, groups=groups, triangulations=tris, graph=graph,
+                               flipped=flipped)
+
+
+@dataclass(frozen=True)
+class MeasuredSkeletons:
+    """The skeletons a frame reports, and the observations behind them.
+
+    Attributes
+    ----------
+    roots : list of int
+        The group (root pose) of each skeleton k.
+    points : (K, J, 3) float64, metres; status : (K, J) int8; inliers : (K, J, C) bool
+    reproj_px : (K, J) float64, mean reprojection error over the views used (NaN if none)
+    obs_px : (K, J, C, 2) float64, undistorted pixels of every 2D joint of the group's poses
+    obs_conf : (K, J, C) float64, their confidences (0 where unseen)
+    """
+
+    roots: list[int]
+    points: np.ndarray
+    status: np.ndarray
+    inliers: np.ndarray
+    reproj_px: np.ndarray
+    obs_px: np.ndarray
+    obs_conf: np.ndarray
+
+
+def measured_skeletons(assoc: FrameAssociation, rig: Rig, num_joints: int,
+                       min_skeleton_joints: int) -> MeasuredSkeletons:
+    """The skeletons with at least ``min_skeleton_joints`` triangulated joints, in root order, with
+    their reprojection errors and observations."""
+    kept = [root for root in sorted(assoc.triangulations)
+            if np.count_nonzero(assoc.triangulations[root].status == JointStatus.OK) >= min_skeleton_joints]
+    J, C = num_joints, len(rig)
+    if not kept:
+        return MeasuredSkeletons([], np.zeros((0, J, 3)), np.zeros((0, J), np.int8), np.zeros((0, J, C), bool),
+                                 np.zeros((0, J)), np.zeros((0, J, C, 2)), np.zeros((0, J, C)))
+    _, w, xy = groups_observations(assoc.views, [assoc.groups[root] for root in kept], C)
+    tris = [assoc.triangulations[root] for root in kept]
+    pts = np.stack([t.points for t in tris])
+    inliers = np.stack([t.inliers for t in tris])
+    reproj, obs_px = reprojection_and_observations(rig, pts, inliers, xy)  # obs_px: undistorted pixels
+    return MeasuredSkeletons(kept, pts, np.stack([t.status for t in tris]).astype(np.int8), inliers, reproj, obs_px, w)

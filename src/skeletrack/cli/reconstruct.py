@@ -85,18 +85,22 @@ def cmd_reconstruct(args) -> int:
 
 
 def _fps(args, seq) -> float | None:
-    """The input's frame rate: --fps, else the detections', else a Pose2Sim project's Config.toml."""
+    """The input's frame rate (:func:`skeletrack.structures.decide_frame_rate`): --fps, else the
+    detections', else a Pose2Sim project's Config.toml; None when none gives one (the pipeline
+    then assumes ``tracking.fps``)."""
     from ..project import project_frame_rate
+    from ..structures import decide_frame_rate
 
-    if getattr(args, "fps", None) is not None:
-        if not args.fps > 0:
-            raise InputError(f"--fps must be a positive number of frames per second; got {args.fps}")
-        return float(args.fps)
-    if seq.fps:
-        return float(seq.fps)
-    if getattr(args, "project", None):
-        return project_frame_rate(args.project)
-    return None
+    given = getattr(args, "fps", None)
+    project = getattr(args, "project", None)
+    sources = [(given, "--fps"), (seq.fps, "the detections")]
+    if given is None and not seq.fps and project:
+        sources.append((project_frame_rate(project), "the project's Config.toml"))
+    try:
+        rate = decide_frame_rate(*sources, default=1.0, default_source="none")
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    return None if rate.assumed else rate.hz
 
 
 def _require(module: str, extra: str, what: str) -> None:

@@ -87,9 +87,7 @@ def _executor(args):
 
 
 def _kernel_cached() -> bool:
-    """Has numba cached the compiled association kernel next to the package?"""
-    from pathlib import Path
-
+    """Has numba cached the compiled kernels next to the package?"""
     from .._kernels import cached
 
     return cached()
