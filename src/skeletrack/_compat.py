@@ -46,3 +46,22 @@ def deprecated_names(module: str, moved_to: dict[str, str]):
         return getattr(importlib.import_module(home), attr)
 
     return __getattr__
+
+
+class LazyModule:
+    """A module imported on first attribute access: ``gtsam = LazyModule("gtsam")`` at the top of a
+    module that needs GTSAM only when it builds a graph (its import takes a tenth of a second)."""
+
+    def __init__(self, name: str):
+        self.__name = name
+        self.__module = None
+
+    def __getattr__(self, attr: str):
+        if self.__module is None:
+            self.__module = importlib.import_module(self.__name)
+        value = getattr(self.__module, attr)
+        object.__setattr__(self, attr, value)  # later look-ups find it without this call
+        return value
+
+    def __repr__(self) -> str:
+        return f"<lazy module {self.__name!r}{' (imported)' if self.__module is not None else ''}>"

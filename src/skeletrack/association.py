@@ -39,9 +39,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ._compat import deprecated_names, warn_moved
-from ._kernels import greedy as _greedy
-from ._kernels import guidance as _guidance
-from ._kernels import swaps as _swaps
+from . import _kernels
 from .correction import CorrectionParams, SwapResult
 from .costs import PoseViews
 from .guidance import Guidance
@@ -225,9 +223,9 @@ def associate_poses(swaps: SwapResult, guidance: Guidance, skeleton: Skeleton, n
     seeds = None
     if guidance.active:
         variant = flipped.astype(np.int64) @ (1 << np.arange(flipped.shape[1], dtype=np.int64))
-        matched = _guidance.match_poses(guidance.cost, guidance.shared, views.cam, variant, guidance.gate_m,
+        matched = _kernels.guidance.match_poses(guidance.cost, guidance.shared, views.cam, variant, guidance.gate_m,
                                         params.min_shared_joints)
-        seeds = _guidance.seeds_of(matched)
+        seeds = _kernels.guidance.seeds_of(matched)
     graph, stats = run_algorithm1(views, num_cameras, skeleton, params, seeds)
     import networkx as nx
 
@@ -265,7 +263,7 @@ def run_algorithm1(views: PoseViews, num_cameras: int, skeleton: Skeleton,
     n = len(views)
     i, k, _, cost, shared, _ = views.pair_summary(params.joint_cost_cap_m)
     cap = np.inf if params.joint_cost_cap_m is None else float(params.joint_cost_cap_m)
-    edges, stats = _greedy.algorithm1(
+    edges, stats = _kernels.greedy.algorithm1(
         cam=views.cam, num_cameras=num_cameras, centers=views.centers, dirs=views.dirs, valid=views.valid,
         conf=views.conf, uv=views.uv, flip=skeleton.flip_index, pairs_i=i, pairs_k=k, pair_costs=cost,
         pair_shared=shared, tau=params.tau_m, min_shared=params.min_shared_joints,
@@ -349,7 +347,7 @@ def limb_consensus(views: PoseViews, groups: list[np.ndarray], skeleton: Skeleto
     offsets = np.cumsum([0] + [len(m) for m in groups], dtype=np.intp)
     members = np.concatenate(groups).astype(np.intp)
     for g, name in enumerate(names):
-        flipped[:, g] = _swaps.consensus_groups(
+        flipped[:, g] = _kernels.swaps.consensus_groups(
             views.centers, views.dirs, views.valid, members, offsets, skeleton.limb_pairs[name].astype(np.int64),
             float(tau_m), float(params.tau_flip_3d), int(params.consensus_poses))
     return flipped

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._compat import deprecated_names
-from ._kernels import swaps as _swaps
+from . import _kernels
 from .costs import PoseViews
 from .skeleton import Skeleton
 
@@ -125,12 +125,12 @@ def swap_scores(views: PoseViews, skeleton: Skeleton, num_cameras: int,
     i, k, mean, _, _, _ = views.pair_summary(cap_m)
     if len(i) == 0:
         return out
-    best, best_cost = _swaps.best_matches(views.cam.astype(np.int64), int(num_cameras), i.astype(np.int64),
+    best, best_cost = _kernels.swaps.best_matches(views.cam.astype(np.int64), int(num_cameras), i.astype(np.int64),
                                                    k.astype(np.int64), np.ascontiguousarray(mean))
     for g, pairs in groups.items():
         limb = pairs.ravel().astype(np.int64)
         swap = pairs[:, ::-1].ravel().astype(np.int64)  # each left joint faces the right one and vice versa
-        out[g] = _swaps.swap_scores(views.centers, views.dirs, views.valid, best, best_cost,
+        out[g] = _kernels.swaps.swap_scores(views.centers, views.dirs, views.valid, best, best_cost,
                                              float(tau_m_match), limb, swap)
     return out
 

@@ -20,8 +20,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ._kernels import geometry as _geometry
-from ._kernels import pairs as _pairs
+from . import _kernels
 
 __all__ = [
     "ray_ray_distance",
@@ -60,7 +59,7 @@ def ray_ray_distance(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndar
     (...,) float64, metres; NaN where a direction is NaN.
     """
     shape, (o1, d1, o2, d2) = _rows(o1, d1, o2, d2)
-    return _geometry.ray_ray_rows(o1, d1, o2, d2).reshape(shape)
+    return _kernels.geometry.ray_ray_rows(o1, d1, o2, d2).reshape(shape)
 
 
 def point_ray_distance(X: np.ndarray, o: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -77,7 +76,7 @@ def point_ray_distance(X: np.ndarray, o: np.ndarray, d: np.ndarray) -> np.ndarra
     (...,) float64, metres
     """
     shape, (X, o, d) = _rows(X, o, d)
-    return _geometry.point_ray_rows(X, o, d).reshape(shape)
+    return _kernels.geometry.point_ray_rows(X, o, d).reshape(shape)
 
 
 def point_point_distance(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -108,7 +107,7 @@ def pose_cost(joint_costs: np.ndarray, cap_m: float | None = None,
     """
     d = np.asarray(joint_costs, dtype=float)
     shape = d.shape[:-1]
-    mean, capped, shared, agree = _pairs.pair_summary(np.ascontiguousarray(d.reshape(-1, d.shape[-1])),
+    mean, capped, shared, agree = _kernels.pairs.pair_summary(np.ascontiguousarray(d.reshape(-1, d.shape[-1])),
                                                       np.inf if cap_m is None else float(cap_m),
                                                       np.inf if agree_m is None else float(agree_m))
     cost = mean if cap_m is None else capped
@@ -289,7 +288,7 @@ class PoseViews:
         limit = 0 < self._partners < top - 1
         table = partner_offsets(max(top, 1), max(self._partners, 1))  # read-only, whether used or not
         near = self._near if limit and self._near is not None and self._near.size else np.zeros((0, 0), bool)
-        i, k = _pairs.guided_pairs(people, self.cam.astype(np.int64), limit, table,
+        i, k = _kernels.pairs.guided_pairs(people, self.cam.astype(np.int64), limit, table,
                                         np.ascontiguousarray(near, dtype=bool))
         return i.astype(np.intp), k.astype(np.intp)
 
@@ -330,7 +329,7 @@ class PoseViews:
     def _joint_distances(self, i: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Eq. 1 for every joint of the pose pairs (i, k): (P, J), NaN where either lacks it."""
         every = np.arange(self.valid.shape[1], dtype=np.intp)
-        return _pairs.joint_distances(self.centers, self.dirs, self.valid, np.asarray(i, np.intp),
+        return _kernels.pairs.joint_distances(self.centers, self.dirs, self.valid, np.asarray(i, np.intp),
                                            np.asarray(k, np.intp), every, every)
 
     def pair_distances(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -379,7 +378,7 @@ class PoseViews:
             i, k, d = self.pair_distances()
             cap = np.inf if cap_m is None else float(cap_m)
             gate = np.inf if agree_m is None else float(agree_m)
-            mean, cost, shared, agree = _pairs.pair_summary(np.ascontiguousarray(d), cap, gate)
+            mean, cost, shared, agree = _kernels.pairs.pair_summary(np.ascontiguousarray(d), cap, gate)
             if agree_m is None:
                 agree = shared
             self._summary[key] = (i, k, mean, cost, shared, agree)

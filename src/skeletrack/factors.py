@@ -21,8 +21,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import gtsam
 import numpy as np
+
+from ._compat import LazyModule
+
+gtsam = LazyModule("gtsam")  # imported when the first graph is built
 
 __all__ = ["FAMILIES", "FactorNoise", "KERNEL_DEFAULT_K", "joint_key", "make_cameras", "robust_model",
            "reprojection_sigmas",
@@ -31,11 +34,12 @@ __all__ = ["FAMILIES", "FactorNoise", "KERNEL_DEFAULT_K", "joint_key", "make_cam
 #: Factor families of the graph, each documented in ``factors/<name>.md`` (a test checks).
 FAMILIES = ("reprojection", "smoothness", "bone", "prior")
 
+# The robust kernels, by GTSAM's class name in gtsam.noiseModel.mEstimator.
 _KERNELS = {
-    "huber": gtsam.noiseModel.mEstimator.Huber,
-    "cauchy": gtsam.noiseModel.mEstimator.Cauchy,
-    "tukey": gtsam.noiseModel.mEstimator.Tukey,
-    "geman_mcclure": gtsam.noiseModel.mEstimator.GemanMcClure,
+    "huber": "Huber",
+    "cauchy": "Cauchy",
+    "tukey": "Tukey",
+    "geman_mcclure": "GemanMcClure",
 }
 #: Each kernel's threshold for 95 % asymptotic efficiency on Gaussian residuals (in sigmas).
 KERNEL_DEFAULT_K = {"huber": 1.345, "cauchy": 2.3849, "tukey": 4.6851, "geman_mcclure": 3.7874}
@@ -122,7 +126,7 @@ def make_cameras(K: np.ndarray, R: np.ndarray, t: np.ndarray) -> list:
 
 def robust_model(noise: FactorNoise, sigma_px: float):
     """The reprojection noise model: an isotropic 2D Gaussian under the robust kernel."""
-    kernel = _KERNELS[noise.kernel].Create(noise.k)
+    kernel = getattr(gtsam.noiseModel.mEstimator, _KERNELS[noise.kernel]).Create(noise.k)
     return gtsam.noiseModel.Robust.Create(kernel, gtsam.noiseModel.Isotropic.Sigma(2, sigma_px))
 
 

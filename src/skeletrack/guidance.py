@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._kernels import guidance as _guidance
+from . import _kernels
 from .costs import PoseViews
 from .skeleton import Skeleton
 
@@ -75,7 +75,7 @@ def guide_from_tracks(views: PoseViews, predicted: np.ndarray | None, skeleton: 
         return Guidance(views, np.zeros((n, 1, 0)), np.zeros((n, 1, 0), np.int64), np.full(n, -1, np.intp), gate_m,
                         active=False)
     cost, shared = guide_costs(views, predicted, params.joint_cost_cap_m, skeleton.limb_orientations())
-    owner = _guidance.match_poses(cost, shared, views.cam, None, gate_m, params.min_shared_joints)
+    owner = _kernels.guidance.match_poses(cost, shared, views.cam, None, gate_m, params.min_shared_joints)
     restricted = views.only_pairs_within(owner, params.guided_partner_views, near_tracks(cost, shared, params))
     return Guidance(restricted, cost, shared, owner, float(gate_m), active=True)
 
@@ -92,7 +92,7 @@ def guide_costs(views: PoseViews, predicted: np.ndarray, cap_m: float | None = 0
         without ``orientations``: V = 1).
     """
     perms = np.arange(views.valid.shape[1])[None] if orientations is None else np.asarray(orientations)
-    return _guidance.oriented_costs(views.centers, views.dirs, views.valid, predicted, perms, cap_m)
+    return _kernels.guidance.oriented_costs(views.centers, views.dirs, views.valid, predicted, perms, cap_m)
 
 
 def guide_match(views: PoseViews, cost_all: np.ndarray, shared_all: np.ndarray, variant: np.ndarray | None,
@@ -111,8 +111,8 @@ def guide_match(views: PoseViews, cost_all: np.ndarray, shared_all: np.ndarray, 
     seeds : (S, 2) int, pose index pairs to associate (the poses of one skeleton, chained)
     matched : (N,) int, the predicted skeleton each pose was given, -1 if none
     """
-    matched = _guidance.match_poses(cost_all, shared_all, views.cam, variant, gate_m, min_shared)
-    return _guidance.seeds_of(matched), matched
+    matched = _kernels.guidance.match_poses(cost_all, shared_all, views.cam, variant, gate_m, min_shared)
+    return _kernels.guidance.seeds_of(matched), matched
 
 
 def guide_seeds(views: PoseViews, predicted: np.ndarray, gate_m: float, min_shared: int = 3,

@@ -25,9 +25,7 @@ from itertools import combinations
 
 import numpy as np
 
-from ._kernels import guidance as _guidance
-from ._kernels import observations as _observations
-from ._kernels import ransac as _ransac
+from . import _kernels
 from .association import AssociationParams, FrameAssociation
 from .camera import Rig
 from .costs import PoseViews
@@ -170,10 +168,10 @@ def triangulate_rays(centers: np.ndarray, dirs: np.ndarray, w: np.ndarray,
     flat_w = np.ascontiguousarray(w.reshape(-1, V))
     centers = np.asarray(centers, dtype=float)
     if centers.shape == (V, 3):  # one rig for every row
-        X = _ransac.triangulate_rays(np.ascontiguousarray(centers), flat_dirs, flat_w, f2, int(iterations))
+        X = _kernels.ransac.triangulate_rays(np.ascontiguousarray(centers), flat_dirs, flat_w, f2, int(iterations))
     else:
         each = np.ascontiguousarray(np.broadcast_to(centers, dirs.shape).reshape(-1, V, 3))
-        X = _ransac.triangulate_rays_each(each, flat_dirs, flat_w, f2, int(iterations))
+        X = _kernels.ransac.triangulate_rays_each(each, flat_dirs, flat_w, f2, int(iterations))
     return X.reshape(shape + (3,))
 
 
@@ -251,7 +249,7 @@ def triangulate_views(dirs: np.ndarray, w: np.ndarray, centers: np.ndarray, foca
     if f2.shape != (C,):
         f2 = np.broadcast_to(f2, (C,)).copy()
     cos_min = np.cos(np.radians(params.min_ray_angle_deg)) if params.min_ray_angle_deg > 0 else 2.0
-    X, status, inliers = _ransac.triangulate_joints(
+    X, status, inliers = _kernels.ransac.triangulate_joints(
         np.ascontiguousarray(dirs, dtype=float), np.ascontiguousarray(w, dtype=float),
         np.ascontiguousarray(centers, dtype=float), f2, pairs, float(params.inlier_m), bool(params.ransac),
         int(params.refine_iterations), float(cos_min))
@@ -394,7 +392,7 @@ def reprojection_and_observations(rig: Rig, points: np.ndarray, inliers: np.ndar
     one compiled pass (:func:`skeletrack._kernels.observations.reprojection`)."""
     C = len(rig)
     shape = np.shape(points)[:-1]
-    err, obs = _observations.reprojection(rig.rotations, rig.translations, rig.focal_px, rig.intrinsics_2x2,
+    err, obs = _kernels.observations.reprojection(rig.rotations, rig.translations, rig.focal_px, rig.intrinsics_2x2,
                                     rig.principal_points,
                                     np.ascontiguousarray(points, dtype=float).reshape(-1, 3),
                                     np.ascontiguousarray(inliers, dtype=np.bool_).reshape(-1, C),
@@ -425,7 +423,7 @@ def groups_observations(views: PoseViews, groups, num_cameras: int) -> tuple[np.
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.intp)
     members = (np.concatenate([np.asarray(g, dtype=np.intp) for g in groups]) if len(groups)
                else np.zeros(0, np.intp))
-    return _observations.gather_groups(views.cam.astype(np.intp), views.conf, views.dirs, views.xy, members, offsets,
+    return _kernels.observations.gather_groups(views.cam.astype(np.intp), views.conf, views.dirs, views.xy, members, offsets,
                                        int(num_cameras))
 
 
@@ -488,7 +486,7 @@ def adopt_orphans(views: PoseViews, groups: dict[int, np.ndarray], tris: dict[in
     sp = np.asarray(single)
     # In orientation o the pose's joint perm[j] faces the skeleton's joint j: measure the poses as
     # detected against the skeletons with their joints permuted alike (perm is its own inverse).
-    cost_all, shared_all = _guidance.oriented_costs(views.centers[sp], views.dirs[sp], views.valid[sp], S, perms,
+    cost_all, shared_all = _kernels.guidance.oriented_costs(views.centers[sp], views.dirs[sp], views.valid[sp], S, perms,
                                                     params.joint_cost_cap_m)  # (S, O, R)
     cand = []
     ok = (cost_all < params.tau_m) & (shared_all >= params.min_shared_joints)

@@ -16,11 +16,20 @@ never lands in a frame's timing. Nothing here is public API.
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 
-import numpy as np
-
 __all__ = ["warm_up", "cached"]
+
+#: The kernel modules, imported on first use (``_kernels.greedy``...): importing numba takes a
+#: fifth of a second, which a command that runs no frame (``--help``, ``config``) should not pay.
+MODULES = ("geometry", "pairs", "guidance", "swaps", "greedy", "ransac", "observations")
+
+
+def __getattr__(name: str):
+    if name in MODULES:
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def cached() -> bool:
@@ -32,6 +41,8 @@ def cached() -> bool:
 def warm_up() -> None:
     """Compile every kernel for the argument types the pipeline passes (a few milliseconds once
     cached; the first run on a machine compiles them)."""
+    import numpy as np
+
     from . import greedy, guidance, observations, pairs, ransac, swaps
 
     n, J = 2, 2

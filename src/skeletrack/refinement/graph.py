@@ -10,11 +10,13 @@ from __future__ import annotations
 
 from typing import Callable, Iterable
 
-import gtsam
 import numpy as np
 
+from .._compat import LazyModule
 from ..factors import add_bone_factors, add_reprojection_factors, add_smoothness_factors, joint_key
 from .params import RefinementParams
+
+gtsam = LazyModule("gtsam")  # imported when the first graph is built
 
 __all__ = ["ExtraFactors", "WindowKeys", "windows", "base_graph", "with_bones", "initial_values", "bone_lengths",
            "adaptive_acceleration_sigma", "separate_coincident"]

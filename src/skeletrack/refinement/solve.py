@@ -8,10 +8,9 @@ import logging
 import time
 from dataclasses import dataclass, field
 
-import gtsam
 import numpy as np
 
-from .._compat import warn_moved
+from .._compat import LazyModule, warn_moved
 from ..factors import make_cameras
 from .graph import (
     ExtraFactors,
@@ -25,6 +24,8 @@ from .graph import (
 )
 from .params import RefinementParams
 from .problem import TrackProblem
+
+gtsam = LazyModule("gtsam")  # imported when the first graph is built
 
 __all__ = ["RefinementResult", "refine_track", "lm_params"]
 
