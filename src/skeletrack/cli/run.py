@@ -31,8 +31,8 @@ def run_reconstruct(seq, config, quiet: bool, args=None):
     from ..pipeline import reconstruct
 
     if not quiet and not _kernel_cached():
-        print("skeletrack: compiling the association kernel (first run only: about half a minute on 2 cores, "
-              "then cached)", file=sys.stderr)
+        print("skeletrack: compiling the kernels (first run only: about 10 s on 2 cores, then cached)",
+              file=sys.stderr)
     bar = progress(len(seq), "associate", quiet)
     bars = [bar]
 
@@ -122,6 +122,6 @@ def summary_lines(rec, seconds: float) -> list[str]:
         stages = ", ".join(f"{k} {v * 1e3 / max(n_frames, 1):.2f}" for k, v in timings.items())
         lines.append(f"time per frame (ms): {stages}")
     if compile_s:
-        lines.append(f"one-time compilation of the association kernel: {compile_s:.1f} s (cached for later runs)")
+        lines.append(f"one-time compilation of the kernels: {compile_s:.1f} s (cached for later runs)")
     lines.append(f"total time: {seconds:.2f} s")
     return lines
