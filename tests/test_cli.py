@@ -25,6 +25,21 @@ def test_synth_then_reconstruct_then_evaluate(tmp_path, capsys):
     assert "MPJPE" in text and "F1" in text
 
 
+def test_synth_sprint_flags(tmp_path):
+    import tomllib
+
+    from skeletrack.io.reconstruction import read_reconstruction
+
+    out = tmp_path / "p"
+    assert main(["synth", "--preset", "pitch", "--people", "3", "--frames", "30", "--fps", "25", "--run-speed", "8,9.5",
+                 "--max-accel", "9", "--out", str(out)]) == 0
+    assert tomllib.loads((out / "Config.toml").read_text())["project"]["frame_rate"] == 25.0
+    truth = read_reconstruction(out / "truth.json")
+    assert truth.fps == 25.0
+    first = {int(t.id): t.points[0, 8] for t in truth.tracks}  # standing start: slower than a sprint
+    assert all(np.linalg.norm(t.points[1, 8, :2] - first[int(t.id)][:2]) * 25 < 1.0 for t in truth.tracks)
+
+
 def test_reconstruct_project_folder(tmp_path):
     assert main(["synth", "--preset", "clean", "--out", str(tmp_path / "proj")]) == 0
     assert main(["reconstruct", "-q", str(tmp_path / "proj")]) == 0

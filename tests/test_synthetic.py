@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -96,7 +98,7 @@ def test_shapes_and_valid_keypoints(lab):
 
 
 def test_presets_build_and_report_their_parameters():
-    assert set(PRESETS) == {"table1", "lab", "pitch", "demo", "clean"}
+    assert set(PRESETS) == {"table1", "lab", "pitch", "sprint", "demo", "clean"}
     for name, fn in PRESETS.items():
         assert fn.__doc__
     s = make_scene("table1", seed=0, people=8, cameras=2, baseline="narrow")
@@ -118,6 +120,20 @@ def test_bone_lengths_are_constant_per_person(lab):
     thigh = SKEL.bones.index((SKEL.index("RHip"), SKEL.index("RKnee")))
     ratio = lab.truth.bone_lengths_m[:, thigh] / lab.truth.heights_m
     np.testing.assert_allclose(ratio, ratio[0], rtol=1e-2)
+
+
+def test_acceleration_bound_makes_sprinters_start_standing_and_turn_within_it():
+    p = MotionParams(people=3, frames=150, fps=25.0, region="pitch", pitch_size_m=(105.0, 68.0), activity=(0, 0, 1),
+                     run_speed_mps=(10.5, 12.0), personal_space_m=0.0, max_accel_mps2=9.0)
+    m = simulate_people(p, np.random.default_rng(4))
+    v = m.speed_mps[..., None] * np.stack([np.cos(m.heading_rad), np.sin(m.heading_rad)], axis=-1)
+    accel = np.linalg.norm(np.diff(v, axis=0), axis=-1) * p.fps
+    assert np.all(m.speed_mps[0] == 0) and accel.max() <= 9.0 + 1e-9
+    assert m.speed_mps[-50:].min() > 10.0  # up to speed within 1.3 s, and kept through the turns
+    free = simulate_people(dataclasses.replace(p, max_accel_mps2=None), np.random.default_rng(4))
+    assert np.all(free.speed_mps[0] >= 10.5)  # without the bound: at full speed from the first frame
+    with pytest.raises(ValueError, match="max_accel_mps2"):
+        MotionParams(max_accel_mps2=0.0)
 
 
 def test_heights_vary_in_range_and_feet_touch_ground():

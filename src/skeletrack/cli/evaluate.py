@@ -3,6 +3,7 @@ reconstruction scored against it."""
 
 from __future__ import annotations
 
+import argparse
 import tempfile
 import time
 from pathlib import Path
@@ -49,13 +50,26 @@ def add_synth(sub, shared: Parents) -> None:
     s = sub.add_parser("synth", parents=[shared.common],
                        help="write a synthetic scene (Pose2Sim layout + truth)",
                        description="Write a seeded synthetic scene: calibration/*.toml, pose/<camera>_json/*.json and truth.json.")
-    s.add_argument("--preset", default="demo", help="table1, lab, pitch, demo or clean")
+    s.add_argument("--preset", default="demo", help="table1, lab, pitch, sprint, demo or clean")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--people", type=int)
     s.add_argument("--cameras", type=int)
     s.add_argument("--frames", type=int)
+    s.add_argument("--fps", type=float, metavar="HZ", help="frame rate of the scene (written to its Config.toml)")
+    s.add_argument("--run-speed", type=_speed_range, metavar="MIN,MAX", help="speeds of the running bouts, m/s")
+    s.add_argument("--max-accel", type=float, metavar="MPS2",
+                   help="largest acceleration of a person (speeding up, braking, turning), m/s^2")
     s.add_argument("--out", required=True, metavar="DIR")
     s.set_defaults(func=cmd_synth)
+
+
+def _speed_range(text: str) -> tuple[float, float]:
+    """``MIN,MAX`` (m/s) for ``--run-speed``."""
+    try:
+        low, high = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected MIN,MAX in m/s (e.g. 8,9.5); got {text!r}") from None
+    return low, high
 
 
 def cmd_synth(args) -> int:
@@ -63,10 +77,11 @@ def cmd_synth(args) -> int:
     from ..synthetic import make_scene
 
     overrides = {}
-    for key in ("people", "cameras", "frames"):
+    for key, name in (("people", "people"), ("cameras", "cameras"), ("frames", "frames"), ("fps", "fps"),
+                      ("run_speed", "run_speed_mps"), ("max_accel", "max_accel_mps2")):
         value = getattr(args, key)
         if value is not None:
-            overrides[key] = value
+            overrides[name] = value
     try:
         scene = make_scene(args.preset, seed=args.seed, **overrides)
     except ValueError as exc:

@@ -9,8 +9,8 @@ The generator that tests, examples, benchmarks and the demo share::
     truth.cameras[c].labels     # (D_c,) true person of each pose of camera c (negative: unique)
     truth.points                # (P, 25, 3) metres
 
-Presets (:data:`PRESETS`): ``table1`` (the paper's Table 1 setup), ``lab``, ``pitch``, ``demo``,
-``clean``. Everything is deterministic from the seed (``numpy.random.default_rng``; no global
+Presets (:data:`PRESETS`): ``table1`` (the paper's Table 1 setup), ``lab``, ``pitch``, ``sprint``,
+``demo``, ``clean``. Everything is deterministic from the seed (``numpy.random.default_rng``; no global
 state) and no function does I/O. Modules: :mod:`.body` (kinematic tree, gait), :mod:`.motion`
 (people over time), :mod:`.rigs` (cameras), :mod:`.detector` (2D detector simulation),
 :mod:`.truth` (ground-truth records), :mod:`.scene` and :mod:`.presets`.

@@ -67,6 +67,14 @@ class MotionParams:
         Weight of an attraction towards a wandering ball (pitch play; 0 disables).
     sim_hz : float
         Lowest integration rate of the trajectories, Hz.
+    max_accel_mps2 : float or None
+        Largest ground acceleration, m/s^2: each integration step changes a person's planar
+        velocity (speeding up, slowing down and turning together) by at most this times the step,
+        and the steering away from the region's edge starts far enough ahead to turn within it;
+        everybody starts standing. Sprinters reach about 9-10 m/s^2. (The region's edge and the
+        separation of people still stop whoever reaches them.) None (default): speeds relax towards a bout's target in
+        0.8 s and turns are bounded by 3 rad/s whatever the speed, which at sprint speeds means
+        turns no human can make.
     """
 
     people: int = 4
@@ -86,6 +94,7 @@ class MotionParams:
     personal_space_m: float = 0.8
     follow_ball: float = 0.0
     sim_hz: float = 30.0
+    max_accel_mps2: float | None = None
 
     def __post_init__(self) -> None:
         if int(self.people) < 1:
@@ -111,6 +120,8 @@ class MotionParams:
         for name in ("turn_noise_rad_s", "personal_space_m", "follow_ball"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0; got {getattr(self, name)}")
+        if self.max_accel_mps2 is not None and not (math.isfinite(self.max_accel_mps2) and self.max_accel_mps2 > 0):
+            raise ValueError(f"max_accel_mps2 must be > 0 (or None: unbounded); got {self.max_accel_mps2}")
 
     @property
     def half_extent_m(self) -> np.ndarray:
@@ -192,6 +203,23 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
+def _limit_acceleration(speed0: np.ndarray, heading0: np.ndarray, speed: np.ndarray, heading: np.ndarray,
+                        max_dv: float) -> tuple[np.ndarray, np.ndarray]:
+    """The step's new speeds and headings with the change of planar velocity clipped to ``max_dv``
+    (m/s); people within it keep theirs exactly."""
+    v0 = speed0[:, None] * _unit(heading0)
+    dv = speed[:, None] * _unit(heading) - v0
+    norm = np.linalg.norm(dv, axis=1)
+    over = norm > max_dv
+    if not over.any():
+        return speed, heading
+    v = v0 + dv * np.where(over, max_dv / np.maximum(norm, 1e-12), 1.0)[:, None]
+    new_speed = np.where(over, np.linalg.norm(v, axis=1), speed)
+    turned = over & (new_speed > 1e-9)
+    new_heading = np.where(turned, np.arctan2(v[:, 1], v[:, 0]), heading)
+    return new_speed, new_heading
+
+
 def _trajectories(params: MotionParams, rng: np.random.Generator):
     """Integrate positions, headings, speeds and gait phases; sampled once per frame."""
     P, T = int(params.people), int(params.frames)
@@ -206,7 +234,9 @@ def _trajectories(params: MotionParams, rng: np.random.Generator):
     heading = rng.uniform(-np.pi, np.pi, P)
     mode = np.minimum(np.searchsorted(cum, rng.uniform(0, 1, P), side="right"), 2)
     target = speed_range[mode, 0] + rng.uniform(0, 1, P) * np.ptp(speed_range[mode], axis=1)
-    speed = target.copy()
+    # With an acceleration bound everybody starts standing (no one can be at full speed towards
+    # the edge a few metres away); otherwise at the first bout's speed.
+    speed = target.copy() if params.max_accel_mps2 is None else np.zeros(P)
     omega = np.zeros(P)
     cadence = rng.uniform(0.92, 1.08, P)
     phase = rng.uniform(-np.pi, np.pi, P)
@@ -219,6 +249,7 @@ def _trajectories(params: MotionParams, rng: np.random.Generator):
 
     half = params.half_extent_m - params.edge_margin_m
     turn_zone = min(1.2, 0.5 * half.min()) if params.region == "circle" else 8.0
+    a_max = params.max_accel_mps2
     space = params.personal_space_m
     tau_turn, tau_speed, max_turn = 1.5, 0.8, 3.0
     ball = np.zeros(2)
@@ -235,6 +266,7 @@ def _trajectories(params: MotionParams, rng: np.random.Generator):
 
     record(0)
     for i in range(n_steps):
+        speed_before, heading_before = speed, heading
         switch = u_switch[i] < dt / params.bout_s
         if switch.any():
             new = np.minimum(np.searchsorted(cum, u_mode[i], side="right"), 2)
@@ -246,6 +278,9 @@ def _trajectories(params: MotionParams, rng: np.random.Generator):
         # Steering: keep heading, turn inwards near the edge, away from close people, to the ball.
         desired = _unit(heading)
         margin = _edge_distance(xy, params)
+        if a_max is not None:
+            # A turn within a_max takes a radius of v^2 / a_max: look that far ahead for the edge.
+            margin = np.minimum(margin, _edge_distance(xy + (speed ** 2 / a_max)[:, None] * _unit(heading), params))
         r = np.linalg.norm(xy, axis=1, keepdims=True)
         inward = -xy / np.maximum(r, 1e-9)
         desired = desired + 3.0 * np.clip(1.0 - margin / turn_zone, 0.0, 1.0)[:, None] ** 2 * inward
@@ -269,6 +304,8 @@ def _trajectories(params: MotionParams, rng: np.random.Generator):
         mobility = np.where(mode == 0, 0.3, 1.0)
         heading = _wrap(heading + np.clip(mobility * omega + steer, -max_turn, max_turn) * dt)
 
+        if a_max is not None:
+            speed, heading = _limit_acceleration(speed_before, heading_before, speed, heading, a_max * dt)
         xy = xy + speed[:, None] * _unit(heading) * dt
         if space > 0 and P > 1:
             # Hard separation: nobody walks through anybody.

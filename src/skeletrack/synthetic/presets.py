@@ -1,4 +1,4 @@
-"""Named scenes: the paper's Table 1 setup, a lab, a football pitch, the demo, and a clean scene.
+"""Named scenes: the paper's Table 1 setup, a lab, a football pitch, sprinters, the demo, and a clean scene.
 
 ``PRESETS`` maps each name to a function returning its :class:`~.scene.SceneParams`; the
 function's docstring describes the scene. :func:`make_scene` builds one, with overrides by flat
@@ -7,6 +7,7 @@ parameter name.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 from typing import Any, Callable
 
@@ -80,6 +81,23 @@ def pitch() -> SceneParams:
     )
 
 
+def sprint() -> SceneParams:
+    """Sprinters on the pitch: 8 athletes at 10.5-12 m/s, 12 cameras, 250 frames at 25 fps (10 s).
+
+    The ``pitch`` rig and detector errors. The athletes start standing and sprint, in bouts of
+    10.5-12 m/s, and nobody accelerates (speeding up, braking or turning) by more than 9 m/s^2:
+    they reach their speed in about 1.3 s and turn in wide arcs away from the pitch's edge. They
+    keep 1 m apart and are drawn to a wandering ball, so they meet. ``run_speed_mps`` and ``max_accel_mps2`` are the
+    usual overrides (on ``pitch`` too: ``run_speed_mps=(8.0, 9.5), max_accel_mps2=9.0``).
+    """
+    base = pitch()
+    return SceneParams(
+        dataclasses.replace(base.motion, people=8, frames=250, fps=25.0, activity=(0.0, 0.0, 1.0),
+                            run_speed_mps=(10.5, 12.0), max_accel_mps2=9.0, personal_space_m=1.0,
+                            follow_ball=0.5),
+        base.rig, base.detector)
+
+
 def demo() -> SceneParams:
     """Small and quick, for ``skeletrack demo``: 3 people, 4 cameras, 60 frames at 30 fps.
 
@@ -111,7 +129,7 @@ def clean() -> SceneParams:
 
 
 PRESETS: dict[str, Callable[[], SceneParams]] = {
-    "table1": table1, "lab": lab, "pitch": pitch, "demo": demo, "clean": clean,
+    "table1": table1, "lab": lab, "pitch": pitch, "sprint": sprint, "demo": demo, "clean": clean,
 }
 
 
@@ -136,7 +154,8 @@ def make_scene(preset: str, seed: int = 0, **overrides: Any) -> Scene:
     Parameters
     ----------
     preset : str
-        A name of :data:`PRESETS`: ``"table1"``, ``"lab"``, ``"pitch"``, ``"demo"``, ``"clean"``.
+        A name of :data:`PRESETS`: ``"table1"``, ``"lab"``, ``"pitch"``, ``"sprint"``, ``"demo"``,
+        ``"clean"``.
     seed : int
     **overrides
         Flat parameter names of :class:`~.motion.MotionParams`, :class:`~.rigs.RigParams` and
