@@ -103,3 +103,66 @@ def test_params_validation():
     with pytest.raises(ValueError, match="max_gap_frames"):
         TrackingParams(max_gap_frames=2, joint_gap_frames=1)
     assert TrackingParams().tau_s(1, fps=30) == pytest.approx(0.1 + 6.0 / 30)
+
+
+# ----- sprinters (issue 17): the predicted link rule -------------------------------------------
+
+def _sprinter(frames=80, seed=0):
+    """One sprinter's true joints (T, 25, 3) at a steady 12 m/s, 25 fps, turning gently, and headings."""
+    from skeletrack.synthetic import MotionParams, simulate_people
+
+    m = simulate_people(MotionParams(people=1, frames=frames, fps=25.0, region="pitch", pitch_size_m=(400.0, 400.0),
+                                     activity=(0.0, 0.0, 1.0), run_speed_mps=(12.0, 12.0), turn_noise_rad_s=0.3),
+                        np.random.default_rng(seed))
+    assert np.allclose(m.speed_mps, 12.0)
+    return m.points[:, 0], m.heading_rad[:, 0]
+
+
+def _measured(X, rng, noise_m=0.02, joint_miss=0.1):
+    """Triangulated-like copies: Gaussian noise, some joints missing."""
+    Y = X + rng.normal(scale=noise_m, size=X.shape)
+    Y[rng.random(X.shape[:-1]) < joint_miss] = np.nan
+    return Y
+
+
+def test_sprinter_keeps_one_identity_through_a_10_frame_gap():
+    X, _ = _sprinter()
+    rng = np.random.default_rng(1)
+    lost = range(41, 50)  # seen at 40, then at 50: a link across 10 frames, 4.8 m, max_gap_frames allows
+    frames = [fake(f, _measured(X[f][None], rng)) for f in range(len(X)) if f not in lost]
+    tracks, member = track(frames, TrackingParams(), fps=25.0)
+    assert len(tracks) == 1 and tracks[0].frames.tolist() == list(range(len(X)))
+    assert set(member.values()) == {tracks[0].id} and len(member) == len(frames)
+    # The paper's speed bound (6 m/s from the last position) loses him at every frame.
+    tracks, _ = track(frames, TrackingParams(link_rule="speed", min_length_frames=1), fps=25.0)
+    assert len(tracks) == len(frames)
+
+
+def test_two_sprinters_1_m_apart_do_not_swap():
+    """B runs 1 m to A's left, two frames (0.96 m) behind; each is missed for two frames, B just
+    before A, so that A's last skeleton and B's next one are 1 m apart with nothing in between:
+    a bound on the displacement from the last position that admits a sprint (12.5 m/s) takes that
+    link and swaps them; the prediction of where A is heading does not."""
+    X, heading = _sprinter()
+    left = np.stack([-np.sin(heading), np.cos(heading), np.zeros_like(heading)], axis=-1)  # (T, 3)
+    rng = np.random.default_rng(2)
+    frames, person = [], {}
+    for f in range(2, len(X)):
+        a, b = X[f], X[f - 2] + left[f - 2]
+        missed_a = f % 20 in (18, 19)
+        missed_b = f % 20 in (17, 18)
+        people = [p for p, missed in ((0, missed_a), (1, missed_b)) if not missed]
+        if not people:
+            continue
+        frames.append(fake(f, np.stack([_measured((a, b)[p][None], rng)[0] for p in people])))
+        for k, p in enumerate(people):
+            person[(f, k)] = p
+    for params, swaps in ((TrackingParams(), False),
+                          (TrackingParams(link_rule="speed", max_speed_mps=12.5), True)):
+        _, member = track(frames, params, fps=25.0)
+        people_of = {}
+        for key, tid in member.items():
+            people_of.setdefault(tid, set()).add(person[key])
+        assert any(len(p) > 1 for p in people_of.values()) == swaps, (params.link_rule, people_of)
+        if not swaps:
+            assert len(people_of) == 2

@@ -3,11 +3,16 @@
 **Cull.** A track shorter than ``min_length_frames`` or with fewer than ``min_mean_joints`` joints
 on average is culled (paper: 30 frames, 5 joints).
 
-**Filtering.** tau_S is reused to drop joints that jump against both neighbouring frames; a joint
-missing for up to ``joint_gap_frames`` frames is interpolated linearly when the frames around the
-gap agree within tau_S; frames a link skipped are filled by linear interpolation between the
-skeletons at its ends; every track is smoothed with a 3-frame triangle filter (1/4, 1/2, 1/4) when
-the frames are at video rate (``smooth_max_interval_s``).
+**Filtering.** The link rule's tolerance is reused to drop joints that jump and to decide whether
+a joint's hole may be interpolated. With the speed rule (the paper's), a joint jumps when it is
+farther than tau_S from the same joint in both neighbouring frames, and a joint missing for up to
+``joint_gap_frames`` frames is interpolated linearly when the frames around the gap agree within
+tau_S. With the predicted rule, a joint jumps when it is farther from the straight line (constant
+velocity) through the same joint in the neighbouring frames than ``motion_tolerance_m`` allows,
+and a hole is interpolated when the joint moved across it as the body did, within the same
+tolerance. Frames a link skipped are filled by linear interpolation between the skeletons at its
+ends; every track is smoothed with a 3-frame triangle filter (1/4, 1/2, 1/4) when the frames are at
+video rate (``smooth_max_interval_s``).
 """
 
 from __future__ import annotations
@@ -15,24 +20,71 @@ from __future__ import annotations
 import numpy as np
 
 from ..structures import Track
+from .linking import mean_displacement
 from .params import TrackingParams
 
 __all__ = ["postprocess_track"]
 
 
+def _body_speed_mps(A: np.ndarray, B: np.ndarray, seconds: np.ndarray) -> np.ndarray:
+    """(T,) speed of the body between skeletons A and B (T, J, 3), ``seconds`` apart: their mean
+    joint displacement (0 where they share no joint), m/s."""
+    both = np.isfinite(A[..., 0]) & np.isfinite(B[..., 0])
+    n = both.sum(axis=-1)
+    total = np.where(both[..., None], B - A, 0.0).sum(axis=1)
+    mean = np.divide(total, n[:, None], out=np.zeros_like(total), where=n[:, None] > 0)
+    return np.linalg.norm(mean, axis=-1) / seconds
+
+
 def _drop_jumps(frames: np.ndarray, X: np.ndarray, params: TrackingParams, fps: float | None) -> np.ndarray:
-    """Drop joints farther than tau_S from both neighbouring measured frames."""
+    """Drop the joints that jump against both neighbouring measured frames (module docstring)."""
     X = X.copy()
     T = len(frames)
     if T < 3:
         return X
     gap_prev = np.diff(frames)[:-1]
     gap_next = np.diff(frames)[1:]
+    if params.predicted:
+        return _drop_jumps_predicted(frames, X, params, fps or params.fps)
     d_prev = np.linalg.norm(X[1:-1] - X[:-2], axis=-1)  # (T-2, J)
     d_next = np.linalg.norm(X[1:-1] - X[2:], axis=-1)
     tp = params.tau_s(gap_prev, fps)[:, None]
     tn = params.tau_s(gap_next, fps)[:, None]
     jump = (d_prev > tp) & (d_next > tn)  # NaN comparisons are False: needs both neighbours
+    X[1:-1][jump] = np.nan
+    return X
+
+
+def _drop_jumps_predicted(frames: np.ndarray, X: np.ndarray, params: TrackingParams, rate: float) -> np.ndarray:
+    """The predicted rule's jump test on a copy ``X`` (T >= 3): a joint jumps when it is off the
+    straight line through the same joint in the two neighbouring frames, and neither side vouches
+    for it. A side vouches when the joint is on the line its two frames on that side extrapolate to
+    it or, with one frame of the joint on that side (a track's end), within ``first_link_m`` of it:
+    so a joint next to a jump, whose line the jump bends, is kept. Tolerances are
+    ``motion_tolerance_m`` (Lagrange factors t1 * t2 between neighbours, t * (t + span) ahead), the
+    body's speed measured between the neighbours."""
+    t = frames / rate
+    mid = X[1:-1]
+    t1, t2 = t[1:-1] - t[:-2], t[2:] - t[1:-1]
+    w = (t1 / (t1 + t2))[:, None, None]
+    speed = _body_speed_mps(X[:-2], X[2:], t1 + t2)
+    off = np.linalg.norm(mid - (X[:-2] + w * (X[2:] - X[:-2])), axis=-1)  # (T-2, J), NaN without both neighbours
+    jump = off > params.motion_tolerance_m(np.minimum(t1, t2), speed, t1 * t2)[:, None]
+    for side in (-1, 1):  # the frames before, then after
+        near = X[:-2] if side < 0 else X[2:]
+        dt = t1 if side < 0 else t2
+        far = np.full_like(near, np.nan)
+        span = np.full(len(dt), np.nan)
+        if len(X) > 3:
+            if side < 0:
+                far[1:], span[1:] = X[:-3], t[1:-2] - t[:-3]
+            else:
+                far[:-1], span[:-1] = X[3:], t[3:] - t[2:-1]
+        with np.errstate(invalid="ignore"):
+            line = near + (near - far) * (dt / span)[:, None, None]
+            on_line = np.linalg.norm(mid - line, axis=-1) <= params.motion_tolerance_m(dt, speed, dt * (dt + span))[:, None]
+        alone = ~np.isfinite(far[..., 0]) & (np.linalg.norm(mid - near, axis=-1) <= params.first_link_m(dt * rate, rate)[:, None])
+        jump &= ~(on_line | alone)
     X[1:-1][jump] = np.nan
     return X
 
@@ -45,6 +97,7 @@ def _interpolate_joints(frames: np.ndarray, X: np.ndarray, params: TrackingParam
         return X
     T, J, _ = X.shape
     present = np.isfinite(X[..., 0])
+    rate = fps or params.fps
     for j in range(J):
         idx = np.flatnonzero(present[:, j])
         if len(idx) < 2:
@@ -52,7 +105,14 @@ def _interpolate_joints(frames: np.ndarray, X: np.ndarray, params: TrackingParam
         holes = np.diff(idx) - 1
         for h in np.flatnonzero((holes >= 1) & (holes <= g)):
             a, b = idx[h], idx[h + 1]
-            if np.linalg.norm(X[a, j] - X[b, j]) >= params.tau_s(frames[b] - frames[a], fps):
+            if params.predicted:
+                # The joint moved across the hole as the body did, within the limbs' and the noise's share.
+                seconds = (frames[b] - frames[a]) / rate
+                body = mean_displacement(X[a], X[b])
+                off = np.linalg.norm(X[b, j] - X[a, j] - body)
+                if off >= params.motion_tolerance_m(seconds, np.linalg.norm(body) / seconds, 0.0):
+                    continue
+            elif np.linalg.norm(X[a, j] - X[b, j]) >= params.tau_s(frames[b] - frames[a], fps):
                 continue
             w = (frames[a + 1:b] - frames[a]) / (frames[b] - frames[a])
             X[a + 1:b, j] = X[a, j] + w[:, None] * (X[b, j] - X[a, j])

@@ -1,11 +1,15 @@
 """Algorithm 2 frame by frame: :class:`IncrementalTracker` (paper 3.3).
 
-**Offline and incremental.** :func:`~skeletrack.tracking.track` runs the paper's offline order
-(every gap-1 link of the sequence, then every gap-2 link...). :class:`IncrementalTracker` takes
-frames one at a time and makes, when frame T arrives, the links that end at T, gap 1 first. The two
-give the same links: candidates of one gap for different frame pairs never compete (one uses the
-successor slot of the earlier frame's skeletons, the other the predecessor slot of the later
-frame's), and a link from frame S to T only depends on links inside [S, T]. A frame's links are
+**Offline and incremental.** :class:`IncrementalTracker` takes frames one at a time and makes,
+when frame T arrives, the links that end at T, gap 1 first; :func:`~skeletrack.tracking.track`
+makes them in the same order over the whole sequence, so the two give the same links. With the
+predicted link rule the order matters: a link from frame S depends on the velocity of S's
+skeletons, so on the links into S (all made when S arrived). The paper's offline order (every
+gap-1 link of the sequence, then every gap-2 link...) would link from S before a longer link into
+S exists. With the speed rule both orders give the same links: candidates of one gap for
+different frame pairs never compete (one uses the successor slot of the earlier frame's
+skeletons, the other the predecessor slot of the later frame's), and a link from frame S to T
+only depends on links inside [S, T]. A frame's links are
 final once ``max_gap_frames`` newer frames have arrived; the incremental tracker then releases it
 with its track ids and filtered joints, which never change afterwards (filtering only looks
 ``joint_gap_frames + 2`` measured frames around a frame, and a filled frame only at the measured
@@ -31,7 +35,7 @@ import numpy as np
 
 from ..structures import FrameResult, Track
 from .filters import _cull_ok, _final_track, postprocess_track
-from .linking import _link_frames
+from .linking import _link_into, predict_points
 from .params import TrackingParams
 
 __all__ = ["IncrementalTracker", "ReleasedFrame", "TrackerFootprint"]
@@ -126,6 +130,7 @@ class IncrementalTracker:
         self._points: dict[int, np.ndarray] = {}
         self._succ: dict = {}
         self._pred: dict = {}
+        self._motion: dict = {}  # (frame, k) -> Motion, the predicted rule's velocities
         self._tid: dict = {}  # (frame, k) -> track id
         self._tracks: dict[int, _Open] = {}
         self._next_id = 0
@@ -143,12 +148,7 @@ class IncrementalTracker:
         self._num_joints = result.points.shape[1]
         self._pending.append(f)
         self._points[f] = result.points
-        for gap in range(1, self.p.max_gap_frames + 1):
-            s = f - gap
-            if s not in self._points:
-                continue
-            _link_frames(self._succ, self._pred, s, self._points[s], f, result.points,
-                         float(self.p.tau_s(gap, self.fps)))
+        _link_into(self._succ, self._pred, self._motion, self._points, f, self.p, self.fps)
         for k in range(len(result.points)):
             key = (f, k)
             if key in self._pred:
@@ -209,7 +209,7 @@ class IncrementalTracker:
             self._frames = [f for f in self._frames if f >= keep_from]
             for f in [f for f in self._points if f < keep_from]:
                 del self._points[f]
-            for d in (self._succ, self._pred, self._tid):
+            for d in (self._succ, self._pred, self._tid, self._motion):
                 for key in [key for key in d if key[0] < keep_from]:
                     del d[key]
             horizon = last - self.p.min_length_frames - 3 * gap - 2
@@ -236,8 +236,10 @@ class IncrementalTracker:
     def predict(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
         """Skeletons of the tracks that may continue into ``frame``, extrapolated to it.
 
-        Constant velocity from the last two measured frames of each track (its last position when
-        it has one). Returns ids (K,) and points (K, J, 3), metres.
+        Constant velocity, as the links measure it: with the predicted rule the whole skeleton
+        moves on at its track's velocity (``velocity_window_frames``); with the speed rule each
+        joint moves on at its own velocity between the track's last two measured frames. A track
+        of one skeleton stays where it is. Returns ids (K,) and points (K, J, 3), metres.
         """
         ids, pts = [], []
         # In the order of the tracks' last skeletons, not of their ids: the prediction then depends
@@ -248,7 +250,9 @@ class IncrementalTracker:
             if t.keys[-1] in self._succ or not (0 < frame - last <= self.p.max_gap_frames):
                 continue
             X = t.raw[-1]
-            if len(t.frames) >= 2:
+            if self.p.predicted:
+                X = predict_points(X, self._motion.get(t.keys[-1]), frame - last)
+            elif len(t.frames) >= 2:
                 v = (t.raw[-1] - t.raw[-2]) / (t.frames[-1] - t.frames[-2])
                 X = np.where(np.isfinite(v), X + v * (frame - last), X)
             ids.append(tid)
@@ -258,9 +262,9 @@ class IncrementalTracker:
     def window_state(self) -> tuple:
         """What the next frames' predictions and links depend on, without track ids.
 
-        That is: the skeletons of the last ``max_gap_frames`` frames (their points and whether each
-        already has a successor) and, for every track that may continue, its last two measured
-        skeletons. Two trackers with equal window states predict and link every later frame alike,
+        That is: the skeletons of the last ``max_gap_frames`` frames (their points, whether each
+        already has a successor, and their velocities under the predicted rule) and, for every
+        track that may continue, its last two measured skeletons. Two trackers with equal window states predict and link every later frame alike,
         whatever came before; a chunked run uses this to check that a chunk started from a few
         frames of warm-up has caught up with the serial run.
         """
@@ -273,7 +277,9 @@ class IncrementalTracker:
                 break
             pts = self._points[f]
             free = tuple((f, k) not in self._succ for k in range(len(pts)))
-            window.append((f, pts.shape, np.ascontiguousarray(pts).tobytes(), free))
+            moving = tuple((k, m.span, m.velocity.tobytes()) for k in range(len(pts))
+                           if (m := self._motion.get((f, k))) is not None)
+            window.append((f, pts.shape, np.ascontiguousarray(pts).tobytes(), free, moving))
         tracks = []
         for tid in self._open:
             t = self._tracks[tid]
@@ -300,6 +306,7 @@ class IncrementalTracker:
         out._succ = {a: b for a, b in self._succ.items() if a[0] in kept}
         out._pred = {b: a for b, a in self._pred.items() if b[0] in kept}
         out._tid = {key: tid for key, tid in self._tid.items() if key[0] in kept}
+        out._motion = {key: m for key, m in self._motion.items() if key[0] in kept}
         for tid in self._open:
             t = self._tracks[tid]
             n = max(2, sum(1 for f in t.frames if f in kept))

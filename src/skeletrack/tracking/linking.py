@@ -3,21 +3,47 @@
 The cost between skeletons of frames t1 < t2 is the mean distance of the joints both have
 (Eq. 12); candidates are ranked by that cost divided by the intersection-over-union of their joint
 sets. Links are made greedily, first between consecutive frames, then for gaps of 2, 3, ... up to
-``max_gap_frames``, accepting a candidate when its cost is below tau_S (the largest plausible
-change over the gap) and never giving a skeleton two successors or predecessors. tau_S is really a
-speed: ``noise_m + max_speed_mps * gap / fps``. Tracks are the chains of links.
+``max_gap_frames``, accepting a candidate when its cost is within a tolerance and never giving a
+skeleton two successors or predecessors. Tracks are the chains of links.
 
-:func:`link_offline` makes the links in the paper's offline order; the incremental tracker makes
-the same ones frame by frame through :func:`_link_frames` (see :mod:`skeletrack.tracking.incremental`).
+What the cost measures the later skeleton against is the link rule (``TrackingParams.link_rule``):
+
+- ``"predicted"`` (the default): where the earlier skeleton's track is heading. Every skeleton
+  gets its track's velocity when it arrives (:func:`_motion`: its mean joint displacement from the
+  oldest of its track's skeletons within ``velocity_window_frames``), and the candidate is
+  compared with the earlier skeleton moved on at that velocity, within
+  ``TrackingParams.motion_tolerance_m`` (noise, the limbs, the body's acceleration). A skeleton
+  with no predecessor has no velocity: its first link is bounded by ``top_speed_mps`` from its
+  position (``TrackingParams.first_link_m``).
+- ``"speed"`` (the paper's): the earlier skeleton as it is, within tau_S = ``noise_m +
+  max_speed_mps * gap / fps``.
+
+:func:`link_offline` and the incremental tracker make the links in one order, frame by frame
+(:func:`_link_into`; see :mod:`skeletrack.tracking.incremental`).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
 from .params import TrackingParams
 
 __all__ = ["skeleton_cost", "link_offline"]
+
+
+class Motion(NamedTuple):
+    """A skeleton's velocity, from its track's recent frames (the predicted link rule).
+
+    Attributes
+    ----------
+    velocity : (3,) float64, metres per frame, the mean displacement of the joints
+    span : int, frames between the two skeletons it is measured from
+    """
+
+    velocity: np.ndarray
+    span: int
 
 
 def skeleton_cost(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -44,14 +70,65 @@ def skeleton_cost(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return cost, iou
 
 
-def _link_pair(A: np.ndarray, B: np.ndarray, free_a: np.ndarray, free_b: np.ndarray, tau: float) -> list[tuple[int, int]]:
-    """Greedy links between two frames' free skeletons (one gap level, one frame pair)."""
-    if not (np.any(free_a) and np.any(free_b)):
-        return []
-    cost, iou = skeleton_cost(A, B)
+def mean_displacement(A: np.ndarray, B: np.ndarray) -> np.ndarray | None:
+    """(3,) mean of ``B - A`` over the joints both (J, 3) skeletons have, metres; None without any."""
+    both = np.isfinite(A[:, 0]) & np.isfinite(B[:, 0])
+    if not both.any():
+        return None
+    return (B[both] - A[both]).mean(axis=0)
+
+
+def _motion(key: tuple[int, int], pred: dict, points: dict, window: int) -> Motion | None:
+    """The velocity of skeleton ``key`` = (frame, k) from its track: its mean joint displacement
+    from the oldest of its predecessors within ``window`` frames (at least the one before), per
+    frame. None for a skeleton without a predecessor (or sharing no joint with it)."""
+    f, k = key
+    oldest = pred.get(key)
+    if oldest is None:
+        return None
+    while True:
+        p = pred.get(oldest)
+        if p is None or f - p[0] > window:
+            break
+        oldest = p
+    d = mean_displacement(points[oldest[0]][oldest[1]], points[f][k])
+    span = f - oldest[0]
+    return None if d is None else Motion(d / span, span)
+
+
+def predict_points(X: np.ndarray, motion: Motion | None, frames_ahead: int) -> np.ndarray:
+    """(J, 3) skeleton ``X`` moved on at its velocity for ``frames_ahead`` frames (as it is without one)."""
+    return X if motion is None else X + motion.velocity * frames_ahead
+
+
+def _candidates(A: np.ndarray, motions: list, B: np.ndarray, gap: int, params: TrackingParams,
+                fps: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. 12 cost, IoU and tolerance (K, L) of linking each skeleton of ``A`` to each of ``B``,
+    ``gap`` frames later, under ``params.link_rule``."""
+    if not params.predicted:
+        cost, iou = skeleton_cost(A, B)
+        return cost, iou, np.full(cost.shape, float(params.tau_s(gap, fps)))
+    rate = fps or params.fps
+    P = np.stack([predict_points(X, m, gap) for X, m in zip(A, motions)])
+    cost, iou = skeleton_cost(P, B)
+    gap_s = gap / rate
+    tol = np.empty(len(A))
+    for a, m in enumerate(motions):
+        if m is None:
+            tol[a] = params.first_link_m(gap, fps)
+        else:
+            speed = float(np.linalg.norm(m.velocity)) * rate
+            tol[a] = params.motion_tolerance_m(gap_s, speed, gap_s * (gap_s + m.span / rate))
+    return cost, iou, np.broadcast_to(tol[:, None], cost.shape)
+
+
+def _link_pair(cost: np.ndarray, iou: np.ndarray, tol: np.ndarray, free_a: np.ndarray,
+               free_b: np.ndarray) -> list[tuple[int, int]]:
+    """Greedy links between two frames' free skeletons (one gap level, one frame pair): ranked by
+    cost / IoU, accepted below the tolerance."""
     with np.errstate(invalid="ignore", divide="ignore"):
         rank = np.where(iou > 0, cost / iou, np.inf)
-    ok = (cost < tau) & free_a[:, None] & free_b[None] & np.isfinite(rank)
+    ok = (cost < tol) & free_a[:, None] & free_b[None] & np.isfinite(rank)
     ia, ib = np.nonzero(ok)
     if len(ia) == 0:
         return []
@@ -67,9 +144,42 @@ def _link_pair(A: np.ndarray, B: np.ndarray, free_a: np.ndarray, free_b: np.ndar
     return out
 
 
+def _link_into(succ: dict, pred: dict, motion: dict, points: dict, f: int, params: TrackingParams,
+               fps: float | None) -> None:
+    """Make the links that end at frame ``f`` (whose skeletons ``points[f]`` holds), gap 1 first,
+    among the skeletons without a successor or predecessor yet, then give ``f``'s skeletons their
+    motion (predicted rule). ``succ``, ``pred`` and ``motion`` are updated.
+
+    The offline and incremental trackers both link through it, in this order: a link from frame S
+    depends on the velocity of S's skeletons, so on the links into S, which are all made when S
+    arrives (and under the speed rule the order does not matter: module docstring of
+    :mod:`skeletrack.tracking.incremental`).
+    """
+    B = points[f]
+    for gap in range(1, params.max_gap_frames + 1):
+        s = f - gap
+        A = points.get(s)
+        if A is None:
+            continue
+        free_a = np.array([(s, k) not in succ for k in range(len(A))], dtype=bool)
+        free_b = np.array([(f, k) not in pred for k in range(len(B))], dtype=bool)
+        if not (np.any(free_a) and np.any(free_b)):
+            continue
+        cost, iou, tol = _candidates(A, [motion.get((s, k)) for k in range(len(A))], B, gap, params, fps)
+        for a, b in _link_pair(cost, iou, tol, free_a, free_b):
+            succ[(s, a)] = (f, b)
+            pred[(f, b)] = (s, a)
+    if params.predicted:
+        for k in range(len(B)):
+            m = _motion((f, k), pred, points, params.velocity_window_frames)
+            if m is not None:
+                motion[(f, k)] = m
+
+
 def link_offline(frames: list[int], points: list[np.ndarray], params: TrackingParams = TrackingParams(),
                  fps: float | None = None) -> tuple[dict, dict]:
-    """Algorithm 2's links, in the paper's offline order (all gap-1 links, then gap 2, ...).
+    """Algorithm 2's links over a whole sequence, frame by frame (gap 1 first for each frame), as
+    the incremental tracker makes them.
 
     Parameters
     ----------
@@ -82,26 +192,12 @@ def link_offline(frames: list[int], points: list[np.ndarray], params: TrackingPa
     """
     succ: dict = {}
     pred: dict = {}
-    index = {f: i for i, f in enumerate(frames)}
-    for gap in range(1, params.max_gap_frames + 1):
-        tau = float(params.tau_s(gap, fps))
-        for f in frames:
-            g = f + gap
-            if g not in index:
-                continue
-            _link_frames(succ, pred, f, points[index[f]], g, points[index[g]], tau)
+    motion: dict = {}
+    by_frame: dict = {}
+    for f, P in zip(frames, points):
+        by_frame[f] = P
+        _link_into(succ, pred, motion, by_frame, f, params, fps)
     return succ, pred
-
-
-def _link_frames(succ: dict, pred: dict, s: int, A: np.ndarray, f: int, B: np.ndarray, tau: float) -> None:
-    """Link the skeletons ``A`` of frame ``s`` to ``B`` of a later frame ``f`` (greedy, Eq. 12),
-    among those without a successor or predecessor yet; ``succ`` and ``pred`` are updated.
-    The offline and incremental trackers share it, so that they make the same links."""
-    free_a = np.array([(s, k) not in succ for k in range(len(A))], dtype=bool)
-    free_b = np.array([(f, k) not in pred for k in range(len(B))], dtype=bool)
-    for a, b in _link_pair(A, B, free_a, free_b, tau):
-        succ[(s, a)] = (f, b)
-        pred[(f, b)] = (s, a)
 
 
 def _chains(frames: list[int], points: list[np.ndarray], pred: dict, succ: dict) -> list[list[tuple[int, int]]]:

@@ -1,8 +1,9 @@
-"""The offline tracker: Algorithm 2 over a whole sequence, in the paper's order.
+"""The offline tracker: Algorithm 2 over a whole sequence.
 
-:func:`track` makes every gap-1 link of the sequence, then every gap-2 link..., then culls and
-filters the chains. :class:`~skeletrack.tracking.IncrementalTracker` gives the same tracks frame by
-frame (see :mod:`skeletrack.tracking.incremental`).
+:func:`track` makes the links frame by frame, gap 1 first for each frame (as
+:class:`~skeletrack.tracking.IncrementalTracker` does, which gives the same tracks; see
+:mod:`skeletrack.tracking.incremental` for why the order matters with the predicted rule and not
+with the speed rule), then culls and filters the chains.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ def track(results: list[FrameResult], params: TrackingParams = TrackingParams(),
 
     Parameters
     ----------
-    results : list of FrameResult, in frame order
+    results : list of FrameResult (linked in frame order whatever their order here)
     params : TrackingParams
     fps : float, optional
         Frame rate of the sequence (default ``params.fps``).
@@ -48,6 +49,8 @@ def track(results: list[FrameResult], params: TrackingParams = TrackingParams(),
         numbers, counts = np.unique(frames, return_counts=True)
         repeated, times = numbers[counts > 1][0], counts[counts > 1][0]
         raise ValueError(f"results hold frame {repeated} {times} times; each frame must appear once")
+    results = sorted(results, key=lambda r: r.frame)  # linked in frame order, as they come in any order
+    frames = [r.frame for r in results]
     points = [r.points for r in results]
     succ, pred = link_offline(frames, points, params, fps)
     tracks, membership = [], {}
