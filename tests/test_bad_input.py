@@ -1418,7 +1418,8 @@ def test_cli_reconstruct_bad_input(project, tmp_path, target, edit, names, what)
     bad = root / target
     write(bad, edit(bad.read_text() if bad.exists() else ""))
     out = tmp_path / "out.json"
-    r = _cli("reconstruct", "-q", "--calibration", str(root / "calibration" / "calib.toml"),
+    # With its frame rate: a run without one starts with a warning saying what it assumes.
+    r = _cli("reconstruct", "-q", "--fps", "25", "--calibration", str(root / "calibration" / "calib.toml"),
              "--detections", str(root / "pose"), "-o", str(out))
     _assert_one_line_error(r, f"{root / (names or target)}: ", what)
     assert not out.exists() and not list(tmp_path.glob(".out.json.*"))
@@ -1433,12 +1434,19 @@ def _assert_one_line_error(r: subprocess.CompletedProcess, names: str, what: str
 
 
 def test_cli_reconstruct_good_project(project, tmp_path):
-    """The control: the same project, unedited, reconstructs (no skeleton: the poses are flat)."""
+    """The control: the same project, unedited, reconstructs (no skeleton: the poses are flat).
+    Without a frame rate the run says first, once, what it assumes and which flag gives it."""
     out = tmp_path / "out.json"
-    r = _cli("reconstruct", "-q", "--no-refine", "--calibration", str(project / "calibration" / "calib.toml"),
-             "--detections", str(project / "pose"), "-o", str(out))
+    args = ("reconstruct", "-q", "--no-refine", "--calibration", str(project / "calibration" / "calib.toml"),
+            "--detections", str(project / "pose"), "-o", str(out))
+    r = _cli(*args)
     assert r.returncode == 0, r.stderr
     assert read_reconstruction(out).frames == [0, 1, 2]
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("WARNING") and "30 Hz" in lines[0] and "--fps" in lines[0], lines
+    assert "frame rate" not in r.stdout
+    r = _cli(*args, "--fps", "25")
+    assert r.returncode == 0 and r.stderr == "", r.stderr
 
 
 def test_cli_unknown_skeleton(project, tmp_path):

@@ -34,14 +34,15 @@ log = logging.getLogger(__name__)
 
 
 def frame_rate(detections: DetectionSequence, config: Config) -> FrameRate:
-    """The run's frame rate: the input's, else ``tracking.fps`` (logged: tracking's thresholds are
-    speeds). The command line sets the input's rate from ``--fps`` or a project's Config.toml
+    """The run's frame rate: the input's, else ``tracking.fps``, announced as a warning at the start
+    of the run (tracking's tolerances are speeds and accelerations: a wrong rate is a wrong
+    tolerance). The command line sets the input's rate from ``--fps`` or a project's Config.toml
     before this, with the same :func:`skeletrack.structures.decide_frame_rate`."""
     rate = decide_frame_rate((detections.fps, "the input"), default=config.tracking.fps,
                              default_source="tracking.fps")
     if rate.assumed and config.tracking.enabled:
-        log.info("the input states no frame rate: tracking and refinement assume tracking.fps = %g Hz "
-                 "(give --fps, or set tracking.fps)", rate.hz)
+        log.warning("no frame rate given: tracking and refinement assume %g Hz (tracking.fps); give the "
+                    "input's with --fps HZ", rate.hz)
     return rate
 
 

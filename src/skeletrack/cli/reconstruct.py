@@ -76,9 +76,6 @@ def cmd_reconstruct(args) -> int:
     written += _write_exports(rec, seq, args, fps, pose3d)
     for line in summary_lines(rec, seconds):
         print(line)
-    if fps is None and config.tracking.enabled:
-        print(f"frame rate: not given by the input; tracking and refinement assumed {config.tracking.fps:g} Hz "
-              "(tracking.fps; --fps HZ sets it)")
     for path in written:
         print(f"wrote {path}")
     return 0
@@ -87,7 +84,7 @@ def cmd_reconstruct(args) -> int:
 def _fps(args, seq) -> float | None:
     """The input's frame rate (:func:`skeletrack.structures.decide_frame_rate`): --fps, else the
     detections', else a Pose2Sim project's Config.toml; None when none gives one (the pipeline
-    then assumes ``tracking.fps``)."""
+    then assumes ``tracking.fps`` and warns at the start of the run)."""
     from ..project import project_frame_rate
     from ..structures import decide_frame_rate
 
@@ -140,9 +137,6 @@ def _stream_reconstruct(args, config, seq, fps) -> int:
     print(f"frames: {stats['frames']}   tracks: {stats['tracks_kept']} ({stats['tracks_culled']} culled)   "
           f"mean reprojection: {stats['reprojection_px']:.2f} px   time: {seconds:.1f} s "
           f"({stats['frames'] / max(seconds, 1e-9):.0f} frames/s)")
-    if fps is None and config.tracking.enabled:
-        print(f"frame rate: not given by the input; tracking assumed {config.tracking.fps:g} Hz "
-              "(tracking.fps; --fps HZ sets it)")
     print(f"wrote {out} ({csv.rows} rows)")
     return 0
 
