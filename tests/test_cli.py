@@ -49,6 +49,7 @@ def test_reconstruct_project_folder(tmp_path):
 def test_demo_prints_accuracy():
     r = run("demo", "-q")
     assert r.returncode == 0, r.stderr
+    assert "WARNING" not in r.stderr  # the scene carries its frame rate
     assert "MPJPE" in r.stdout and "F1" in r.stdout
 
 

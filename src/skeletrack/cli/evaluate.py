@@ -127,6 +127,7 @@ def cmd_demo(args) -> int:
         print(f"  written as a Pose2Sim project in {out_dir}")
         rig = read_calibration(paths["calibration"])
         seq = read_detections(paths["detections"], rig)
+        seq.fps = scene.fps  # the project's Config.toml gives it, as reconstruct PROJECT reads it
         rec, seconds = run_reconstruct(seq, configuration(args), args.quiet)
         out = out_dir / "reconstruction.json"
         write_reconstruction(rec, out)
