@@ -14,7 +14,8 @@ What the cost measures the later skeleton against is the link rule (``TrackingPa
   compared with the earlier skeleton moved on at that velocity, within
   ``TrackingParams.motion_tolerance_m`` (noise, the limbs, the body's acceleration). A skeleton
   with no predecessor has no velocity: its first link is bounded by ``top_speed_mps`` from its
-  position (``TrackingParams.first_link_m``).
+  position (``TrackingParams.first_link_m``), and first links are made after the links of the
+  skeletons that have a velocity (each gap 1 first; :func:`_link_into`).
 - ``"speed"`` (the paper's): the earlier skeleton as it is, within tau_S = ``noise_m +
   max_speed_mps * gap / fps``.
 
@@ -148,7 +149,8 @@ def _link_into(succ: dict, pred: dict, motion: dict, points: dict, f: int, param
                fps: float | None) -> None:
     """Make the links that end at frame ``f`` (whose skeletons ``points[f]`` holds), gap 1 first,
     among the skeletons without a successor or predecessor yet, then give ``f``'s skeletons their
-    motion (predicted rule). ``succ``, ``pred`` and ``motion`` are updated.
+    motion (predicted rule; the skeletons with a velocity link before those without, each gap 1
+    first). ``succ``, ``pred`` and ``motion`` are updated.
 
     The offline and incremental trackers both link through it, in this order: a link from frame S
     depends on the velocity of S's skeletons, so on the links into S, which are all made when S
@@ -156,19 +158,26 @@ def _link_into(succ: dict, pred: dict, motion: dict, points: dict, f: int, param
     :mod:`skeletrack.tracking.incremental`).
     """
     B = points[f]
-    for gap in range(1, params.max_gap_frames + 1):
-        s = f - gap
-        A = points.get(s)
-        if A is None:
-            continue
-        free_a = np.array([(s, k) not in succ for k in range(len(A))], dtype=bool)
-        free_b = np.array([(f, k) not in pred for k in range(len(B))], dtype=bool)
-        if not (np.any(free_a) and np.any(free_b)):
-            continue
-        cost, iou, tol = _candidates(A, [motion.get((s, k)) for k in range(len(A))], B, gap, params, fps)
-        for a, b in _link_pair(cost, iou, tol, free_a, free_b):
-            succ[(s, a)] = (f, b)
-            pred[(f, b)] = (s, a)
+    # Predicted rule: the tracks that have a velocity link first (gap 1 first), then the first
+    # links of new tracks (gap 1 first), which only a top speed bounds: a skeleton that broke a
+    # track (grossly wrong joints) starts a track of its own, and would otherwise take the next
+    # frame's skeleton at gap 1 from the track it broke, whose gap-2 link is the better one.
+    for moving in ((True, False) if params.predicted else (None,)):
+        for gap in range(1, params.max_gap_frames + 1):
+            s = f - gap
+            A = points.get(s)
+            if A is None:
+                continue
+            motions = [motion.get((s, k)) for k in range(len(A))]
+            free_a = np.array([(s, k) not in succ and (moving is None or (m is not None) == moving)
+                               for k, m in enumerate(motions)], dtype=bool)
+            free_b = np.array([(f, k) not in pred for k in range(len(B))], dtype=bool)
+            if not (np.any(free_a) and np.any(free_b)):
+                continue
+            cost, iou, tol = _candidates(A, motions, B, gap, params, fps)
+            for a, b in _link_pair(cost, iou, tol, free_a, free_b):
+                succ[(s, a)] = (f, b)
+                pred[(f, b)] = (s, a)
     if params.predicted:
         for k in range(len(B)):
             m = _motion((f, k), pred, points, params.velocity_window_frames)
