@@ -9,7 +9,7 @@ farther than tau_S from the same joint in both neighbouring frames, and a joint 
 ``joint_gap_frames`` frames is interpolated linearly when the frames around the gap agree within
 tau_S. With the predicted rule, a joint jumps when it is farther from the straight line (constant
 velocity) through the same joint in the neighbouring frames than ``motion_tolerance_m`` allows,
-and a hole is interpolated when the joint moved across it as the body did, within the same
+and a hole is interpolated also when the joint moved across it as the body did, within the same
 tolerance. Frames a link skipped are filled by linear interpolation between the skeletons at its
 ends; every track is smoothed with a 3-frame triangle filter (1/4, 1/2, 1/4) when the frames are at
 video rate (``smooth_max_interval_s``).
@@ -42,10 +42,10 @@ def _drop_jumps(frames: np.ndarray, X: np.ndarray, params: TrackingParams, fps: 
     T = len(frames)
     if T < 3:
         return X
-    gap_prev = np.diff(frames)[:-1]
-    gap_next = np.diff(frames)[1:]
     if params.predicted:
         return _drop_jumps_predicted(frames, X, params, fps or params.fps)
+    gap_prev = np.diff(frames)[:-1]
+    gap_next = np.diff(frames)[1:]
     d_prev = np.linalg.norm(X[1:-1] - X[:-2], axis=-1)  # (T-2, J)
     d_next = np.linalg.norm(X[1:-1] - X[2:], axis=-1)
     tp = params.tau_s(gap_prev, fps)[:, None]
@@ -82,8 +82,10 @@ def _drop_jumps_predicted(frames: np.ndarray, X: np.ndarray, params: TrackingPar
                 far[:-1], span[:-1] = X[3:], t[3:] - t[2:-1]
         with np.errstate(invalid="ignore"):
             line = near + (near - far) * (dt / span)[:, None, None]
-            on_line = np.linalg.norm(mid - line, axis=-1) <= params.motion_tolerance_m(dt, speed, dt * (dt + span))[:, None]
-        alone = ~np.isfinite(far[..., 0]) & (np.linalg.norm(mid - near, axis=-1) <= params.first_link_m(dt * rate, rate)[:, None])
+            tol = params.motion_tolerance_m(dt, speed, dt * (dt + span))[:, None]
+            on_line = np.linalg.norm(mid - line, axis=-1) <= tol
+        within_reach = np.linalg.norm(mid - near, axis=-1) <= params.first_link_m(dt * rate, rate)[:, None]
+        alone = ~np.isfinite(far[..., 0]) & within_reach
         jump &= ~(on_line | alone)
     X[1:-1][jump] = np.nan
     return X
@@ -105,15 +107,17 @@ def _interpolate_joints(frames: np.ndarray, X: np.ndarray, params: TrackingParam
         holes = np.diff(idx) - 1
         for h in np.flatnonzero((holes >= 1) & (holes <= g)):
             a, b = idx[h], idx[h + 1]
-            if params.predicted:
-                # The joint moved across the hole as the body did, within the limbs' and the noise's share.
+            if np.linalg.norm(X[a, j] - X[b, j]) >= params.tau_s(frames[b] - frames[a], fps):
+                if not params.predicted:
+                    continue
+                # Or the joint moved across the hole as the body did (a sprinter's feet), within the
+                # limbs' and the noise's share: an arm waved by someone standing still is the speed
+                # bound's, a runner's stride the body's.
                 seconds = (frames[b] - frames[a]) / rate
                 body = mean_displacement(X[a], X[b])
                 off = np.linalg.norm(X[b, j] - X[a, j] - body)
                 if off >= params.motion_tolerance_m(seconds, np.linalg.norm(body) / seconds, 0.0):
                     continue
-            elif np.linalg.norm(X[a, j] - X[b, j]) >= params.tau_s(frames[b] - frames[a], fps):
-                continue
             w = (frames[a + 1:b] - frames[a]) / (frames[b] - frames[a])
             X[a + 1:b, j] = X[a, j] + w[:, None] * (X[b, j] - X[a, j])
     return X

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..structures import FrameResult, Track
 from .filters import _cull_ok, _final_track, postprocess_track
-from .linking import _link_into, predict_points
+from .linking import _link_into
 from .params import TrackingParams
 
 __all__ = ["IncrementalTracker", "ReleasedFrame", "TrackerFootprint"]
@@ -236,10 +236,13 @@ class IncrementalTracker:
     def predict(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
         """Skeletons of the tracks that may continue into ``frame``, extrapolated to it.
 
-        Constant velocity, as the links measure it: with the predicted rule the whole skeleton
-        moves on at its track's velocity (``velocity_window_frames``); with the speed rule each
-        joint moves on at its own velocity between the track's last two measured frames. A track
-        of one skeleton stays where it is. Returns ids (K,) and points (K, J, 3), metres.
+        Constant velocity from the last two measured frames of each track, every joint at its own
+        (its last position when it has one skeleton), under either link rule. The links of the
+        predicted rule move the whole skeleton at the track's velocity instead, which is twice as
+        accurate beyond one frame; a prediction for the next frame, which is what the guidance
+        asks for, is as good either way, and per joint the guidance claims a few more of a
+        gesturing arm's poses (BENCHMARKS, "Motion-predicted linking"). Returns ids (K,) and
+        points (K, J, 3), metres.
         """
         ids, pts = [], []
         # In the order of the tracks' last skeletons, not of their ids: the prediction then depends
@@ -250,9 +253,7 @@ class IncrementalTracker:
             if t.keys[-1] in self._succ or not (0 < frame - last <= self.p.max_gap_frames):
                 continue
             X = t.raw[-1]
-            if self.p.predicted:
-                X = predict_points(X, self._motion.get(t.keys[-1]), frame - last)
-            elif len(t.frames) >= 2:
+            if len(t.frames) >= 2:
                 v = (t.raw[-1] - t.raw[-2]) / (t.frames[-1] - t.frames[-2])
                 X = np.where(np.isfinite(v), X + v * (frame - last), X)
             ids.append(tid)
@@ -264,9 +265,10 @@ class IncrementalTracker:
 
         That is: the skeletons of the last ``max_gap_frames`` frames (their points, whether each
         already has a successor, and their velocities under the predicted rule) and, for every
-        track that may continue, its last two measured skeletons. Two trackers with equal window states predict and link every later frame alike,
-        whatever came before; a chunked run uses this to check that a chunk started from a few
-        frames of warm-up has caught up with the serial run.
+        track that may continue, its last two measured skeletons. Two trackers with equal window
+        states predict and link every later frame alike, whatever came before; a chunked run uses
+        this to check that a chunk started from a few frames of warm-up has caught up with the
+        serial run.
         """
         if not self._frames:
             return ()

@@ -81,20 +81,18 @@ def mean_displacement(A: np.ndarray, B: np.ndarray) -> np.ndarray | None:
 
 def _motion(key: tuple[int, int], pred: dict, points: dict, window: int) -> Motion | None:
     """The velocity of skeleton ``key`` = (frame, k) from its track: its mean joint displacement
-    from the oldest of its predecessors within ``window`` frames (at least the one before), per
-    frame. None for a skeleton without a predecessor (or sharing no joint with it)."""
+    from the oldest of its predecessors within ``window`` frames that shares joints with it (at
+    least the one before), per frame. None for a skeleton without a predecessor (or sharing no
+    joint with any of them)."""
     f, k = key
-    oldest = pred.get(key)
-    if oldest is None:
-        return None
-    while True:
-        p = pred.get(oldest)
-        if p is None or f - p[0] > window:
-            break
-        oldest = p
-    d = mean_displacement(points[oldest[0]][oldest[1]], points[f][k])
-    span = f - oldest[0]
-    return None if d is None else Motion(d / span, span)
+    back = [pred[key]] if key in pred else []
+    while back and back[-1] in pred and f - pred[back[-1]][0] <= window:
+        back.append(pred[back[-1]])
+    for s, j in reversed(back):
+        d = mean_displacement(points[s][j], points[f][k])
+        if d is not None:
+            return Motion(d / (f - s), f - s)
+    return None
 
 
 def predict_points(X: np.ndarray, motion: Motion | None, frames_ahead: int) -> np.ndarray:

@@ -26,10 +26,11 @@ class TrackingParams:
         The paper's delta_max: the longest gap a link may bridge, frames. It is also the latency
         of the incremental tracker.
     link_rule : {"predicted", "speed"}
-        What a link, the jump test and the track guidance measure a skeleton against:
-        ``"predicted"``, where the track is heading (constant velocity from its recent frames),
-        within :meth:`motion_tolerance_m`; ``"speed"``, the paper's: the last position, within
-        ``tau_S = noise_m + max_speed_mps * gap / fps`` (:meth:`tau_s`).
+        What a link and the jump test measure a skeleton against: ``"predicted"``, where the
+        track is heading (constant velocity from its recent frames), within
+        :meth:`motion_tolerance_m`; ``"speed"``, the paper's: the last position, within
+        ``tau_S = noise_m + max_speed_mps * gap / fps`` (:meth:`tau_s`). (The track guidance
+        measures against a constant-velocity prediction under either.)
     max_speed_mps : float
         The speed rule's fastest plausible mean joint speed, metres per second.
     noise_m : float
