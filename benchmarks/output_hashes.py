@@ -13,9 +13,11 @@ tracking, refinement) and hashes, separately:
 
 Scenes: Shelf (real OpenPose detections; needs ``DATA_DIR``), the ``lab``, ``pitch`` and ``table1``
 presets (seed 0; table1 with 4 people and 8 cameras). Run it before and after a change and compare
-the printed lines (``--json FILE`` writes them too)::
+the printed lines (``--json FILE`` writes them too). ``--set STAGE.KEY=VALUE`` runs every
+scene with that parameter changed (``--set tracking.link_rule=speed``: the paper's link rule, to
+show that a change to the predicted rule moves nothing under the speed rule)::
 
-    python benchmarks/output_hashes.py [DATA_DIR] [--json FILE] [--scenes lab,pitch]
+    python benchmarks/output_hashes.py [DATA_DIR] [--json FILE] [--scenes lab,pitch] [--set STAGE.KEY=VALUE]
 """
 
 from __future__ import annotations
@@ -99,18 +101,22 @@ def main(argv=None) -> int:
     ap.add_argument("data_dir", nargs="?", help="the shared data folder (holds shelf/4da)")
     ap.add_argument("--scenes", default="shelf,lab,pitch,table1")
     ap.add_argument("--json", metavar="FILE", help="also write the hashes as JSON")
+    ap.add_argument("--set", metavar="STAGE.KEY=VALUE", action="append", default=[],
+                    help="run with this parameter changed (repeatable)")
     args = ap.parse_args(argv)
-    print(f"# {machine()}; {source_state()}")
+    print(f"# {machine()}; {source_state()}" + (f"; --set {' '.join(args.set)}" if args.set else ""))
+    base = apply_overrides(Config(), args.set)
+    plain_config = apply_overrides(base, ["refinement.enabled=false"])
     out = {}
     for name, seq in scenes(args.data_dir, args.scenes.split(",")):
         t0 = time.perf_counter()
         plain: list = []
-        rec_plain = reconstruct(seq, apply_overrides(Config(), ["refinement.enabled=false"]), on_frame=plain.append)
-        rec = reconstruct(seq, Config())
+        rec_plain = reconstruct(seq, plain_config, on_frame=plain.append)
+        rec = reconstruct(seq, base)
         row = {"per_frame": frame_hash(plain), "tracks": tracks_hash(rec_plain.tracks),
                "refined": tracks_hash(rec.tracks), "assignments": assignments_hash(rec),
-               "stream": stream_hash(seq, Config())}
-        chunked = reconstruct(seq, apply_overrides(Config(), ["refinement.enabled=false"]),
+               "stream": stream_hash(seq, base)}
+        chunked = reconstruct(seq, plain_config,
                               chunks=ChunkParams(chunk_frames=40), checkpoint=None, executor=_InProcess())
         row["chunked"] = tracks_hash(chunked.tracks)
         out[name] = row
