@@ -108,16 +108,14 @@ def _candidates(A: np.ndarray, motions: list, B: np.ndarray, gap: int, params: T
         cost, iou = skeleton_cost(A, B)
         return cost, iou, np.full(cost.shape, float(params.tau_s(gap, fps)))
     rate = fps or params.fps
-    P = np.stack([predict_points(X, m, gap) for X, m in zip(A, motions)])
-    cost, iou = skeleton_cost(P, B)
+    moving = np.array([m is not None for m in motions])
+    velocity = np.array([m.velocity if m is not None else np.zeros(3) for m in motions]).reshape(len(A), 3)
+    span_s = np.array([m.span if m is not None else 0 for m in motions], dtype=float) / rate
+    cost, iou = skeleton_cost(A + velocity[:, None] * gap, B)  # predict_points for each skeleton
     gap_s = gap / rate
-    tol = np.empty(len(A))
-    for a, m in enumerate(motions):
-        if m is None:
-            tol[a] = params.first_link_m(gap, fps)
-        else:
-            speed = float(np.linalg.norm(m.velocity)) * rate
-            tol[a] = params.motion_tolerance_m(gap_s, speed, gap_s * (gap_s + m.span / rate))
+    tol = np.where(moving, params.motion_tolerance_m(gap_s, np.linalg.norm(velocity, axis=1) * rate,
+                                                     gap_s * (gap_s + span_s)),
+                   params.first_link_m(gap, fps))
     return cost, iou, np.broadcast_to(tol[:, None], cost.shape)
 
 
@@ -156,24 +154,25 @@ def _link_into(succ: dict, pred: dict, motion: dict, points: dict, f: int, param
     :mod:`skeletrack.tracking.incremental`).
     """
     B = points[f]
+    earlier = [(f - gap, gap) for gap in range(1, params.max_gap_frames + 1) if f - gap in points]
+    motions = {s: [motion.get((s, k)) for k in range(len(points[s]))] for s, _ in earlier}
+    candidates: dict = {}  # s -> (cost, iou, tol), computed once for both passes
     # Predicted rule: the tracks that have a velocity link first (gap 1 first), then the first
     # links of new tracks (gap 1 first), which only a top speed bounds: a skeleton that broke a
     # track (grossly wrong joints) starts a track of its own, and would otherwise take the next
     # frame's skeleton at gap 1 from the track it broke, whose gap-2 link is the better one.
     for moving in ((True, False) if params.predicted else (None,)):
-        for gap in range(1, params.max_gap_frames + 1):
-            s = f - gap
-            A = points.get(s)
-            if A is None:
-                continue
-            motions = [motion.get((s, k)) for k in range(len(A))]
+        for s, gap in earlier:
             free_a = np.array([(s, k) not in succ and (moving is None or (m is not None) == moving)
-                               for k, m in enumerate(motions)], dtype=bool)
-            free_b = np.array([(f, k) not in pred for k in range(len(B))], dtype=bool)
-            if not (np.any(free_a) and np.any(free_b)):
+                               for k, m in enumerate(motions[s])], dtype=bool)
+            if not np.any(free_a):
                 continue
-            cost, iou, tol = _candidates(A, motions, B, gap, params, fps)
-            for a, b in _link_pair(cost, iou, tol, free_a, free_b):
+            free_b = np.array([(f, k) not in pred for k in range(len(B))], dtype=bool)
+            if not np.any(free_b):
+                break
+            if s not in candidates:
+                candidates[s] = _candidates(points[s], motions[s], B, gap, params, fps)
+            for a, b in _link_pair(*candidates[s], free_a, free_b):
                 succ[(s, a)] = (f, b)
                 pred[(f, b)] = (s, a)
     if params.predicted:
