@@ -16,6 +16,16 @@ from .geometry import line_midpoint, ray_offset, solve_sym3
 OK, TOO_FEW_VIEWS, DEGENERATE, BEHIND_CAMERA, NO_CONSENSUS, NOT_DETECTED = 0, 1, 2, 3, 4, 6
 
 
+@njit(cache=True, forceinline=True)
+def _front_sq(x, y, z, centers, dirs, m, c):
+    """Whether the point is in front of camera c (along joint m's ray there), and its squared
+    distance to that ray's line (clamped at 0)."""
+    along, sq = ray_offset(x, y, z, centers[c, 0], centers[c, 1], centers[c, 2], dirs[m, c, 0], dirs[m, c, 1],
+                           dirs[m, c, 2])
+    sq = sq - along * along
+    return along > 0, (sq if sq > 0 else 0.0)
+
+
 @njit(cache=True)
 def _msac_row(dirs, seen, centers, pairs, gate, m, inliers):
     """MSAC over view pairs for joint m; its inliers written to ``inliers[m]``. False when no
@@ -37,14 +47,8 @@ def _msac_row(dirs, seen, centers, pairs, gate, m, inliers):
         for c in range(C):
             if not seen[m, c]:
                 continue
-            along, sq = ray_offset(x, y, z, centers[c, 0], centers[c, 1], centers[c, 2], dirs[m, c, 0],
-                                   dirs[m, c, 1], dirs[m, c, 2])
-            if along > 0:
-                sq = sq - along * along
-                sq = sq if sq > 0 else 0.0
-                score += sq if sq < g2 else g2
-            else:
-                score += g2
+            front, sq = _front_sq(x, y, z, centers, dirs, m, c)
+            score += sq if front and sq < g2 else g2
         if score < best:
             best, best_h = score, h
             bx, by, bz = x, y, z
@@ -54,13 +58,10 @@ def _msac_row(dirs, seen, centers, pairs, gate, m, inliers):
     for c in range(C):
         if not seen[m, c]:
             continue
-        along, sq = ray_offset(bx, by, bz, centers[c, 0], centers[c, 1], centers[c, 2], dirs[m, c, 0],
-                               dirs[m, c, 1], dirs[m, c, 2])
-        if along > 0:
-            sq = sq - along * along
-            if np.sqrt(sq if sq > 0 else 0.0) < gate:
-                inliers[m, c] = True
-                count += 1
+        front, sq = _front_sq(bx, by, bz, centers, dirs, m, c)
+        if front and np.sqrt(sq) < gate:
+            inliers[m, c] = True
+            count += 1
     if count < 2:
         for c in range(C):
             inliers[m, c] = False
