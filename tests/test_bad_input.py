@@ -227,7 +227,8 @@ CALIBRATION_CASES = [
      r"'size' must be two non-negative whole numbers"),
     # --- EasyMocap / OpenCV YAML
     ("opencv-wrong-type", "opencv", "intri.yml", _yml_data("K_cam00", "abc"), r"'K_cam00' is not a valid !!opencv-matrix"),
-    ("opencv-missing-key", "opencv", "intri.yml", lambda t: t.replace("K_cam00:", "X_cam00:"), r"missing key 'K_cam00'"),
+    ("opencv-missing-key", "opencv", "intri.yml", lambda t: t.replace("K_cam00:", "X_cam00:"),
+     r"camera 'cam00' has no 'K_cam00' key"),
     ("opencv-nan", "opencv", "intri.yml", _yml_data("K_cam00", ".nan"), r"'K_cam00' contains NaN or infinite"),
     ("opencv-inf", "opencv", "extri.yml", _yml_data("T_cam00", ".inf"), r"'T_cam00' contains NaN or infinite"),
     ("opencv-singular-K", "opencv", "intri.yml", _yml_matrix_edit("K_cam00", _SINGULAR), r"K is singular"),
@@ -280,6 +281,34 @@ CALIBRATION_CASES = [
      _json_top(lambda d: d["cameras"].__setitem__(0, "cam")), r"cameras\[0\] must be a JSON object"),
     ("panoptic-no-camera", "panoptic", "calibration.json", _json_top(lambda d: d.__setitem__("cameras", [])),
      r"holds no camera"),
+]
+# A camera that has camera keys but lacks one: an error naming the camera and the key, in every
+# format (issue 16: a TOML table without 'matrix' used to be dropped, and the run then failed with
+# "folder cam00_json matches no camera").
+_REQUIRED_KEYS = {
+    "toml": ("calib.toml", "cam00", ("matrix", "rotation", "translation")),
+    "4da": ("calibration.json", "cam00", ("K", "RT")),
+    "voxelpose": ("calibration.json", "cam00", ("R", "T", "fx", "fy", "cx", "cy")),
+    "panoptic": ("calibration.json", "cam00", ("K", "R", "t")),
+}
+for _fmt, (_target, _cam, _keys) in _REQUIRED_KEYS.items():
+    for _k in _keys:
+        _edit = _first_line(_k, "") if _fmt == "toml" else _json(_del(_k))
+        CALIBRATION_CASES.append((f"{_fmt}-camera-without-{_k}", _fmt, _target, _edit,
+                                  rf"camera '{_cam}' has no '{_k}' key"))
+CALIBRATION_CASES += [
+    ("toml-table-with-only-a-name", "toml", "calib.toml", lambda t: t + '[cam_09]\nname = "cam09"\n',
+     r"camera 'cam09' has no 'matrix' key"),
+    ("toml-table-without-matrix-keeps-no-camera", "toml", "calib.toml",
+     lambda t: re.sub(r"^matrix = .*$", "", t, flags=re.MULTILINE), r"camera 'cam00' has no 'matrix' key"),
+    ("panoptic-camera-without-name", "panoptic", "calibration.json", _json(_del("name")),
+     r"camera 'cameras\[0\]' has no 'name' key"),
+    ("opencv-camera-without-T", "opencv", "extri.yml", lambda t: t.replace("T_cam00:", "X_cam00:"),
+     r"camera 'cam00' has no 'T_cam00' key"),
+    ("opencv-camera-without-rotation", "opencv", "extri.yml", lambda t: t.replace("Rot_cam00:", "X_cam00:"),
+     r"camera 'cam00' has no 'R_cam00' or 'Rot_cam00' key"),
+    ("opencv-camera-not-in-names", "opencv", "intri.yml", lambda t: t.replace('   - "cam00"\n', "", 1),
+     r"camera 'cam00' has a 'K_cam00' key but is not in 'names'"),
 ]
 for _fmt, (_cut, _what) in _TRUNCATE.items():
     CALIBRATION_CASES += [

@@ -6,7 +6,9 @@ camera-from-world ``x_cam = R @ x_world + t``, OpenCV distortion order. Layouts:
 ``toml``
     Pose2Sim / anipose: one ``[cam_xx]`` table per camera with ``name``, ``size`` [W, H],
     ``matrix`` (3x3), ``distortions`` (4, 5 or 8 values), ``rotation`` (Rodrigues vector),
-    ``translation`` (metres), ``fisheye``. Tables without ``matrix`` (``[metadata]``) are skipped.
+    ``translation`` (metres), ``fisheye``. Tables with none of these keys (``[metadata]``) are
+    skipped; a table with some is a camera, and lacking ``matrix``, ``rotation`` or
+    ``translation`` is an error naming it.
 ``opencv``
     EasyMocap ``intri.yml`` + ``extri.yml`` (``cv2.FileStorage``): ``names``, ``K_<n>``,
     ``dist_<n>``, ``R_<n>`` (Rodrigues) or ``Rot_<n>`` (3x3), ``T_<n>`` (metres), optional
@@ -165,10 +167,12 @@ def _json_layout(data: Any, path: Path) -> str:
                 f"{short_repr(first)}",
                 path,
             )
-        if "RT" in first:
-            return "4da"
-        if {"R", "T"} <= set(first) and ("fx" in first or "K" not in first):
-            return "voxelpose"
+        # The first camera that shows its layout: one lacking a key then gets the reader's message.
+        for cam in data.values():
+            if isinstance(cam, dict) and "RT" in cam:
+                return "4da"
+            if isinstance(cam, dict) and {"R", "T"} <= set(cam) and ("fx" in cam or "K" not in cam):
+                return "voxelpose"
         raise InputError(
             "JSON calibration of unknown layout: expected per-camera objects with 'K' and 'RT' "
             "(4D Association) or 'R', 'T', 'fx', 'fy', 'cx', 'cy' (VoxelPose), or a 'cameras' "
@@ -240,6 +244,10 @@ def _resolve(path: Path, fmt: str | None) -> tuple[str, Path, Any]:
 
 # ----- readers -------------------------------------------------------------------------------
 
+#: The keys of a Pose2Sim / anipose camera table (``matrix``, ``rotation`` and ``translation`` required).
+_TOML_CAMERA_KEYS = frozenset({"name", "size", "matrix", "distortions", "rotation", "translation", "fisheye"})
+
+
 def _read_toml(path: Path, text: str | None) -> list[Camera]:
     text = read_text(path) if text is None else text
     try:
@@ -248,11 +256,13 @@ def _read_toml(path: Path, text: str | None) -> list[Camera]:
         raise InputError(f"invalid TOML: {e}", path) from None
     cameras = []
     for section, table in data.items():
-        if not isinstance(table, dict) or "matrix" not in table:
+        # A table with any camera key is a camera, and must have them all: dropping it would
+        # leave its detections matching no camera. [metadata] has none.
+        if not isinstance(table, dict) or not _TOML_CAMERA_KEYS & set(table):
             continue
         name = str(table.get("name", section))
         where = f"camera {name!r}"
-        K = _matrix(table["matrix"], f"{where}: 'matrix'", path, 3, 3)
+        K = _matrix(_key(table, "matrix", name, path), f"{where}: 'matrix'", path, 3, 3)
         R = _rotation(_key(table, "rotation", name, path), f"{where}: 'rotation'", path)
         t = _vector(_key(table, "translation", name, path), f"{where}: 'translation'", path, (3,))
         dist = _vector(table.get("distortions", []), f"{where}: 'distortions'", path, (0, 4, 5, 8))
@@ -262,7 +272,8 @@ def _read_toml(path: Path, text: str | None) -> list[Camera]:
             raise InputError(f"{where}: 'fisheye' must be true or false; got {short_repr(fisheye)}", path)
         cameras.append(_camera(path, name, K, R, t, dist, size, fisheye))
     if not cameras:
-        raise InputError("the calibration holds no camera (no table with a 'matrix' key)", path)
+        raise InputError(f"the calibration holds no camera (no table with a camera key: "
+                         f"{', '.join(sorted(_TOML_CAMERA_KEYS))})", path)
     return cameras
 
 
@@ -282,11 +293,13 @@ def _fs_open(path: Path) -> cv2.FileStorage:
     return fs
 
 
-def _fs_matrix(fs: cv2.FileStorage, key: str, path: Path, required: bool = True) -> np.ndarray | None:
+def _fs_matrix(fs: cv2.FileStorage, key: str, path: Path, required: bool = True,
+               camera: str | None = None) -> np.ndarray | None:
     node = fs.getNode(key)
     if node.isNone():
         if required:
-            raise InputError(f"missing key {key!r}", path)
+            raise InputError(f"camera {camera!r} has no {key!r} key" if camera is not None else f"missing key {key!r}",
+                             path)
         return None
     if node.isSeq():
         values = []
@@ -327,6 +340,19 @@ def _fs_names(fs: cv2.FileStorage, path: Path) -> list[str] | None:
     return names
 
 
+_INTRI_PREFIXES = ("K_", "dist_", "H_", "W_")
+_EXTRI_PREFIXES = ("Rot_", "R_", "T_")
+
+
+def _check_opencv_names(fs: cv2.FileStorage, path: Path, names: list[str], prefixes: tuple[str, ...]) -> None:
+    """A camera's keys (``K_<n>``...) for a camera missing from ``names`` are an error: it would be dropped."""
+    listed = set(names)
+    for key in fs.root().keys():
+        prefix = next((p for p in prefixes if key.startswith(p)), None)
+        if prefix is not None and key[len(prefix):] not in listed:
+            raise InputError(f"camera {key[len(prefix):]!r} has a {key!r} key but is not in 'names' {names}", path)
+
+
 def _read_opencv(path: Path, _content: Any = None) -> list[Camera]:
     if path.is_dir():
         pair = _opencv_pair(path)
@@ -351,22 +377,24 @@ def _read_opencv(path: Path, _content: Any = None) -> list[Camera]:
         names = _fs_names(fe, extri)
     if names is None:
         raise InputError("missing key 'names' (the list of camera names)", intri)
+    _check_opencv_names(fi, intri, names, _INTRI_PREFIXES)
+    _check_opencv_names(fe, extri, names, _EXTRI_PREFIXES)
     cameras = []
     for name in names:
-        K = _matrix(_fs_matrix(fi, f"K_{name}", intri), f"'K_{name}'", intri, 3, 3)
+        K = _matrix(_fs_matrix(fi, f"K_{name}", intri, camera=name), f"'K_{name}'", intri, 3, 3)
         dist = _fs_matrix(fi, f"dist_{name}", intri, required=False)
         dist = np.zeros(0) if dist is None else _vector(dist, f"'dist_{name}'", intri, (0, 4, 5, 8))
         rot = _fs_matrix(fe, f"Rot_{name}", extri, required=False)
         if rot is None:
             rot = _fs_matrix(fe, f"R_{name}", extri, required=False)
         if rot is None:
-            raise InputError(f"missing key 'R_{name}' or 'Rot_{name}' for camera {name!r}", extri)
+            raise InputError(f"camera {name!r} has no 'R_{name}' or 'Rot_{name}' key", extri)
         R = _rotation(rot, f"rotation of camera {name!r}", extri)
         try:  # checked here so that the message names extri.yml, where R comes from
             R = check_rotation(R, f"camera {name!r}: R")
         except ValueError as e:
             raise InputError(str(e), extri) from None
-        t = _vector(_fs_matrix(fe, f"T_{name}", extri), f"'T_{name}'", extri, (3,))
+        t = _vector(_fs_matrix(fe, f"T_{name}", extri, camera=name), f"'T_{name}'", extri, (3,))
         h = _fs_matrix(fi, f"H_{name}", intri, required=False)
         w = _fs_matrix(fi, f"W_{name}", intri, required=False)
         size = (0, 0)
