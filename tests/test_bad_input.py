@@ -618,12 +618,18 @@ def test_coco_scores_up_to_1_5_are_accepted(tmp_path, score):
     assert np.all(seq[1].poses[2][..., 2] == score)
 
 
-@pytest.mark.parametrize("count, what", [(19, r"19 keypoints per person match no known skeleton"),
-                                         (25, r"25 keypoints per person fit both body25 .* pass skeleton=")])
-def test_coco_count_matching_no_single_skeleton(tmp_path, count, what):
-    root = coco_tree(tmp_path / "pred", "file", instances=lambda cam, f: [coco_inst(count)])
-    with input_error(root / "cam00.json", what):
+def test_coco_count_matching_no_skeleton(tmp_path):
+    root = coco_tree(tmp_path / "pred", "file", instances=lambda cam, f: [coco_inst(19)])
+    with input_error(root / "cam00.json", r"19 keypoints per person match no known skeleton"):
         read_coco(root, RIG)
+
+
+def test_coco_25_keypoints_that_tell_no_layout_are_read_with_a_warning(tmp_path, caplog):
+    """Points on a line fit BODY_25 and BODY_25B alike: never silent (tests/test_io_layout.py has the rest)."""
+    root = coco_tree(tmp_path / "pred", "file", instances=lambda cam, f: [coco_inst(25)])
+    with caplog.at_level(logging.WARNING):
+        assert read_coco(root, RIG).skeleton.name == "body25"
+    assert "25 keypoints per person fit body25 or body25b and the poses do not tell which" in caplog.text
 
 
 def test_coco_sequence_entry_without_frame_key(tmp_path):
@@ -1443,7 +1449,8 @@ def test_cli_reconstruct_bad_input(project, tmp_path, target, edit, names, what)
     bad = root / target
     write(bad, edit(bad.read_text() if bad.exists() else ""))
     out = tmp_path / "out.json"
-    r = _cli("reconstruct", "-q", "--calibration", str(root / "calibration" / "calib.toml"),
+    # --skeleton: the flat test poses do not show their layout, which would add a warning line.
+    r = _cli("reconstruct", "-q", "--skeleton", "body25", "--calibration", str(root / "calibration" / "calib.toml"),
              "--detections", str(root / "pose"), "-o", str(out))
     _assert_one_line_error(r, f"{root / (names or target)}: ", what)
     assert not out.exists() and not list(tmp_path.glob(".out.json.*"))

@@ -257,11 +257,15 @@ def test_wholebody_uses_body_joints_and_checks_the_rest(tmp_path):
         read_coco(folder, make_rig())[0]
 
 
-def test_25_keypoints_need_a_skeleton(tmp_path):
+def test_25_keypoints_that_tell_no_layout(tmp_path, caplog):
+    """Random points show neither 25-point layout: read as asked, else as body25 with a WARNING
+    (poses that do show one: tests/test_io_layout.py)."""
     folder = write_sequences(tmp_path / "pred", scene(25, cameras=("cam01",)), "coco_results")
-    with raises(folder / "cam01.json", "25 keypoints per person fit both body25 .* and body25b .* skeleton="):
-        read_coco(folder, make_rig())
-    assert read_coco(folder, make_rig(), skeleton="BODY_25B").skeleton.name == "body25b"
+    with caplog.at_level(logging.WARNING):
+        assert read_coco(folder, make_rig(), skeleton="BODY_25B").skeleton.name == "body25b"
+        assert not caplog.records
+        assert read_coco(folder, make_rig()).skeleton.name == "body25"
+    assert "fit body25 or body25b and the poses do not tell which" in caplog.text
 
 
 def test_unknown_keypoint_count(tmp_path):

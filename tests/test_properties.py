@@ -32,6 +32,7 @@ from helpers import look_at
 from skeletrack.association import associate_frame
 from skeletrack.camera import Camera, Rig
 from skeletrack.config import Config
+from skeletrack.errors import InputError
 from skeletrack.io import read_calibration, read_openpose, write_calibration_toml
 from skeletrack.io.reconstruction import read_reconstruction, write_reconstruction
 from skeletrack.pipeline import reconstruct
@@ -101,8 +102,13 @@ def test_random_openpose_folders_read_back(data, cameras, give_skeleton):
                 (root / f"{cam}_json").mkdir(parents=True, exist_ok=True)
                 (root / f"{cam}_json" / f"{cam}_{f:012d}_keypoints.json").write_text(json.dumps(doc))
                 expected[(cam, f)] = np.array([e for _, e in people]).reshape(-1, 25, 3)
-        seq = read_openpose(root, rig, "body25" if give_skeleton else None)
-        assert seq.rig.names == rig.names[:cameras] and seq.skeleton.name == "body25"
+        try:
+            seq = read_openpose(root, rig, "body25" if give_skeleton else None)
+        except InputError as exc:  # random poses may look like BODY_25B, or like both (skeletrack.io.layout)
+            assert "not body25 as asked" in exc.message or "do not agree on one" in exc.message, exc
+            return
+        assert seq.rig.names == rig.names[:cameras]
+        assert seq.skeleton.name in (("body25",) if give_skeleton else ("body25", "body25b"))
         assert seq.frames == sorted({f for _, f in expected})
         for f in seq.frames:
             for cam, poses in zip(seq.rig.names, seq[f].poses):

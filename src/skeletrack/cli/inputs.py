@@ -9,15 +9,17 @@ __all__ = ["load_inputs", "frame_range", "configuration"]
 
 def load_inputs(args):
     from ..io import read_calibration, read_detections
+    from ..io.layout import LayoutError
     from ..project import find_project_inputs
     from ..skeleton import get_skeleton
 
-    skeleton = None
+    skeleton = origin = None
     if args.skeleton:  # before any file is read: a typo costs nothing
         try:
             skeleton = get_skeleton(args.skeleton)
         except ValueError as exc:
             raise InputError(f"--skeleton: {exc}") from None
+        origin = f"--skeleton {args.skeleton}"
     calibration, detections = args.calibration, args.detections
     if args.project:
         calib_p, pose_p = find_project_inputs(args.project)
@@ -26,7 +28,11 @@ def load_inputs(args):
     if not calibration or not detections:
         raise InputError("give --calibration and --detections, or a Pose2Sim PROJECT_DIR")
     rig = read_calibration(calibration, format=args.calibration_format)
-    seq = read_detections(detections, rig, format=args.format, skeleton=skeleton)
+    try:
+        seq = read_detections(detections, rig, format=args.format, skeleton=skeleton)
+    except LayoutError as exc:  # say which setting the poses contradict
+        raise InputError(f"{origin} contradicts the detections, which are {exc.found}: {exc.evidence.describe()}",
+                         exc.path) from None
     if args.frames:
         seq = seq.select(frame_range(args.frames, seq.frames))
     return seq

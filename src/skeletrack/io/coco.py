@@ -58,7 +58,8 @@ A per-frame file (layout 2) is one of:
 Keypoint sets: COCO-17, HALPE-26 and COCO-WholeBody-133 are recognised from the count (17, 26,
 133; the 110 face and hand points of COCO-WholeBody are checked and dropped, only its 23 body and
 foot joints are used, see :class:`~skeletrack.skeleton.Skeleton` ``extra``). 25 points are OpenPose
-BODY_25 or BODY_25B, which the count cannot tell apart: pass ``skeleton=`` then. Scores must lie
+BODY_25 or BODY_25B, which the count cannot tell apart and the poses do
+(:mod:`skeletrack.io.layout`). Scores must lie
 in [0, 1.5] (:func:`~skeletrack.structures.check_keypoints`); a score of 0 or coordinates (0, 0)
 mark an undetected joint.
 """
@@ -79,6 +80,7 @@ from ..errors import InputError
 from ..skeleton import Skeleton, get_skeleton, guess_skeleton
 from ..structures import DetectionSequence, FrameDetections, check_keypoints
 from ._util import frame_number, load_json, numeric_array, resolve_skeleton, short_repr
+from .layout import layout_candidates, settle_layout
 from .matching import match_rig
 
 __all__ = ["read_coco", "is_coco", "FRAME_KEYS"]
@@ -383,9 +385,7 @@ def _first_count(items: list, where: str, path: Path) -> int | None:
 
 
 def _skeleton_for(count: int, path: Path) -> Skeleton:
-    if count == 25:
-        raise InputError("25 keypoints per person fit both body25 (OpenPose BODY_25) and body25b (BODY_25B, "
-                         "Pose2Sim's default); pass skeleton= (--skeleton body25 or body25b)", path)
+    # 25 keypoints fit BODY_25 and BODY_25B: read_coco's settle_layout tells them apart.
     try:
         return guess_skeleton(count)
     except ValueError as e:
@@ -498,7 +498,8 @@ def _guess(cameras: list[_Camera], frames: list[int], root: Path) -> Skeleton:
         logger.warning("%s: no person in the files read; assuming coco17 (pass skeleton= to choose)", root)
         return get_skeleton("coco17")
     skeleton = _skeleton_for(*found)
-    logger.info("%s: %d keypoints per person, read as %s", root, found[0], skeleton.name)
+    if not layout_candidates(skeleton.num_keypoints):  # else settle_layout says which
+        logger.info("%s: %d keypoints per person, read as %s", root, found[0], skeleton.name)
     return skeleton
 
 
@@ -537,7 +538,8 @@ def read_coco(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | None
         The calibration; file stems or folder names are matched to its camera names.
     skeleton : Skeleton or str, optional
         Keypoint layout; recognised from the keypoint count when omitted (17 coco17, 26 halpe26,
-        133 coco133; 25 is ambiguous and needs ``"body25"`` or ``"body25b"``). The choice is logged.
+        133 coco133; 25 fit BODY_25 and BODY_25B, and the poses tell which,
+        :func:`~skeletrack.io.layout.settle_layout`). The choice is logged.
 
     Returns
     -------
@@ -554,8 +556,9 @@ def read_coco(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | None
     InputError
         Naming the file: missing path, no JSON files, a file or folder matching no camera (or
         ambiguously), truncated or invalid JSON, an unknown layout, missing keys (``keypoints``,
-        ``keypoint_scores``, a frame key), a keypoint count that is not the skeleton's, 25
-        keypoints without ``skeleton``, non-numeric, NaN or infinite values, scores outside
+        ``keypoint_scores``, a frame key), a keypoint count that is not the skeleton's, 25-point
+        poses that show another layout than ``skeleton`` (a
+        :class:`~skeletrack.io.layout.LayoutError`) or, without it, disagree on one, non-numeric, NaN or infinite values, scores outside
         [0, 1.5], a frame given twice.
 
     Example
@@ -580,4 +583,6 @@ def read_coco(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | None
         if cam.sequence is not None:
             cam.poses = {f: _poses(inst.items, inst.where, inst.path, skel) for f, inst in cam.sequence.items()}
             cam.sequence = {f: _Instances([], inst.path, "") for f, inst in cam.sequence.items()}  # free the raw JSON
+    provisional = _Loader(root, cameras, skel, frames)
+    skel = settle_layout(lambda f: provisional(f).poses, frames, skel, asked=skeleton is not None, where=root)
     return DetectionSequence(sub_rig, skel, frames, _Loader(root, cameras, skel, frames), source=str(root))

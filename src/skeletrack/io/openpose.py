@@ -28,6 +28,7 @@ from ..errors import InputError
 from ..skeleton import Skeleton, get_skeleton, guess_skeleton
 from ..structures import DetectionSequence, FrameDetections, check_keypoints
 from ._util import atomic_write_text, frame_number, load_json, resolve_skeleton, short_repr
+from .layout import layout_candidates, settle_layout
 from .matching import match_rig
 
 __all__ = ["read_openpose", "write_openpose", "camera_folders"]
@@ -155,7 +156,8 @@ def _guess(files: list[dict[int, Path]], frames: list[int], root: Path) -> Skele
                         skeleton = guess_skeleton(len(kp) // 3)
                     except ValueError as e:
                         raise InputError(f"person {d}: {e}; pass the skeleton explicitly", path) from None
-                    logger.info("%s: %d keypoints per person, read as %s", root, len(kp) // 3, skeleton.name)
+                    if not layout_candidates(skeleton.num_keypoints):  # else settle_layout says which
+                        logger.info("%s: %d keypoints per person, read as %s", root, len(kp) // 3, skeleton.name)
                     return skeleton
             scanned += 1
             if scanned >= _GUESS_SCAN_FILES:
@@ -196,8 +198,9 @@ def read_openpose(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | 
         The calibration; subfolders are matched to its camera names
         (:func:`~skeletrack.io.matching.match_folders`).
     skeleton : Skeleton or str, optional
-        Keypoint layout; guessed from the first non-empty pose when omitted (25 keypoints read as
-        ``body25``: pass ``"body25b"`` for Pose2Sim's default model).
+        Keypoint layout; read from the keypoint count of the first non-empty pose when omitted. 25
+        keypoints fit BODY_25 and BODY_25B: the poses tell which
+        (:func:`~skeletrack.io.layout.settle_layout`), also when ``skeleton`` names one.
 
     Returns
     -------
@@ -215,7 +218,9 @@ def read_openpose(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | 
         JSON files, a file name without a frame number, an unknown ``skeleton``. While reading a
         frame: truncated or invalid JSON, non-UTF-8 or empty file, no ``people`` key, a wrong
         keypoint count, non-numeric, NaN or infinite values, confidences outside [0, 1.5]. The
-        message names the file.
+        message names the file. A :class:`~skeletrack.io.layout.LayoutError` when the poses show
+        another 25-point layout than ``skeleton``, an InputError when they disagree among
+        themselves and ``skeleton`` is omitted.
 
     Example
     -------
@@ -235,6 +240,8 @@ def read_openpose(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | 
             logger.info("camera %s: no file for %d of %d frames (first: %d); read as no detection",
                         name, missing, len(frames), first)
     skel = resolve_skeleton(skeleton, root, lambda: _guess(files, frames, root))
+    provisional = _Loader(root, files, skel, frames)
+    skel = settle_layout(lambda f: provisional(f).poses, frames, skel, asked=skeleton is not None, where=root)
     return DetectionSequence(sub_rig, skel, frames, _Loader(root, files, skel, frames), source=str(root))
 
 
