@@ -1,10 +1,11 @@
 """Reconstruct a Pose2Sim project folder and write the pose-3d/*.trc files Pose2Sim's next steps read.
 
-A Pose2Sim project holds ``calibration/Calib*.toml``, ``pose/<camera>_json/`` (OpenPose JSON, one
-file per frame) and ``Config.toml`` (the frame rate). Without arguments this script writes a small
+A Pose2Sim project (a trial) holds ``pose/<camera>_json/`` (OpenPose JSON, one file per frame), its
+calibration in a folder named ``*calib*`` (``calibration/Calib*.toml``, or one level up in a
+session) and ``Config.toml`` (the frame rate, the pose model). Without arguments this script writes a small
 synthetic one (3 people, 4 cameras, 2 s; ``skeletrack synth --preset demo --out DIR`` writes the
 same), then treats it as you would your own: find the inputs, read them, reconstruct, and write one
-``.trc`` per person into ``pose-3d/``, named ``<project>_P<id>_<first>-<last>.trc``, y up, with the
+``.trc`` per person into ``pose-3d/``, named ``<trial>_P<n>_<first>-<end>.trc``, y up, with the
 marker names of Pose2Sim's OpenSim models, where Pose2Sim's filtering, marker augmentation and
 kinematics look for them. It then reads each file back and prints what a biomechanist checks
 first: how far and how fast each person walked, and the height of the nose.
@@ -30,15 +31,15 @@ from skeletrack.synthetic import make_scene
 
 
 def main(project: Path, fps: float | None) -> None:
-    calibration, pose = find_project_inputs(project)  # calibration/Calib*.toml, pose/
+    calibration, pose = find_project_inputs(project)  # a *calib* folder in or above the trial, pose/
     rig = read_calibration(calibration)
     detections = read_detections(pose, rig)  # camera folders matched to calibration cameras by name
-    # OpenPose files carry no frame rate: take Config.toml's (None when it says 'auto'). Tracking
-    # thresholds are speeds and the smoothness factors scale with the frame interval, so a wrong
-    # rate changes the result, and the .trc times need it.
-    detections.fps = fps or project_frame_rate(project)
-    if detections.fps is None:
-        raise SystemExit(f"{project / 'Config.toml'} gives no frame rate: pass --fps HZ")
+    # OpenPose files carry no frame rate: take the project's (Config.toml's, or its videos' for
+    # 'auto'; Pose2Sim's 30 fps, with a warning, without either). Tracking thresholds are speeds and
+    # the smoothness factors scale with the frame interval, so a wrong rate changes the result, and
+    # the .trc times need it.
+    rate = project_frame_rate(project)  # FrameRate(hz, source)
+    detections.fps = fps or rate.hz
     print(f"{project.name}: {len(detections.rig)} cameras, {len(detections)} frames at {detections.fps:g} fps")
 
     rec = reconstruct(detections)

@@ -121,18 +121,21 @@ def demo_project(tmp_path_factory):
 
 
 def test_pose2sim_project_gets_trc_files_in_pose_3d(demo_project):
-    from skeletrack.io.export import read_trc
+    from skeletrack.io.export import pose2sim_persons, read_trc
     from skeletrack.io.reconstruction import read_reconstruction
 
     root, proj = demo_project
     rec = read_reconstruction(proj / "pose-3d" / "skeletrack.json")
     trcs = sorted((proj / "pose-3d").glob("*.trc"))
     assert len(trcs) == len(rec.tracks) == 3
+    track_of = {n: tid for tid, n in pose2sim_persons(rec).items()}
+    assert sorted(track_of) == [1, 2, 3]
     for path in trcs:
         trc = read_trc(path)
         assert trc.rate == 30.0 and trc.units == "m"          # the rate of the project's Config.toml
-        tid = int(path.stem.split("_P")[1].split("_")[0])
-        track = rec.track(tid)
+        track = rec.track(track_of[int(path.stem.split("_P")[1].split("_")[0])])
+        # Pose2Sim's name: <trial>_P<n>_<first>-<one past the last>.trc
+        assert path.name == f"proj_P{path.stem.split('_P')[1].split('_')[0]}_{track.frames[0]}-{track.frames[-1] + 1}.trc"
         assert len(trc.frame_numbers) == len(track.frames)
         # Pose2Sim's axes: (X, Y, Z) = (y, z, x) of the world, height in Y.
         np.testing.assert_allclose(trc.points[:, :, 0], track.points[:, :, 1], atol=1e-5)
@@ -158,15 +161,23 @@ def test_csv_npz_and_c3d_hold_the_reconstruction(demo_project):
         assert c3d.fps == 30.0 and len(c3d.labels) == 3 * rec.skeleton.num_joints
 
 
-def test_reconstruct_without_a_frame_rate_refuses_trc_before_running(tmp_path):
+def test_reconstruct_without_a_frame_rate(tmp_path):
+    """A project without a rate takes Pose2Sim 0.10's 30 fps and says so; --trc without one refuses at once."""
+    from skeletrack.io.export import read_trc
+
     proj = tmp_path / "proj"
     assert main(["synth", "--preset", "clean", "--frames", "5", "--out", str(proj)]) == 0
     (proj / "Config.toml").unlink()
-    r = run("reconstruct", "-q", str(proj))
+    r = run("reconstruct", "-q", "--calibration", str(proj / "calibration" / "Calib_scene.toml"),
+            "--detections", str(proj / "pose"), "-o", str(tmp_path / "o.json"), "--trc", str(tmp_path / "trc"))
     assert r.returncode == 2 and "--fps" in r.stderr and "Traceback" not in r.stderr
-    assert not (proj / "pose-3d").exists()
+    assert not (tmp_path / "o.json").exists() and not (tmp_path / "trc").exists()
+    r = run("reconstruct", "-q", str(proj))
+    assert r.returncode == 0 and "WARNING" in r.stderr and "frame rate assumed 30 fps" in r.stderr
+    trcs = list((proj / "pose-3d").glob("*.trc"))
+    assert trcs and all(read_trc(t).rate == 30.0 for t in trcs)
     assert main(["reconstruct", "-q", str(proj), "--fps", "25"]) == 0
-    assert len(list((proj / "pose-3d").glob("*.trc"))) >= 1
+    assert all(read_trc(t).rate == 25.0 for t in (proj / "pose-3d").glob("*.trc"))
 
 
 def test_set_overrides_a_parameter_and_suggests_on_typos(tmp_path, capsys):

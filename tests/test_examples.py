@@ -115,7 +115,7 @@ def test_pose2sim_project(tmp_path):
     out = run(tmp_path, "pose2sim_project.py")
     pose3d = default_out(tmp_path) / "Demo_MultiPerson" / "pose-3d"
     tracks, files = figure(out, rf"(\d+) tracks, (\d+) \.trc files in {re.escape(str(pose3d))}\n")
-    trc_files = sorted(pose3d.glob("Demo_MultiPerson_P*_0-59.trc"))
+    trc_files = sorted(pose3d.glob("Demo_MultiPerson_P*_0-60.trc"))
     assert tracks == files == len(trc_files) == 3 and (pose3d / "skeletrack.json").is_file()
     assert read_trc(trc_files[0]).points.shape == (60, 25, 3)
     # Distances walked and nose heights against the truth of the scene the example writes.

@@ -25,7 +25,7 @@ from skeletrack.io import (
     write_trc,
     write_trc_files,
 )
-from skeletrack.io.export import POSE2SIM_MARKERS, TRC_FROM_WORLD, point_table
+from skeletrack.io.export import POSE2SIM_MARKERS, TRC_FROM_WORLD, point_table, pose2sim_persons
 from skeletrack.skeleton import get_skeleton
 from skeletrack.structures import Reconstruction, Track
 
@@ -185,12 +185,23 @@ def test_pose2sim_outputs(tmp_path, caplog):
     rec = make_rec()
     with caplog.at_level(logging.WARNING):
         paths = write_pose2sim_outputs(rec, project, FPS)
-    assert [p.name for p in paths] == ["Demo_MultiPerson_P1_3-8.trc", "Demo_MultiPerson_P4_5-9.trc"]
+    # Pose2Sim's names: persons from 1 (no assignments: by first frame), the range end-exclusive.
+    assert [p.name for p in paths] == ["Demo_MultiPerson_P1_3-9.trc", "Demo_MultiPerson_P2_5-10.trc"]
     assert all(p.parent == project / "pose-3d" for p in paths)
     assert "1 other .trc files (old_P9_0-5.trc" in caplog.text
     got = read_trc(paths[1])
-    assert got.orig_start_frame == 5 and got.name == "Demo_MultiPerson_P4_5-9.trc"
+    assert got.orig_start_frame == 5 and got.name == "Demo_MultiPerson_P2_5-10.trc"
     assert (project / "pose-3d" / "old_P9_0-5.trc").read_text() == "x"
+
+
+def test_pose2sim_persons_most_observed_first():
+    """P1 is the track most 2D poses fed; ties go to the earlier first frame, then the lower id."""
+    rec = make_rec(n_tracks=3)  # ids 1, 4, 7; first frames 3, 5, 7
+    assert pose2sim_persons(rec) == {1: 1, 4: 2, 7: 3}
+    rec.assignments = np.array([[5, 0, 0, 4], [6, 0, 0, 4], [7, 1, 0, 7], [7, 1, 1, -1]], dtype=np.int64)
+    assert pose2sim_persons(rec) == {4: 1, 7: 2, 1: 3}
+    rec.tracks[2].points[:] = np.nan  # no point: no person, no file
+    assert pose2sim_persons(rec) == {4: 1, 1: 2}
 
 
 def test_read_trc_rejects_other_files(tmp_path):

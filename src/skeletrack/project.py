@@ -1,10 +1,12 @@
 """Pose2Sim-layout project folders: finding their inputs and writing synthetic scenes as one.
 
-A Pose2Sim project holds ``calibration/Calib*.toml`` and ``pose/<camera>_json/*.json`` (one
-OpenPose JSON file per frame). ``skeletrack synth`` writes a scene in that layout plus
-``truth.json``, the scene's ground truth in the reconstruction schema (one track per person; the
-true person of every 2D pose in ``assignments``, null for false positives and fused poses without
-a 70 % majority).
+A Pose2Sim project (a trial) holds ``pose/<camera>_json/*.json`` (one OpenPose JSON file per
+frame), its calibration in a folder whose name contains "calib" (``calibration/Calib*.toml``, or
+one level up in a session), and ``Config.toml`` (:mod:`skeletrack.io.session` finds them as
+Pose2Sim does; :func:`project_frame_rate` is its frame rate and where that comes from).
+``skeletrack synth`` writes a scene in that layout plus ``truth.json``, the scene's ground truth in
+the reconstruction schema (one track per person; the true person of every 2D pose in
+``assignments``, null for false positives and fused poses without a 70 % majority).
 """
 
 from __future__ import annotations
@@ -15,64 +17,32 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .io.session import FrameRate, project_frame_rate, read_trial
 from .structures import Reconstruction, Track
 
-__all__ = ["find_project_inputs", "project_frame_rate", "truth_reconstruction", "write_scene", "export_openpose"]
+__all__ = ["find_project_inputs", "project_frame_rate", "FrameRate", "truth_reconstruction", "write_scene",
+           "export_openpose"]
 
 
 def find_project_inputs(project: str | os.PathLike) -> tuple[Path, Path]:
-    """The calibration file and the pose folder of a Pose2Sim project.
+    """The calibration and the pose folder of a Pose2Sim trial, found as Pose2Sim finds them.
+
+    The calibration is in a folder whose name contains "calib", in the trial or above it up to its
+    session (:func:`skeletrack.io.session.read_trial`, which also gives the configuration chain,
+    the pose model and the frame range).
+
+    Returns
+    -------
+    (calibration, pose)
+        A ``.toml`` file (or a folder of ``intri.yml`` + ``extri.yml``), and ``pose/``.
 
     Raises
     ------
     InputError
-        When the folder is missing, has no ``calibration/*.toml`` or no ``pose/`` folder, or has
-        several calibration files.
+        When the folder is missing, has no ``pose/`` folder, no calibration, or several.
     """
-    root = Path(project)
-    if not root.is_dir():
-        raise InputError("project folder not found", root)
-    calib_dir = root / "calibration"
-    tomls = sorted(calib_dir.glob("*.toml")) if calib_dir.is_dir() else []
-    if not tomls:
-        raise InputError("a Pose2Sim project needs calibration/Calib*.toml", root)
-    preferred = [p for p in tomls if p.name.lower().startswith("calib")]
-    tomls = preferred or tomls
-    if len(tomls) > 1:
-        names = ", ".join(p.name for p in tomls)
-        raise InputError(f"several calibration files ({names}); pass one with --calibration", calib_dir)
-    pose = root / "pose"
-    if not pose.is_dir():
-        raise InputError("a Pose2Sim project needs a pose/ folder of <camera>_json subfolders", root)
-    return tomls[0], pose
-
-
-def project_frame_rate(project: str | os.PathLike) -> float | None:
-    """The frame rate a Pose2Sim project's ``Config.toml`` gives (``[project] frame_rate``).
-
-    None when the file or the key is missing, or the rate is ``'auto'`` (Pose2Sim then reads it
-    from the videos, which skeletrack does not have).
-
-    Raises
-    ------
-    InputError
-        For a ``Config.toml`` that is not valid TOML or a rate that is not a positive number.
-    """
-    import tomllib
-
-    path = Path(project) / "Config.toml"
-    if not path.is_file():
-        return None
-    try:
-        with open(path, "rb") as fh:
-            rate = tomllib.load(fh).get("project", {}).get("frame_rate")
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"not valid TOML ({exc})", path) from None
-    if rate is None or (isinstance(rate, str) and rate.strip().lower() == "auto"):
-        return None
-    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
-        raise InputError(f"[project] frame_rate must be a positive number or 'auto'; got {rate!r}", path)
-    return float(rate)
+    trial = read_trial(project, pose_model=False)
+    return trial.calibration, trial.pose
 
 
 def truth_reconstruction(scene) -> Reconstruction:

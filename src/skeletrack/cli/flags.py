@@ -25,9 +25,10 @@ input layout:
                  mmpose/rtmlib (one file or one folder per camera; 25-point files need
                  --skeleton), a VoxelPose prediction .pkl, or a 4D Association detection/
                  folder of bottom-up candidates
-  PROJECT_DIR    a Pose2Sim project: calibration/Calib*.toml and pose/<camera>_json/; the
-                 frame rate comes from its Config.toml, and the per-person .trc files go
-                 into PROJECT_DIR/pose-3d/ as Pose2Sim writes them
+  PROJECT_DIR    a Pose2Sim trial (pose/<camera>_json/), its calibration in a folder named
+                 *calib* in it or above it, its Config.toml chain (frame_rate, pose_model,
+                 frame_range); the per-person .trc files go into PROJECT_DIR/pose-3d/ as
+                 Pose2Sim names them. A session or participant folder: each trial in it
 """
 
 

@@ -10,7 +10,7 @@ __all__ = ["load_inputs", "frame_range", "configuration"]
 def load_inputs(args):
     from ..io import read_calibration, read_detections
     from ..io.layout import LayoutError
-    from ..project import find_project_inputs
+    from ..io.session import read_trial
     from ..skeleton import get_skeleton
 
     skeleton = origin = None
@@ -20,11 +20,14 @@ def load_inputs(args):
         except ValueError as exc:
             raise InputError(f"--skeleton: {exc}") from None
         origin = f"--skeleton {args.skeleton}"
-    calibration, detections = args.calibration, args.detections
+    calibration, detections, frames, frames_from = args.calibration, args.detections, None, None
     if args.project:
-        calib_p, pose_p = find_project_inputs(args.project)
-        calibration = calibration or calib_p
-        detections = detections or pose_p
+        trial = read_trial(args.project, pose_model=skeleton is None)  # --skeleton replaces pose_model
+        calibration = calibration or trial.calibration
+        detections = detections or trial.pose
+        if trial.skeleton is not None:
+            skeleton, origin = get_skeleton(trial.skeleton), trial.sources["skeleton"]
+        frames, frames_from = trial.frame_range, trial.sources.get("frame_range")
     if not calibration or not detections:
         raise InputError("give --calibration and --detections, or a Pose2Sim PROJECT_DIR")
     rig = read_calibration(calibration, format=args.calibration_format)
@@ -35,6 +38,11 @@ def load_inputs(args):
                          exc.path) from None
     if args.frames:
         seq = seq.select(frame_range(args.frames, seq.frames))
+    elif frames is not None:
+        wanted = [f for f in seq.frames if frames[0] <= f < frames[1]]
+        if not wanted:
+            raise InputError(f"{frames_from} selects none of the frames {seq.frames[0]}..{seq.frames[-1]}")
+        seq = seq.select(wanted)
     return seq
 
 

@@ -25,13 +25,15 @@ def add_reconstruct(sub, shared: Parents) -> None:
                        description="Associate, triangulate and write 3D skeletons.",
                        epilog=LAYOUT + "\nexamples:\n"
                        "  skeletrack reconstruct --calibration calib.toml --detections pose/ -o out.json\n"
-                       "  skeletrack reconstruct my_pose2sim_project/\n")
-    r.add_argument("project", nargs="?", metavar="PROJECT_DIR", help="a Pose2Sim-layout project folder")
+                       "  skeletrack reconstruct my_pose2sim_project/\n"
+                       "  skeletrack reconstruct S00_Demo_Session/   # every trial of a Pose2Sim session\n")
+    r.add_argument("project", nargs="?", metavar="PROJECT_DIR",
+                   help="a Pose2Sim trial folder, or a session or participant folder (each trial in it)")
     r.add_argument("--no-refine", action="store_true", help="skip the factor-graph refinement: plain triangulation")
     r.add_argument("--stream", action="store_true",
                    help="write -o OUT.csv frame by frame in bounded memory (tracking and filters, no refinement)")
     r.add_argument("--fps", type=float, metavar="HZ",
-                   help="frame rate of the input (default: from the input or the project's Config.toml)")
+                   help="frame rate of the input (default: from the input, or a project's Config.toml or videos)")
     r.add_argument("-o", "--output", metavar="OUT.json", help="output file (default for a project: pose-3d/skeletrack.json)")
     r.add_argument("--trc", metavar="DIR", help="also write one OpenSim .trc per track into DIR (needs the frame rate)")
     r.add_argument("--c3d", metavar="FILE", help="also write all tracks as one .c3d (pip install \"skeletrack[c3d]\")")
@@ -44,6 +46,31 @@ def add_reconstruct(sub, shared: Parents) -> None:
 
 
 def cmd_reconstruct(args) -> int:
+    if args.project:  # a Pose2Sim session or participant folder: each trial below it
+        from ..io.session import find_trials
+
+        trials = find_trials(args.project)
+        if len(trials) > 1:
+            return _reconstruct_session(args, trials)
+        args = argparse.Namespace(**{**vars(args), "project": str(trials[0])})
+    return _reconstruct(args)
+
+
+def _reconstruct_session(args, trials) -> int:
+    """``reconstruct SESSION_DIR``: every trial in turn, each into its own pose-3d/."""
+    single = [flag for flag, value in (("-o", args.output), ("--trc", args.trc), ("--c3d", args.c3d),
+                                       ("--csv", args.csv), ("--npz", args.npz), ("--rerun", args.rerun),
+                                       ("--checkpoint", args.checkpoint), ("--stream", args.stream)) if value]
+    if single:
+        raise InputError(f"{args.project} holds {len(trials)} trials, each written into its own pose-3d/: "
+                         f"drop {', '.join(single)}, or give one trial")
+    for k, trial in enumerate(trials, 1):
+        print(f"trial {k}/{len(trials)}: {trial}")
+        _reconstruct(argparse.Namespace(**{**vars(args), "project": str(trial)}))
+    return 0
+
+
+def _reconstruct(args) -> int:
     from ..io.reconstruction import write_reconstruction
 
     config = configuration(args)  # before reading inputs: a typo in the config fails at once
@@ -79,13 +106,18 @@ def cmd_reconstruct(args) -> int:
     if fps is None and config.tracking.enabled:
         print(f"frame rate: not given by the input; tracking and refinement assumed {config.tracking.fps:g} Hz "
               "(tracking.fps; --fps HZ sets it)")
+    if pose3d:
+        from ..io.export import pose2sim_persons
+
+        print("Pose2Sim persons: " + ", ".join(f"P{n} = track {t}" for t, n in
+                                                sorted(pose2sim_persons(rec).items(), key=lambda kv: kv[1])))
     for path in written:
         print(f"wrote {path}")
     return 0
 
 
 def _fps(args, seq) -> float | None:
-    """The input's frame rate: --fps, else the detections', else a Pose2Sim project's Config.toml."""
+    """The input's frame rate: --fps, else the detections', else a Pose2Sim trial's (project_frame_rate)."""
     from ..project import project_frame_rate
 
     if getattr(args, "fps", None) is not None:
@@ -94,8 +126,10 @@ def _fps(args, seq) -> float | None:
         return float(args.fps)
     if seq.fps:
         return float(seq.fps)
-    if getattr(args, "project", None):
-        return project_frame_rate(args.project)
+    if getattr(args, "project", None):  # a Pose2Sim trial's rate, and where it comes from
+        rate = project_frame_rate(args.project)
+        log.info("frame rate %g fps: %s", rate.hz, rate.source)
+        return rate.hz
     return None
 
 

@@ -18,7 +18,7 @@ from .c3d import C3dData, read_c3d, write_c3d
 from .common import PointTable, point_table
 from .csvfile import CsvStream, read_csv, write_csv
 from .npz import read_npz, write_npz
-from .pose2sim import write_pose2sim_outputs
+from .pose2sim import pose2sim_persons, write_pose2sim_outputs
 from .trc import POSE2SIM_MARKERS, TRC_FROM_WORLD, TrcData, read_trc, write_trc, write_trc_files
 
 __all__ = [
@@ -40,4 +40,5 @@ __all__ = [
     "write_npz",
     "read_npz",
     "write_pose2sim_outputs",
+    "pose2sim_persons",
 ]

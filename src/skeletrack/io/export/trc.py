@@ -210,10 +210,13 @@ def write_trc_files(
                              marker_names=marker_names, y_up=y_up)
 
 
-def _write_track_trcs(rec: Reconstruction, path_of, fps: float, **kwargs) -> list[Path]:
-    """One :func:`write_trc` per track with a triangulated point, by ascending id, to ``path_of(track)``."""
+def _write_track_trcs(rec: Reconstruction, path_of, fps: float, order=None, **kwargs) -> list[Path]:
+    """One :func:`write_trc` per track with a triangulated point, to ``path_of(track)``: by ascending id,
+    or by the track ids of ``order``."""
     written = []
-    for track in sorted(rec.tracks, key=lambda t: int(t.id)):
+    by_id = {int(t.id): t for t in rec.tracks}
+    tracks = sorted(rec.tracks, key=lambda t: int(t.id)) if order is None else [by_id[i] for i in order]
+    for track in tracks:
         if not np.any(np.isfinite(np.asarray(track.points, dtype=float))):
             logger.info("track %d has no triangulated point; no .trc written", track.id)
             continue
