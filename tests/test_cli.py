@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,10 +32,39 @@ def test_reconstruct_project_folder(tmp_path):
     assert (tmp_path / "proj" / "pose-3d" / "skeletrack.json").is_file()
 
 
-def test_demo_prints_accuracy():
-    r = run("demo", "-q")
-    assert r.returncode == 0, r.stderr
-    assert "MPJPE" in r.stdout and "F1" in r.stdout
+def test_demo_leaves_a_folder_a_picture_and_commands_that_work(tmp_path, monkeypatch, capsys):
+    """`skeletrack demo` writes ./skeletrack-demo/ and leaves it, with a picture of one frame; the
+    commands it prints run as printed; it writes a previous demo's folder again, never someone else's."""
+    import os
+    import shlex
+
+    import cv2
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["demo", "-q"]) == 0
+    out = capsys.readouterr().out
+    assert "MPJPE" in out and "F1" in out and "written as a Pose2Sim project in skeletrack-demo/" in out
+    folder = tmp_path / "skeletrack-demo"
+    assert {"calibration", "pose", "Config.toml", "truth.json", "reconstruction.json", "frame30.png",
+            "skeletrack-demo.txt"} <= set(os.listdir(folder))
+    picture = cv2.imread(str(folder / "frame30.png"))
+    assert picture.shape == (540, 960, 3) and _differs_from_background(picture)
+    assert "look at it: skeletrack-demo/frame30.png (frame 30" in out
+    commands = [ln.strip() for ln in out.splitlines() if ln.startswith("  skeletrack ")]
+    assert [c.split()[1] for c in commands] == ["render", "plot"]
+    documented = (Path(__file__).resolve().parents[1] / "docs" / "outputs.md").read_text()
+    assert all(c.split("  #")[0] in documented for c in commands)  # docs/outputs.md shows them
+    for command in commands:
+        assert main(shlex.split(command, comments=True)[1:]) == 0, command
+    assert cv2.VideoCapture(str(folder / "demo.mp4")).get(cv2.CAP_PROP_FRAME_COUNT) == 60
+    assert cv2.imread(str(folder / "skeletons.png")) is not None
+    assert main(["demo", "-q", "--seed", "1"]) == 0  # a previous demo's folder: written again
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    assert main(["demo", "-q", "--out", str(mine)]) == 2
+    assert "not empty and not a previous demo's folder" in capsys.readouterr().err
+    assert os.listdir(mine) == ["notes.txt"]
 
 
 def test_errors_are_one_line_with_exit_2(tmp_path):
@@ -161,22 +191,25 @@ def test_csv_npz_and_c3d_hold_the_reconstruction(demo_project):
         assert c3d.fps == 30.0 and len(c3d.labels) == 3 * rec.skeleton.num_joints
 
 
-def test_reconstruct_without_a_frame_rate(tmp_path):
+def test_reconstruct_without_a_frame_rate(tmp_path, capsys, caplog):
     """A project without a rate takes Pose2Sim 0.10's 30 fps and says so; --trc without one refuses at once."""
+    import logging
+
     from skeletrack.io.export import read_trc
 
     proj = tmp_path / "proj"
     assert main(["synth", "--preset", "clean", "--frames", "5", "--out", str(proj)]) == 0
     (proj / "Config.toml").unlink()
-    r = run("reconstruct", "-q", "--calibration", str(proj / "calibration" / "Calib_scene.toml"),
-            "--detections", str(proj / "pose"), "-o", str(tmp_path / "o.json"), "--trc", str(tmp_path / "trc"))
-    assert r.returncode == 2 and "--fps" in r.stderr and "Traceback" not in r.stderr
+    assert main(["reconstruct", "-q", "--calibration", str(proj / "calibration" / "Calib_scene.toml"),
+                 "--detections", str(proj / "pose"), "-o", str(tmp_path / "o.json"), "--trc", str(tmp_path / "trc")]) == 2
+    assert "--trc need the frame rate: give --fps HZ" in capsys.readouterr().err
     assert not (tmp_path / "o.json").exists() and not (tmp_path / "trc").exists()
-    r = run("reconstruct", "-q", str(proj))
-    assert r.returncode == 0 and "WARNING" in r.stderr and "frame rate assumed 30 fps" in r.stderr
+    with caplog.at_level(logging.WARNING):
+        assert main(["reconstruct", "-q", "--no-refine", str(proj)]) == 0
+    assert any(r.levelname == "WARNING" and "frame rate assumed 30 fps" in r.getMessage() for r in caplog.records)
     trcs = list((proj / "pose-3d").glob("*.trc"))
     assert trcs and all(read_trc(t).rate == 30.0 for t in trcs)
-    assert main(["reconstruct", "-q", str(proj), "--fps", "25"]) == 0
+    assert main(["reconstruct", "-q", "--no-refine", str(proj), "--fps", "25"]) == 0
     assert all(read_trc(t).rate == 25.0 for t in (proj / "pose-3d").glob("*.trc"))
 
 

@@ -3,7 +3,6 @@ reconstruction scored against it."""
 
 from __future__ import annotations
 
-import tempfile
 import time
 from pathlib import Path
 
@@ -79,17 +78,27 @@ def cmd_synth(args) -> int:
     return 0
 
 
+#: The file that marks a folder as written by ``skeletrack demo`` (which may then write it again).
+DEMO_MARK = "skeletrack-demo.txt"
+DEMO_DIR = "skeletrack-demo"
+
+
 def add_demo(sub, shared: Parents) -> None:
     """The ``demo`` subcommand's parser."""
     d = sub.add_parser("demo", parents=[shared.common, shared.configuration],
                        help="run the whole pipeline on a bundled synthetic scene",
-                       description="Generate a small synthetic scene, reconstruct it from disk and score it.")
-    d.add_argument("--out", metavar="DIR", help="keep the scene and results here (default: a temporary folder)")
+                       description="Generate a small synthetic scene, write it as a Pose2Sim project, reconstruct it "
+                       "from disk, score it, and draw one frame; the folder stays, with the commands that render "
+                       "and plot the whole sequence.")
+    d.add_argument("--out", metavar="DIR", default=DEMO_DIR,
+                   help=f"the folder to write (default: ./{DEMO_DIR}/); new, empty, or a previous demo's")
     d.add_argument("--seed", type=int, default=0)
     d.set_defaults(func=cmd_demo)
 
 
 def cmd_demo(args) -> int:
+    import shlex
+
     from ..evaluation import evaluate_files
     from ..io import read_calibration, read_detections
     from ..io.reconstruction import write_reconstruction
@@ -97,34 +106,69 @@ def cmd_demo(args) -> int:
     from ..synthetic import make_scene
 
     t0 = time.perf_counter()
-    tmp = None
-    if args.out is None:
-        tmp = tempfile.TemporaryDirectory(prefix="skeletrack-demo-")
-        out_dir = Path(tmp.name)
-    else:
-        out_dir = Path(args.out)
-    try:
-        scene = make_scene("demo", seed=args.seed)
-        paths = write_scene(scene, out_dir)
-        print(f"skeletrack demo: a synthetic scene of {len(scene.person_ids)} people walking, seen by "
-              f"{len(scene.rig)} cameras for {len(scene.detections)} frames, with detector noise, "
-              f"missing joints, swaps, splits and false positives")
-        print(f"  written as a Pose2Sim project in {out_dir}")
-        rig = read_calibration(paths["calibration"])
-        seq = read_detections(paths["detections"], rig)
-        rec, seconds = run_reconstruct(seq, configuration(args), args.quiet)
-        out = out_dir / "reconstruction.json"
-        write_reconstruction(rec, out)
-        print("reconstruction:")
-        for line in summary_lines(rec, seconds):
-            print("  " + line)
-        print("accuracy against the scene's ground truth:")
-        for line in _report_text(evaluate_files(out, paths["truth"])).splitlines():
-            print("  " + line)
-        if tmp is None:
-            print(f"  output: {out}")
-        print(f"demo finished in {time.perf_counter() - t0:.1f} s")
-    finally:
-        if tmp is not None:
-            tmp.cleanup()
+    out_dir = Path(args.out)
+    _check_demo_folder(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / DEMO_MARK).write_text("A folder written by `skeletrack demo` (which may write it again).\n")
+    scene = make_scene("demo", seed=args.seed)
+    paths = write_scene(scene, out_dir)
+    print(f"skeletrack demo: a synthetic scene of {len(scene.person_ids)} people walking, seen by "
+          f"{len(scene.rig)} cameras for {len(scene.detections)} frames, with detector noise, "
+          f"missing joints, swaps, splits and false positives")
+    print(f"  written as a Pose2Sim project in {out_dir}/")
+    rig = read_calibration(paths["calibration"])
+    seq = read_detections(paths["detections"], rig)
+    rec, seconds = run_reconstruct(seq, configuration(args), args.quiet)
+    out = write_reconstruction(rec, out_dir / "reconstruction.json")
+    print("reconstruction:")
+    for line in summary_lines(rec, seconds):
+        print("  " + line)
+    print("accuracy against the scene's ground truth:")
+    for line in _report_text(evaluate_files(out, paths["truth"])).splitlines():
+        print("  " + line)
+    frame = rec.frames[len(rec.frames) // 2]
+    picture = _demo_picture(rec, rig, frame, out_dir / f"frame{frame}.png")
+    q = shlex.quote
+    plot_note = "" if _has("matplotlib") else '  # needs matplotlib: pip install "skeletrack[viz]"'
+    commands = [f"skeletrack render {q(str(out))} {q(str(out_dir))} -o {q(str(out_dir / 'demo.mp4'))}",
+                f"skeletrack plot skeletons {q(str(out))} {q(str(out_dir))} -o {q(str(out_dir / 'skeletons.png'))}"
+                + plot_note]
+    print(f"look at it: {picture} (frame {frame}, every camera, the skeletons reprojected with their ids);")
+    print("the whole sequence as a video, and the 3D skeletons of three frames:")
+    for command in commands:
+        print("  " + command)
+    (out_dir / DEMO_MARK).write_text(
+        "A folder written by `skeletrack demo` (which may write it again):\n"
+        f"  calibration/, pose/, Config.toml: the scene as a Pose2Sim project; truth.json: its ground truth\n"
+        f"  reconstruction.json: skeletrack's reconstruction; {picture.name}: one frame drawn\n"
+        "Render and plot it:\n" + "".join(f"  {c}\n" for c in commands))
+    print(f"demo finished in {time.perf_counter() - t0:.1f} s")
     return 0
+
+
+def _check_demo_folder(out_dir: Path) -> None:
+    """A new or empty folder, or a previous demo's: never someone else's files."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError("the demo writes a folder, and this is a file: give another --out DIR", out_dir)
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not (out_dir / DEMO_MARK).is_file():
+        raise InputError(f"not empty and not a previous demo's folder (no {DEMO_MARK}): give a new or empty "
+                         "--out DIR", out_dir)
+
+
+def _demo_picture(rec, rig, frame: int, path: Path) -> Path:
+    """The grid of every camera at one frame, skeletons reprojected (viz.render.render_grid), as PNG."""
+    import cv2
+
+    from ..io.export import atomic_write_bytes
+    from ..viz.render import render_grid
+
+    ok, data = cv2.imencode(".png", render_grid(rec, rig, frame, width=480))
+    if not ok:
+        raise InputError("could not encode the picture", path)
+    return atomic_write_bytes(path, data.tobytes())
+
+
+def _has(module: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(module) is not None
