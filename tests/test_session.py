@@ -72,14 +72,16 @@ def write_trial(scene, trial: Path, layout: str = "body25b", config: str | None 
     return trial
 
 
-def write_session(scene, root: Path, trials=(TRIAL,), session_config: str = SESSION_CONFIG) -> Path:
+def write_session(scene, root: Path, trials=(TRIAL,), session_config: str = SESSION_CONFIG, *,
+                  names=("S00_Session", "S00_P01_Participant", "Calib_scene.toml")) -> Path:
     """A Pose2Sim session as the demo lays it out: the calibration in the session folder, two levels up."""
-    session = root / "S00_Session"
-    participant = session / "S00_P01_Participant"
+    session_name, participant_name, calib_name = names
+    session = root / session_name
+    participant = session / participant_name
     participant.mkdir(parents=True)
     (session / "Config.toml").write_text(session_config)
     (participant / "Config.toml").write_text(PARTICIPANT_CONFIG)
-    write_calibration_toml(scene.rig, session / "S00_Calibration" / "Calib_scene.toml")
+    write_calibration_toml(scene.rig, session / "S00_Calibration" / calib_name)
     for name in trials:
         write_trial(scene, participant / name)
     return session
@@ -320,15 +322,12 @@ def test_pose2sim_page_commands_run_as_printed(scene, tmp_path, monkeypatch, cap
 
     commands = _page_commands()
     assert len(commands) == 2 and all("S00_Demo_Session" in c for c in commands)
-    session = tmp_path / "S00_Demo_Session"
-    participant = session / "S00_P01_MultiParticipants"
-    participant.mkdir(parents=True)
-    (session / "Config.toml").write_text(SESSION_CONFIG)
-    (participant / "Config.toml").write_text(PARTICIPANT_CONFIG)
-    write_calibration_toml(scene.rig, session / "S00_Calibration" / "Calib_qualisys.toml")
-    trial = write_trial(scene, participant / "S00_P01_T02_Participants1-2")
-    (participant / "S00_P01_T00_StaticTrialParticipant1").mkdir()
-    (participant / "S00_P01_T00_StaticTrialParticipant1" / "Config.toml").write_text(TRIAL_CONFIG)
+    session = write_session(scene, tmp_path, trials=(DEMO_TRIAL.name,),
+                            names=(DEMO_SESSION.name, DEMO_TRIAL.parent.name, "Calib_qualisys.toml"))
+    trial = session / DEMO_TRIAL
+    static = trial.parent / "S00_P01_T00_StaticTrialParticipant1"  # no poses: skipped
+    static.mkdir()
+    (static / "Config.toml").write_text(TRIAL_CONFIG)
     monkeypatch.chdir(tmp_path)
     for command in commands:
         assert main(shlex.split(command)[1:]) == 0, command
