@@ -155,7 +155,11 @@ def test_session_folder_runs_each_trial(scene, tmp_path, capsys, caplog):
     (session / "Config.toml").write_text(SESSION_CONFIG.replace("exclude_from_batch = []",
                                                                 "exclude_from_batch = ['S00_P01_Participant/S00_P01_T02_Again']"))
     assert find_trials(session) == [trial_of(session)]
-    assert find_trials(trial_of(session)) == [trial_of(session)]
+    assert find_trials(session / "S00_P01_Participant") == [trial_of(session)]  # the session's list applies
+    (session / "Config.toml").write_text(SESSION_CONFIG.replace("exclude_from_batch = []",
+                                                                f"exclude_from_batch = ['{TRIAL}']"))
+    assert find_trials(session) == [trial_of(session, "S00_P01_T02_Again")]
+    assert find_trials(trial_of(session)) == [trial_of(session)]  # a trial given itself is run
 
 
 # ----- frame rate, frame range, pose model -------------------------------------------------------

@@ -41,8 +41,10 @@ VOTE_RATIO = 0.5
 #: Decisive poses the winning layout needs, and its share of them.
 MIN_VOTES = 3
 MIN_SHARE = 0.9
-#: Frames sampled, evenly over the sequence (every camera of each).
+#: Frames sampled, evenly over the sequence (every camera of each), in an order that spreads them
+#: (:func:`_spread`); sampling stops early once this many poses have voted, all for one layout.
 SAMPLE_FRAMES = 24
+UNANIMOUS_VOTES = 40
 #: A keypoint counts when its confidence is above this.
 MIN_CONFIDENCE = 0.1
 #: A pose counts when it has at least this many keypoints.
@@ -199,6 +201,23 @@ def layout_evidence(frames: Sequence[Sequence[np.ndarray]], candidates: Sequence
     return LayoutEvidence({s.name: int(n) for s, n in zip(candidates, counts) if n}, examined, len(frames))
 
 
+def _spread(items: Sequence) -> list:
+    """``items`` reordered so that every prefix is spread over them: first, last, middle, quarters..."""
+    n = len(items)
+    order, seen, step = [], set(), n
+    while len(order) < n:
+        for k in range(0, n, max(step, 1)):
+            j = min(k, n - 1)
+            if j not in seen:
+                seen.add(j)
+                order.append(j)
+        if n - 1 not in seen:
+            seen.add(n - 1)
+            order.append(n - 1)
+        step //= 2
+    return [items[j] for j in order]
+
+
 def settle_layout(
     load: Callable[[int], Sequence[np.ndarray]],
     frames: Sequence[int],
@@ -214,8 +233,9 @@ def settle_layout(
     load : callable(frame) -> sequence of (D, K, 3) arrays
         The poses of every camera in a frame.
     frames : sequence of int
-        The frames available; :data:`SAMPLE_FRAMES` of them, spread evenly, are examined (a frame
-        whose files cannot be read is left out: its error comes when the frame is read).
+        The frames available; :data:`SAMPLE_FRAMES` of them, spread evenly, are examined, fewer
+        when the first :data:`UNANIMOUS_VOTES` decisive poses all agree (a frame whose files
+        cannot be read is left out: its error comes when the frame is read).
     skeleton : Skeleton
         The layout asked for, or the provisional one read from the keypoint count.
     asked : bool
@@ -241,13 +261,20 @@ def settle_layout(
     if not candidates or not frames:
         return skeleton
     pick = np.unique(np.linspace(0, len(frames) - 1, min(len(frames), SAMPLE_FRAMES)).round().astype(int))
-    sample = []
-    for i in pick:
+    votes: dict[str, int] = {}
+    poses = examined = 0
+    for i in _spread(pick):
         try:
-            sample.append(load(frames[i]))
+            one = layout_evidence([load(frames[i])], candidates)
         except InputError as exc:  # a bad file is reported when its frame is read, if it is
             logger.debug("%s: frame %d not examined for the layout: %s", where, frames[i], exc)
-    evidence = layout_evidence(sample, candidates)
+            continue
+        for name, n in one.votes.items():
+            votes[name] = votes.get(name, 0) + n
+        poses, examined = poses + one.poses, examined + 1
+        if len(votes) == 1 and sum(votes.values()) >= UNANIMOUS_VOTES:
+            break  # enough, and not one pose against
+    evidence = LayoutEvidence(votes, poses, examined)
     winner = evidence.winner()
     names = " or ".join(s.name for s in candidates)
     if winner is not None:

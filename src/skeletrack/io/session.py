@@ -188,8 +188,8 @@ def find_trials(path: str | os.PathLike) -> list[Path]:
 
     A trial holds ``pose/`` (or ``pose-sync/``). Below a session, calibration folders and the
     folders of trials are not searched; folders with a ``Config.toml`` but no ``pose/`` are skipped
-    with a WARNING; trials named in ``[project] exclude_from_batch`` (by name, or by path from
-    ``path``) are left out, logged at INFO.
+    with a WARNING; trials named in ``[project] exclude_from_batch`` (by name, or by a path such as
+    ``participant/trial``, which the trial's path ends with) are left out, logged at INFO.
 
     Returns
     -------
@@ -208,17 +208,19 @@ def find_trials(path: str | os.PathLike) -> list[Path]:
     if _pose_dir(root) is not None:
         return [root]
     config, _, _ = read_config_chain(root)
-    excluded = {str(e).strip("/") for e in (config.get("project", {}).get("exclude_from_batch") or [])}
+    # Entries are trial names or paths ('participant/trial'): a trial whose path ends with one is out.
+    excluded = [Path(str(e).strip("/")).parts for e in (config.get("project", {}).get("exclude_from_batch") or [])]
     trials = []
     for here, dirs, files in os.walk(root):
         here_p = Path(here)
-        dirs[:] = sorted(d for d in dirs if not d.startswith(".") and "calib" not in d.lower())
+        # Not into calibration folders (their image folders can be large), unless one is a trial.
+        dirs[:] = sorted(d for d in dirs if not d.startswith(".")
+                         and ("calib" not in d.lower() or _pose_dir(here_p / d) is not None))
         if here_p == root:
             continue
         if _pose_dir(here_p) is not None:
             dirs[:] = []
-            rel = here_p.relative_to(root).as_posix()
-            if here_p.name in excluded or rel in excluded:
+            if any(parts and here_p.parts[-len(parts):] == parts for parts in excluded):
                 logger.info("%s: in [project] exclude_from_batch; skipped", here_p)
             else:
                 trials.append(here_p)
