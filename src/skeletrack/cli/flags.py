@@ -22,9 +22,9 @@ input layout:
   --detections   a folder with one subfolder of OpenPose JSON files per camera
                  (cam01_json/cam01.000012.json or *_000000000012_keypoints.json; subfolders
                  are matched to calibration cameras by name), COCO-keypoint JSON from
-                 mmpose/rtmlib (one file or one folder per camera; 25-point files need
-                 --skeleton), a VoxelPose prediction .pkl, or a 4D Association detection/
-                 folder of bottom-up candidates
+                 mmpose/rtmlib (one file or one folder per camera; BODY_25 and BODY_25B
+                 are told apart from the poses), a VoxelPose prediction .pkl, or a 4D
+                 Association detection/ folder of bottom-up candidates
   PROJECT_DIR    a Pose2Sim trial (pose/<camera>_json/), its calibration in a folder named
                  *calib* in it or above it, its Config.toml chain (frame_rate, pose_model,
                  frame_range); the per-person .trc files go into PROJECT_DIR/pose-3d/ as
@@ -64,7 +64,7 @@ def parents() -> Parents:
     inputs.add_argument("--detections", metavar="PATH")
     inputs.add_argument("--format", metavar="F", help="force a detection format (openpose, coco, voxelpose, bottomup)")
     inputs.add_argument("--skeleton", metavar="NAME",
-                        help="keypoint layout (body25, body25b, coco17, halpe26, coco133, shelf14); guessed when unambiguous")
+                        help="keypoint layout (body25, body25b, coco17, halpe26, coco133, shelf14); default: from the keypoint count and, for 25, the poses")
     inputs.add_argument("--frames", metavar="A:B", help="process frames A..B-1 only")
 
     configuration = _family()
