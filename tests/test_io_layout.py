@@ -114,7 +114,8 @@ def test_coco_json_with_25_points_is_read_in_its_layout(scene, tmp_path):
         results = []
         for f in _frames(scene, "body25b"):
             for pose in np.nan_to_num(f.poses[c], nan=0.0):
-                results.append({"image_id": f.frame, "category_id": 1, "score": 0.9, "keypoints": pose.ravel().tolist()})
+                results.append({"image_id": f.frame, "category_id": 1, "score": 0.9,
+                                "keypoints": pose.ravel().tolist()})
         (folder / f"{cam}.json").write_text(json.dumps(results))
     assert read_coco(folder, scene.rig).skeleton.name == "body25b"
     with pytest.raises(LayoutError, match="the detections are body25b, not body25"):

@@ -123,7 +123,8 @@ def test_trial_of_a_session_with_no_flags(scene, tmp_path, capsys):
 def test_read_trial_says_where_everything_comes_from(scene, tmp_path):
     session = write_session(scene, tmp_path)
     t = read_trial(trial_of(session))
-    assert t.session == session.resolve() and t.calibration == session.resolve() / "S00_Calibration" / "Calib_scene.toml"
+    assert t.session == session.resolve()
+    assert t.calibration == session.resolve() / "S00_Calibration" / "Calib_scene.toml"
     assert [p.parent.name for p in t.configs] == ["S00_Session", "S00_P01_Participant", TRIAL]
     assert t.pose == trial_of(session) / "pose" and t.skeleton == "body25b" and t.frame_range is None
     assert t.sources["skeleton"] == f"pose_model = 'BODY_25B' in {session.resolve() / 'Config.toml'}"
@@ -133,7 +134,8 @@ def test_read_trial_says_where_everything_comes_from(scene, tmp_path):
     assert project_frame_rate(trial_of(session)) == (60.0, f"frame_rate = 60 in {session.resolve() / 'Config.toml'}")
     assert find_project_inputs(trial_of(session)) == (t.calibration, t.pose)
     # a deeper file overrides the rate
-    (trial_of(session) / "Config.toml").write_text(TRIAL_CONFIG.replace("multi_person", "frame_rate = 50\nmulti_person"))
+    (trial_of(session) / "Config.toml").write_text(TRIAL_CONFIG.replace("multi_person",
+                                                                        "frame_rate = 50\nmulti_person"))
     assert project_frame_rate(trial_of(session)).hz == 50.0
 
 
@@ -152,8 +154,8 @@ def test_session_folder_runs_each_trial(scene, tmp_path, capsys, caplog):
     assert main(["reconstruct", "-q", str(session), "-o", str(tmp_path / "x.json")]) == 2
     assert "holds 2 trials, each written into its own pose-3d/: drop -o" in capsys.readouterr().err
     # exclude_from_batch, by name or by path from the session
-    (session / "Config.toml").write_text(SESSION_CONFIG.replace("exclude_from_batch = []",
-                                                                "exclude_from_batch = ['S00_P01_Participant/S00_P01_T02_Again']"))
+    excluded = "exclude_from_batch = ['S00_P01_Participant/S00_P01_T02_Again']"
+    (session / "Config.toml").write_text(SESSION_CONFIG.replace("exclude_from_batch = []", excluded))
     assert find_trials(session) == [trial_of(session)]
     assert find_trials(session / "S00_P01_Participant") == [trial_of(session)]  # the session's list applies
     (session / "Config.toml").write_text(SESSION_CONFIG.replace("exclude_from_batch = []",

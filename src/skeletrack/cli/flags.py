@@ -64,7 +64,8 @@ def parents() -> Parents:
     inputs.add_argument("--detections", metavar="PATH")
     inputs.add_argument("--format", metavar="F", help="force a detection format (openpose, coco, voxelpose, bottomup)")
     inputs.add_argument("--skeleton", metavar="NAME",
-                        help="keypoint layout (body25, body25b, coco17, halpe26, coco133, shelf14); default: from the keypoint count and, for 25, the poses")
+                        help="keypoint layout (body25, body25b, coco17, halpe26, coco133, shelf14); "
+                        "default: from the keypoint count and, for 25, the poses")
     inputs.add_argument("--frames", metavar="A:B", help="process frames A..B-1 only")
 
     configuration = _family()

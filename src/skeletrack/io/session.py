@@ -330,7 +330,8 @@ def project_frame_rate(trial: str | os.PathLike) -> FrameRate:
     keys = ("project", "frame_rate")
     rate = config.get("project", {}).get("frame_rate", "auto")
     if isinstance(rate, str) and rate.strip().lower() == "auto":
-        said = _setting(origin, keys, rate) if keys in origin else "no [project] frame_rate (Pose2Sim's default: 'auto')"
+        said = (_setting(origin, keys, rate) if keys in origin
+                else "no [project] frame_rate (Pose2Sim's default: 'auto')")
         video = _video_rate(folder / "videos")
         if video is not None:
             return FrameRate(video[0], f"{video[1]} ({said})")

@@ -41,8 +41,8 @@ def write_pose2sim_outputs(
     """Write every track's ``.trc`` into a Pose2Sim project's ``pose-3d/`` folder.
 
     Files are named ``<trial>_P<n>_<first>-<end>.trc`` (module docstring; ``n`` from
-    :func:`pose2sim_persons`), y up, Pose2Sim's marker names. Other ``.trc`` files already in ``pose-3d/`` are left alone, with a warning:
-    Pose2Sim's later steps read every ``.trc`` there.
+    :func:`pose2sim_persons`), y up, Pose2Sim's marker names. Other ``.trc`` files already in
+    ``pose-3d/`` are left alone, with a warning: Pose2Sim's later steps read every ``.trc`` there.
 
     Parameters
     ----------
