@@ -70,6 +70,7 @@ import json
 import os
 import re
 import shutil
+import statistics
 import signal
 import subprocess
 import sys
@@ -225,6 +226,10 @@ def main(argv=None) -> int:
     ap.add_argument("--p2s-set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     ap.add_argument("--workdir", metavar="DIR", help="keep the projects here (default: a temporary folder)")
     ap.add_argument("--json", metavar="FILE")
+    ap.add_argument("--whole-process", type=int, default=0, metavar="N",
+                    help="also time both tools as whole processes, N runs each (median): `skeletrack reconstruct "
+                         "PROJECT --no-refine` against a Python running Pose2Sim's personAssociation() and "
+                         "triangulation(), imports included; and the import time of skeletrack.pipeline")
     add_config_args(ap)
     args = ap.parse_args(argv)
     if args.frames <= 10:
@@ -307,8 +312,15 @@ def main(argv=None) -> int:
                 p2s["trc_files"] = len(list((project / "pose-3d").glob("*.trc")))
                 print(f"  Pose2Sim: {p2s['seconds']:.2f} s, MPJPE {p2s['mpjpe_mm']:.1f} mm (21 joints), "
                       f"{p2s['trc_files']} people written", flush=True)
-            report["runs"].append({"cameras": C, "people": args.people, "frames": args.frames, "poses_per_frame": poses,
-                                   "project": str(project), "skeletrack": sk, "pose2sim": p2s})
+            run = {"cameras": C, "people": args.people, "frames": args.frames, "poses_per_frame": poses,
+                   "project": str(project), "skeletrack": sk, "pose2sim": p2s}
+            if args.whole_process:
+                run["whole_process"] = whole_process(project, args.pose2sim_python, env, args.whole_process)
+                w = run["whole_process"]
+                print(f"  whole process (median of {args.whole_process}): skeletrack reconstruct --no-refine "
+                      f"{w['skeletrack_s']:.2f} s, Pose2Sim personAssociation + triangulation {w['pose2sim_s']:.2f} s: "
+                      f"{w['pose2sim_s'] / w['skeletrack_s']:.1f}x", flush=True)
+            report["runs"].append(run)
     finally:
         if tmp is not None:
             tmp.cleanup()
@@ -353,10 +365,48 @@ def main(argv=None) -> int:
             f1 = f"{m['association_f1']:9.4f}" if "association_f1" in m else f"{'-':>9s}"
             print(f"{r['cameras']:4d} {name:24s} {m['mpjpe_mm']:9.1f} {m['matched']:8d} {m['missed']:7d} "
                   f"{m['false_positives']:7d} {m['joint_coverage']:8.3f} {f1}")
+    if args.whole_process:
+        imports = import_time(args.whole_process)
+        report["import_pipeline_s"] = imports
+        print(f"\nimport skeletrack.pipeline: {statistics.median(imports):.3f} s (python -X importtime, median of "
+              f"{len(imports)}: {min(imports):.3f}-{max(imports):.3f})")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(report, fh, indent=1, default=float)
     return 0
+
+
+def whole_process(project: Path, pose2sim_python: str, env: dict, runs: int) -> dict:
+    """Median wall seconds of each tool run as a whole process on ``project`` (skeletrack on a copy,
+    so that the two never read each other's outputs)."""
+    copy = project.with_name(project.name + "_skeletrack")
+    if copy.exists():
+        shutil.rmtree(copy)
+    shutil.copytree(project, copy, ignore=shutil.ignore_patterns("pose-3d", "pose-associated"))
+    sk_cmd = [sys.executable, "-m", "skeletrack", "reconstruct", str(copy), "--no-refine", "-q"]
+    p2s_cmd = [pose2sim_python, "-c", "from Pose2Sim import Pose2Sim; Pose2Sim.personAssociation(); "
+                                      "Pose2Sim.triangulation()"]
+
+    def timed(cmd, cwd):
+        t0 = time.perf_counter()
+        subprocess.run(cmd, cwd=cwd, env=env, check=True, capture_output=True)
+        return time.perf_counter() - t0
+
+    sk = [timed(sk_cmd, copy) for _ in range(runs)]
+    p2s = [timed(p2s_cmd, project) for _ in range(runs)]
+    return {"skeletrack_s": statistics.median(sk), "pose2sim_s": statistics.median(p2s), "skeletrack_runs": sk,
+            "pose2sim_runs": p2s}
+
+
+def import_time(runs: int) -> list[float]:
+    """``python -X importtime -c "import skeletrack.pipeline"``: the total, seconds, per run."""
+    out = []
+    for _ in range(max(runs, 3)):
+        done = subprocess.run([sys.executable, "-X", "importtime", "-c", "import skeletrack.pipeline"],
+                              capture_output=True, text=True, check=True)
+        last = [ln for ln in done.stderr.splitlines() if ln.rstrip().endswith("| skeletrack.pipeline")][-1]
+        out.append(int(last.split("|")[1]) / 1e6)
+    return out
 
 
 if __name__ == "__main__":

@@ -14,8 +14,20 @@ __all__ = ["progress", "run_reconstruct", "summary_lines"]
 log = logging.getLogger("skeletrack")
 
 
+class _Silent:
+    """The progress bar of ``-q``: nothing to draw, and tqdm not even imported."""
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
 def progress(total: int | None, desc: str, quiet: bool, unit: str = "frame"):
     """A tqdm bar on stderr, with its rate (silent with -q)."""
+    if quiet:
+        return _Silent()
     from tqdm import tqdm
 
     # No monitor thread (tqdm starts one even for a disabled bar): the refinement forks its pool

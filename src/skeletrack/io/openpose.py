@@ -72,8 +72,13 @@ def camera_folders(root: str | os.PathLike, rig: Rig) -> tuple[Rig, list[Path]]:
 def _list_frames(folder: Path) -> dict[int, Path]:
     """``{frame: file}`` of the JSON files of one camera folder."""
     files: dict[int, Path] = {}
-    for f in sorted(folder.iterdir()):
-        if not (f.suffix.lower() == ".json" and f.is_file()):
+    # scandir: the file type comes with the listing (no stat per file); sorted by name, as Paths in
+    # one folder sort, without comparing Path objects (a tenth of a second on 600 frames x 4 cameras).
+    with os.scandir(folder) as listing:
+        entries = sorted(((e.name, e.is_file()) for e in listing), key=lambda e: e[0])
+    for name, is_file in entries:
+        f = folder / name
+        if not (f.suffix.lower() == ".json" and is_file):
             continue
         n = frame_number(f.stem)
         if n is None:
