@@ -62,12 +62,15 @@ class Camera:
         Image width and height in pixels.
     fisheye : bool
         Use the equidistant fisheye model of ``cv2.fisheye``.
+    time_offset_frames : float
+        Synchronisation: this camera's frame f shows the same instant as the rig's first camera's
+        frame ``f + time_offset_frames`` (0 for the first camera and for a synchronised rig).
 
     Raises
     ------
     ValueError
-        For a singular or malformed ``K``, a non-rotation ``R``, non-finite values, a bad size or a
-        distortion vector of the wrong length.
+        For a singular or malformed ``K``, a non-rotation ``R``, non-finite values, a bad size, a
+        distortion vector of the wrong length or a non-finite time offset.
     """
 
     name: str
@@ -77,6 +80,7 @@ class Camera:
     dist: np.ndarray = field(default_factory=lambda: np.zeros(0))
     size: tuple[int, int] = (0, 0)
     fisheye: bool = False
+    time_offset_frames: float = 0.0
 
     def __post_init__(self) -> None:
         K = np.asarray(self.K, dtype=float)
@@ -101,10 +105,15 @@ class Camera:
         w, h = (int(v) for v in self.size)
         if w < 0 or h < 0:
             raise ValueError(f"{where}: image size must be non-negative; got {self.size}")
+        offset = self.time_offset_frames
+        if isinstance(offset, (bool, np.bool_)) or not isinstance(offset, (int, float, np.integer, np.floating)) \
+                or not np.isfinite(offset):
+            raise ValueError(f"{where}: time_offset_frames must be a finite number of frames; got {offset!r}")
         for attr, value in (("K", K), ("R", R), ("t", t), ("dist", dist)):
             value.setflags(write=False)
             object.__setattr__(self, attr, value)
         object.__setattr__(self, "size", (w, h))
+        object.__setattr__(self, "time_offset_frames", float(offset))
 
     @classmethod
     def from_projection(cls, name: str, P: np.ndarray, size: tuple[int, int] = (0, 0)) -> "Camera":
@@ -266,7 +275,7 @@ class Camera:
 
     def with_pose(self, R: np.ndarray, t: np.ndarray) -> "Camera":
         """The same intrinsics with another camera-from-world pose."""
-        return Camera(self.name, self.K, R, t, self.dist, self.size, self.fisheye)
+        return Camera(self.name, self.K, R, t, self.dist, self.size, self.fisheye, self.time_offset_frames)
 
     def __repr__(self) -> str:
         return f"Camera({self.name!r}, f={self.focal_px:.1f}px, size={self.size}, center={np.round(self.center, 3).tolist()})"

@@ -6,7 +6,8 @@ camera-from-world ``x_cam = R @ x_world + t``, OpenCV distortion order. Layouts:
 ``toml``
     Pose2Sim / anipose: one ``[cam_xx]`` table per camera with ``name``, ``size`` [W, H],
     ``matrix`` (3x3), ``distortions`` (4, 5 or 8 values), ``rotation`` (Rodrigues vector),
-    ``translation`` (metres), ``fisheye``. Tables without ``matrix`` (``[metadata]``) are skipped.
+    ``translation`` (metres), ``fisheye``, optional ``time_offset_frames`` (float, frames; see
+    :class:`~skeletrack.camera.Camera`). Tables without ``matrix`` (``[metadata]``) are skipped.
 ``opencv``
     EasyMocap ``intri.yml`` + ``extri.yml`` (``cv2.FileStorage``): ``names``, ``K_<n>``,
     ``dist_<n>``, ``R_<n>`` (Rodrigues) or ``Rot_<n>`` (3x3), ``T_<n>`` (metres), optional
@@ -58,10 +59,11 @@ _DIST_KEYS_4DA = ("distCoeff", "distCoeffs", "distCoef", "dist", "distortion", "
 
 # ----- small checked accessors ---------------------------------------------------------------
 
-def _camera(path: Path, name: str, K, R, t, dist=(), size=(0, 0), fisheye=False) -> Camera:
+def _camera(path: Path, name: str, K, R, t, dist=(), size=(0, 0), fisheye=False,
+            time_offset_frames=0.0) -> Camera:
     """A Camera, its validation errors re-raised as InputError naming the file."""
     try:
-        return Camera(name, K, R, t, dist, size, fisheye)
+        return Camera(name, K, R, t, dist, size, fisheye, time_offset_frames)
     except ValueError as e:
         raise InputError(str(e), path) from None
 
@@ -260,10 +262,20 @@ def _read_toml(path: Path, text: str | None) -> list[Camera]:
         fisheye = table.get("fisheye", False)
         if not isinstance(fisheye, bool):
             raise InputError(f"{where}: 'fisheye' must be true or false; got {short_repr(fisheye)}", path)
-        cameras.append(_camera(path, name, K, R, t, dist, size, fisheye))
+        offset = _time_offset(table, where, path)
+        cameras.append(_camera(path, name, K, R, t, dist, size, fisheye, offset))
     if not cameras:
         raise InputError("the calibration holds no camera (no table with a 'matrix' key)", path)
     return cameras
+
+
+def _time_offset(table: dict, where: str, path: Path) -> float:
+    """The optional ``time_offset_frames`` of a TOML camera table (0 when absent)."""
+    value = table.get("time_offset_frames", 0.0)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"{where}: 'time_offset_frames' must be a finite number of frames; got "
+                         f"{short_repr(value)}", path)
+    return float(value)
 
 
 def _fs_open(path: Path) -> cv2.FileStorage:
@@ -601,7 +613,9 @@ def write_calibration_toml(rig: Rig, path: str | os.PathLike) -> Path:
     -----
     One ``[<camera name>]`` table per camera with ``name``, ``size``, ``matrix``, ``distortions``
     (4 values unless ``k3``... are non-zero), ``rotation`` (Rodrigues vector), ``translation``
-    (metres) and ``fisheye``, then ``[metadata]`` with ``adjusted = false`` and ``error = 0.0``.
+    (metres) and ``fisheye``, plus ``time_offset_frames`` when the camera's is not 0 (its frame f
+    shows the first camera's frame ``f + time_offset_frames``), then ``[metadata]`` with
+    ``adjusted = false`` and ``error = 0.0``.
     Floats are written with ``repr`` so that :func:`read_calibration` gives back the same numbers.
 
     Example
@@ -627,8 +641,10 @@ def write_calibration_toml(rig: Rig, path: str | os.PathLike) -> Path:
             f"rotation = {_toml_list(rvec)}",
             f"translation = {_toml_list(cam.t)}",
             f"fisheye = {'true' if cam.fisheye else 'false'}",
-            "",
         ]
+        if cam.time_offset_frames != 0:
+            lines.append(f"time_offset_frames = {_toml_float(cam.time_offset_frames)}")
+        lines.append("")
     lines += ["[metadata]", "adjusted = false", "error = 0.0", ""]
     out = atomic_write_text(path, "\n".join(lines))
     logger.debug("wrote %d cameras to %s", len(rig), out)

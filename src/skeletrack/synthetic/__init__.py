@@ -20,7 +20,8 @@ from .body import ANGLE_NAMES, BODY_TREE, articulate, gait_angles, place_on_grou
 from .detector import CAPSULES, DetectorParams, capsule_occlusion, simulate_detections
 from .motion import MotionParams, PeopleMotion, initial_positions, simulate_people
 from .presets import PRESETS, TABLE1_GRID, make_scene, preset_params
-from .rigs import RigParams, build_rig, intrinsics_from_fov, look_at, pitch_rig, ring_angles_deg, ring_rig
+from .rigs import (RigParams, build_rig, draw_time_offsets, intrinsics_from_fov, look_at, perturb_rig, pitch_rig,
+                   ring_angles_deg, ring_rig, rotation_about)
 from .scene import Scene, SceneParams, generate_scene
 from .truth import CameraTruth, ErrorFlag, FrameTruth, SceneTruth, majority_labels
 
@@ -31,5 +32,6 @@ __all__ = [
     "PeopleMotion", "simulate_people", "initial_positions",
     "BODY_TREE", "ANGLE_NAMES", "rest_pose", "articulate", "gait_angles", "place_on_ground",
     "intrinsics_from_fov", "look_at", "ring_angles_deg", "ring_rig", "pitch_rig", "build_rig",
+    "perturb_rig", "draw_time_offsets", "rotation_about",
     "CAPSULES", "capsule_occlusion", "simulate_detections",
 ]

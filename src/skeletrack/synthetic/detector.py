@@ -558,7 +558,8 @@ def _false_positives(count: int, cam: Camera, points_t: np.ndarray, typical_px: 
 
 def simulate_detections(rig: Rig, skeleton: Skeleton, points: np.ndarray, heights_m: np.ndarray,
                         person_ids: np.ndarray, frames: np.ndarray, params: DetectorParams,
-                        rng: np.random.Generator) -> tuple[list[FrameDetections], list[FrameTruth]]:
+                        rng: np.random.Generator, camera_time: np.ndarray | None = None,
+                        ) -> tuple[list[FrameDetections], list[FrameTruth]]:
     """Detect 2D poses of people in every camera and frame, with errors, and record the truth.
 
     Parameters
@@ -575,6 +576,10 @@ def simulate_detections(rig: Rig, skeleton: Skeleton, points: np.ndarray, height
     rng : numpy.random.Generator
         The only source of randomness; independent streams serve noise, occlusion, errors, false
         positives and shuffling, so that changing an error rate leaves the noise as it was.
+    camera_time : (C, T) int, optional
+        Cameras out of step: camera c's frame t shows ``points[camera_time[c, t]]`` (rows of
+        ``points``, which may then hold more than T instants); the truth's points are the first
+        camera's, ``points[camera_time[0]]``. Default: every camera shows ``points[t]``.
 
     Returns
     -------
@@ -583,6 +588,11 @@ def simulate_detections(rig: Rig, skeleton: Skeleton, points: np.ndarray, height
     truth : list of FrameTruth, aligned with ``detections``.
     """
     points = np.asarray(points, dtype=float)
+    if camera_time is None:
+        seen = [points] * len(rig)
+    else:
+        seen = [points[np.asarray(rows, dtype=np.intp)] for rows in camera_time]
+    points = seen[0]
     T, P, J, _ = points.shape
     person_ids = np.asarray(person_ids, dtype=np.int64)
     heights_m = np.asarray(heights_m, dtype=float)
@@ -592,7 +602,7 @@ def simulate_detections(rig: Rig, skeleton: Skeleton, points: np.ndarray, height
     limbs = [np.array([skeleton.index(n) for n in names]) for names in _FUSE_LIMBS]
     jidx = np.arange(J)
 
-    views = [_view(cam, points, heights_m, skeleton, params, noise_rng, occ_rng) for cam in rig]
+    views = [_view(cam, seen[c], heights_m, skeleton, params, noise_rng, occ_rng) for c, cam in enumerate(rig)]
     per_cam_rows: list[list[_Rows]] = []
     for c, cam in enumerate(rig):
         v = views[c]
@@ -623,7 +633,7 @@ def simulate_detections(rig: Rig, skeleton: Skeleton, points: np.ndarray, height
                 rows.flags = kept | _swap_bits(rows, skeleton) | fused
                 rows.fused_with = np.where((rows.flags & int(ErrorFlag.FUSED)) != 0, rows.fused_with, -1)
             if fp_counts[t]:
-                fkp, fflags = _false_positives(int(fp_counts[t]), cam, points[t], typical, params, fp_rng, J)
+                fkp, fflags = _false_positives(int(fp_counts[t]), cam, seen[c][t], typical, params, fp_rng, J)
                 m = fkp.shape[0]
                 rows.extend(fkp, np.full((m, J), -1, np.int64), np.full((m, J), -1, np.int64),
                             np.full((m, J, 2), np.nan), fflags)

@@ -15,7 +15,7 @@ import numpy as np
 from ..camera import Camera, Rig
 
 __all__ = ["RigParams", "intrinsics_from_fov", "look_at", "ring_angles_deg", "ring_rig", "pitch_rig",
-           "build_rig"]
+           "build_rig", "rotation_about", "perturb_rig", "draw_time_offsets"]
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,18 @@ class RigParams:
         Share of the cameras given radial distortion.
     k1_range, k2_range : (float, float)
         Ranges of the radial distortion coefficients of those cameras.
+    rotation_error_deg : float
+        Calibration error of the *given* rig (the scene's ``rig``, what ``skeletrack synth``
+        writes): every camera turned about its own centre by this angle, about a random axis,
+        degrees. The truth keeps the exact rig (``SceneTruth.rig``).
+    translation_error_m : float
+        Every given camera centre moved by this distance in a random direction, metres.
+    focal_error : float
+        Every given focal length scaled by ``1 +/- focal_error`` (random sign; fx and fy alike).
+    time_offset_max_frames : int
+        Cameras out of step: each camera but the first gets a whole offset d drawn uniformly in
+        ``[-time_offset_max_frames, time_offset_max_frames]``; its frame f shows the instant of the
+        first camera's frame ``f + d`` (``SceneTruth.time_offsets_frames``).
     """
 
     layout: str = "ring"
@@ -69,6 +81,10 @@ class RigParams:
     distorted_fraction: float = 0.0
     k1_range: tuple[float, float] = (-0.10, -0.02)
     k2_range: tuple[float, float] = (0.0, 0.02)
+    rotation_error_deg: float = 0.0
+    translation_error_m: float = 0.0
+    focal_error: float = 0.0
+    time_offset_max_frames: int = 0
 
     def __post_init__(self) -> None:
         if self.layout not in ("ring", "pitch"):
@@ -99,6 +115,13 @@ class RigParams:
         for name in ("aim_jitter_m", "angle_jitter_deg", "look_at_height_m"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0; got {getattr(self, name)}")
+        for name, top in (("rotation_error_deg", 90.0), ("translation_error_m", math.inf), ("focal_error", 0.5)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0 <= v < top):
+                raise ValueError(f"{name} must be a number in [0, {top:g}); got {v!r}")
+        m = self.time_offset_max_frames
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 0:
+            raise ValueError(f"time_offset_max_frames must be a whole number >= 0; got {m!r}")
 
 
 def intrinsics_from_fov(hfov_deg: float, size: tuple[int, int]) -> np.ndarray:
@@ -277,3 +300,54 @@ def build_rig(params: RigParams, pitch_size_m: tuple[float, float], rng: np.rand
     angles = 15.0 + 360.0 * np.arange(C) / C + jitter
     return pitch_rig(C, pitch_size_m=pitch_size_m, standoff_m=standoff, heights_m=heights, angles_deg=angles,
                      hfov_deg=fov, size=params.image_size, dists=dists, aim_height_m=params.look_at_height_m)
+
+
+def rotation_about(axis: np.ndarray, angle_rad: float) -> np.ndarray:
+    """(3, 3) rotation by ``angle_rad`` about the unit ``axis`` (Rodrigues' formula)."""
+    a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    k = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    return np.eye(3) + np.sin(angle_rad) * k + (1.0 - np.cos(angle_rad)) * (k @ k)
+
+
+def perturb_rig(rig: Rig, rotation_deg: float, translation_m: float, focal_error: float,
+                rng: np.random.Generator) -> Rig:
+    """The rig as a user's imperfect calibration gives it: every camera off by the same amounts.
+
+    Camera c is turned about its own centre by ``rotation_deg`` about an axis uniform on the sphere
+    (``R' = dR R``), its centre moved by ``translation_m`` in a direction uniform on the sphere, and
+    its focal lengths scaled by ``1 + s focal_error`` with a random sign s (principal point,
+    distortion and size kept). The draws depend on ``rng`` only, so a magnitude scales them.
+
+    Parameters
+    ----------
+    rig : Rig
+    rotation_deg : float, degrees
+    translation_m : float, metres
+    focal_error : float, relative
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    Rig, the same names and order.
+    """
+    C = len(rig)
+    axes = rng.standard_normal((C, 3))
+    moves = rng.standard_normal((C, 3))
+    signs = np.where(rng.uniform(size=C) < 0.5, -1.0, 1.0)
+    out = []
+    for c, cam in enumerate(rig):
+        R = rotation_about(axes[c], np.radians(rotation_deg)) @ cam.R
+        centre = cam.center + translation_m * moves[c] / np.linalg.norm(moves[c])
+        K = cam.K.copy()
+        K[0, 0] *= 1.0 + signs[c] * focal_error
+        K[1, 1] *= 1.0 + signs[c] * focal_error
+        out.append(Camera(cam.name, K, R, -R @ centre, cam.dist, cam.size, cam.fisheye))
+    return Rig(out)
+
+
+def draw_time_offsets(cameras: int, max_frames: int, rng: np.random.Generator) -> np.ndarray:
+    """(C,) int64 whole time offsets: 0 for the first camera, uniform in ``[-max, max]`` for the others."""
+    out = np.zeros(int(cameras), dtype=np.int64)
+    if max_frames > 0 and cameras > 1:
+        out[1:] = rng.integers(-int(max_frames), int(max_frames) + 1, int(cameras) - 1)
+    return out

@@ -16,7 +16,7 @@ from ..skeleton import Skeleton, get_skeleton
 from ..structures import DetectionSequence
 from .detector import DetectorParams, simulate_detections
 from .motion import MotionParams, simulate_people
-from .rigs import RigParams, build_rig
+from .rigs import RigParams, build_rig, draw_time_offsets, perturb_rig
 from .truth import SceneTruth
 
 __all__ = ["SceneParams", "Scene", "generate_scene"]
@@ -95,6 +95,9 @@ class Scene:
     seed : int
     params : SceneParams
     rig : Rig
+        The calibration handed to the pipeline: the exact cameras unless the rig parameters ask
+        for calibration error or time offsets (then perturbed, and carrying no offsets: finding
+        them is the user's problem; the exact rig and offsets are in ``truth``).
     skeleton : Skeleton (body25)
     detections : DetectionSequence
         The simulated detector output, ``fps`` set.
@@ -148,22 +151,39 @@ def generate_scene(params: SceneParams, seed: int = 0, preset: str = "custom") -
     """
     start = time.perf_counter()
     skel = get_skeleton("body25")
-    motion_rng, rig_rng, det_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
-    people = simulate_people(params.motion, motion_rng, skel)
+    # A fourth stream for the calibration error and offsets: the first three are spawn(3)'s, so
+    # scenes without either are as before.
+    motion_rng, rig_rng, det_rng, error_rng = (np.random.default_rng(s)
+                                               for s in np.random.SeedSequence(seed).spawn(4))
+    margin = int(params.rig.time_offset_max_frames)
+    motion = params.motion
+    if margin:  # the people live `margin` frames longer on each side, for the cameras out of step
+        motion = dataclasses.replace(motion, frames=motion.frames + 2 * margin)
+    people = simulate_people(motion, motion_rng, skel)
     rig: Rig = build_rig(params.rig, params.motion.pitch_size_m, rig_rng)
-    T, P = people.points.shape[:2]
+    offset_rng, calib_rng = error_rng.spawn(2)  # so that asking for offsets keeps the calibration error
+    offsets = draw_time_offsets(len(rig), margin, offset_rng)
+    T, P = params.motion.frames, people.points.shape[1]
     frames = params.motion.first_frame + np.arange(T, dtype=np.int64)
     person_ids = np.arange(P, dtype=np.int64)
+    # Camera c's frame f shows the first camera's frame f + d_c (rows of the longer people arrays).
+    camera_time = (margin + np.arange(T)[None, :] + offsets[:, None]) if margin else None
     dets, per_frame = simulate_detections(rig, skel, people.points, people.heights_m, person_ids, frames,
-                                          params.detector, det_rng)
+                                          params.detector, det_rng, camera_time=camera_time)
     bones = skel.bone_array
     lengths = np.linalg.norm(people.rest[:, bones[:, 0]] - people.rest[:, bones[:, 1]], axis=-1)
-    truth = SceneTruth(frames, person_ids, people.points, people.heights_m, lengths, people.heading_rad,
-                       people.speed_mps, people.activity, tuple(per_frame))
+    ref = slice(margin, margin + T)
+    truth = SceneTruth(frames, person_ids, people.points[ref], people.heights_m, lengths, people.heading_rad[ref],
+                       people.speed_mps[ref], people.activity[ref], tuple(per_frame), rig,
+                       offsets.astype(float))
     _freeze(truth)
-    sequence = DetectionSequence.from_frames(rig, skel, dets, source=f"synthetic:{preset}:{seed}",
+    given = rig
+    rp = params.rig
+    if rp.rotation_error_deg or rp.translation_error_m or rp.focal_error:
+        given = perturb_rig(rig, rp.rotation_error_deg, rp.translation_error_m, rp.focal_error, calib_rng)
+    sequence = DetectionSequence.from_frames(given, skel, dets, source=f"synthetic:{preset}:{seed}",
                                              fps=float(params.motion.fps))
-    scene = Scene(preset, int(seed), params, rig, skel, sequence, truth)
+    scene = Scene(preset, int(seed), params, given, skel, sequence, truth)
     log.debug("generated %r in %.3f s", scene, time.perf_counter() - start)
     return scene
 

@@ -20,6 +20,8 @@ from typing import Iterator
 
 import numpy as np
 
+from ..camera import Rig
+
 __all__ = ["ErrorFlag", "CameraTruth", "FrameTruth", "SceneTruth", "majority_labels"]
 
 
@@ -191,6 +193,11 @@ class SceneTruth:
     heading_rad, speed_mps : (T, P) float64: facing direction (counter-clockwise from +x), ground speed.
     activity : (T, P) int8: 0 standing, 1 walking, 2 running.
     per_frame : tuple of FrameTruth, one per frame in order.
+    rig : Rig or None
+        The exact cameras (the scene's ``rig`` is the given one, perturbed when the rig
+        parameters ask for calibration error).
+    time_offsets_frames : (C,) float64 or None
+        Per camera, the true offset d: its frame f shows the first camera's frame ``f + d``.
     """
 
     frames: np.ndarray
@@ -202,6 +209,8 @@ class SceneTruth:
     speed_mps: np.ndarray
     activity: np.ndarray
     per_frame: tuple[FrameTruth, ...]
+    rig: Rig | None = None
+    time_offsets_frames: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_by_frame", {int(f): i for i, f in enumerate(self.frames)})
