@@ -1,0 +1,448 @@
+"""Bundle adjustment of the cameras on the people: the factor graph of self-calibration.
+
+Variables: one ``Pose3`` per camera (world from camera), one ``Cal3_S2`` per camera unless the
+intrinsics are fixed, and one ``Point3`` per joint of every person-frame used. Factors, all
+built-in C++ classes (``notes/gtsam.md``: a Python factor in a graph this size costs 100x):
+
+- ``camera_reprojection``: a 2D joint seen by a camera variable, Huber kernel
+  (``GenericProjectionFactorCal3_S2``, or ``GeneralSFMFactor2Cal3Bundler`` with the focal free);
+- ``bone``: each bone of a person-track at its median length (``RangeFactor3``, the refinement's
+  family, :func:`skeletrack.factors.add_bone_factors`);
+- ``camera_prior``: the gauge, a weak prior holding each camera near its starting pose
+  (``PriorFactorPose3``); a tight one holds a camera whose pose is unobservable;
+- ``focal_prior``: each free focal length near its start (``PriorFactorCal3Bundler``).
+
+Focal-only parametrisation: the undistorted pixels are first mapped to square pixels of the
+starting camera (``u' = cx + fx x``, ``v' = cy + fx y`` for normalised ``(x, y)``), where the
+camera is a ``Cal3Bundler`` (one focal length f, principal point held, its radial terms k1, k2
+held at 0 by the prior). A refined f scales fx, fy and the skew alike: aspect ratio, skew and
+principal point stay as given.
+
+Catalogue pages: ``factors/camera_reprojection.md``, ``factors/camera_prior.md``,
+``factors/focal_prior.md``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from ..camera import Camera, Rig
+from ..factors import FactorNoise, add_bone_factors, reprojection_sigmas, robust_model
+from ..refinement import bone_lengths
+from ..triangulation import triangulate_rays
+from .params import SelfCalParams
+
+__all__ = ["SELFCAL_FAMILIES", "BundleProblem", "BundleResult", "pose_key", "calibration_key", "gtsam_pose",
+           "camera_from_gtsam", "square_calibration", "focal_calibration", "square_pixels", "add_camera_reprojection_factors", "add_camera_prior_factors",
+           "add_focal_prior_factors", "triangulate_problem", "bundle_adjust", "gauge_free_std"]
+
+log = logging.getLogger(__name__)
+
+#: Factor families of the self-calibration graph, each documented in ``factors/<name>.md``
+#: (``bone`` is the refinement's family, reused).
+SELFCAL_FAMILIES = ("camera_reprojection", "camera_prior", "focal_prior")
+
+#: Sigma of a prior that holds a parameter at its start (rad, m, px).
+HOLD_SIGMA = 1e-6
+#: Sigma of the prior holding Cal3Bundler's radial terms k1, k2 at 0.
+ZERO_RADIAL_SIGMA = 1e-8
+
+
+def pose_key(c: int) -> int:
+    """Key of camera c's ``Pose3`` (symbol ``x``); joints use plain small ints."""
+    return gtsam.symbol("x", c)
+
+
+def calibration_key(c: int) -> int:
+    """Key of camera c's ``Cal3_S2`` (symbol ``k``)."""
+    return gtsam.symbol("k", c)
+
+
+def gtsam_pose(cam: Camera) -> gtsam.Pose3:
+    """World-from-camera ``Pose3`` of OpenCV's ``x_cam = R x + t``."""
+    return gtsam.Pose3(gtsam.Rot3(cam.R.T), cam.center)
+
+
+def square_calibration(K: np.ndarray) -> gtsam.Cal3_S2:
+    """The ``Cal3_S2`` of the square pixels of K: fx on both axes, no skew, K's principal point."""
+    return gtsam.Cal3_S2(K[0, 0], K[0, 0], 0.0, K[0, 2], K[1, 2])
+
+
+def focal_calibration(K: np.ndarray, f: float | None = None) -> gtsam.Cal3Bundler:
+    """The focal-only ``Cal3Bundler`` (f, k1 = k2 = 0, K's principal point) of K's square pixels."""
+    return gtsam.Cal3Bundler(float(K[0, 0] if f is None else f), 0.0, 0.0, float(K[0, 2]), float(K[1, 2]))
+
+
+def square_pixels(rig: Rig, obs_px: np.ndarray) -> np.ndarray:
+    """(..., C, 2) undistorted pixels of each camera to its square pixels (see the module docstring)."""
+    out = np.empty_like(obs_px)
+    for c, cam in enumerate(rig):
+        K = cam.K
+        y = (obs_px[..., c, 1] - K[1, 2]) / K[1, 1]
+        x = (obs_px[..., c, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+        out[..., c, 0] = K[0, 2] + K[0, 0] * x
+        out[..., c, 1] = K[1, 2] + K[0, 0] * y
+    return out
+
+
+def camera_from_gtsam(cam: Camera, pose: gtsam.Pose3, focal_px: float | None = None) -> Camera:
+    """``cam`` with the pose of GTSAM values and, given, the focal length f of its square pixels
+    (fx, fy and skew scaled by ``f / fx``); distortion, size and time offset kept."""
+    R = np.asarray(pose.rotation().matrix()).T
+    t = -R @ np.asarray(pose.translation())
+    K = cam.K.copy()
+    if focal_px is not None:
+        K[:2, :2] *= focal_px / cam.K[0, 0]
+    return Camera(cam.name, K, R, t, cam.dist, cam.size, cam.fisheye, cam.time_offset_frames)
+
+
+@dataclass(frozen=True)
+class BundleProblem:
+    """The person-frames of the association, as the bundle adjustment sees them.
+
+    Attributes
+    ----------
+    obs_px : (n, J, C, 2) float64, undistorted pixels (starting K); NaN where unseen.
+    obs_conf : (n, J, C) float64, confidences (0 where unseen).
+    group : (n,) int64, the person-track (tracklet group) of each row.
+    frame : (n,) int64, its frame in the first camera's timeline.
+    use : (n,) bool, rows in the bundle adjustment; the others are held out.
+    """
+
+    obs_px: np.ndarray
+    obs_conf: np.ndarray
+    group: np.ndarray
+    frame: np.ndarray
+    use: np.ndarray
+
+    def __len__(self) -> int:
+        return int(len(self.group))
+
+
+@dataclass
+class BundleResult:
+    """What one bundle adjustment did.
+
+    Attributes
+    ----------
+    rig : Rig, the refined cameras.
+    initial_error, final_error : float, GTSAM's graph error before and after.
+    iterations : int
+    factors : int, reprojection factors.
+    points : int, Point3 variables.
+    seconds : float
+    """
+
+    rig: Rig
+    initial_error: float
+    final_error: float
+    iterations: int
+    factors: int
+    points: int
+    seconds: float = 0.0
+    # What gauge_free_std needs, kept for a call after the last round.
+    _data: object = field(default=None, repr=False)
+    _values: object = field(default=None, repr=False)
+    _free: np.ndarray | None = field(default=None, repr=False)
+    _point_keys: np.ndarray | None = field(default=None, repr=False)
+
+    def gauge_free_std(self) -> dict[str, np.ndarray]:
+        """:func:`gauge_free_std` of this adjustment's data factors at its solution."""
+        return gauge_free_std(self._data, self._values, self.rig, self._free, self._point_keys)
+
+
+def _normalised(rig: Rig, obs_px: np.ndarray) -> np.ndarray:
+    """(n, J, C, 2) normalised coordinates ``K_c^-1 [u v 1]`` of undistorted pixels."""
+    out = np.empty_like(obs_px)
+    for c, cam in enumerate(rig):
+        uv1 = np.concatenate([obs_px[:, :, c], np.ones(obs_px.shape[:2] + (1,))], axis=-1)
+        xy = uv1 @ np.linalg.inv(cam.K).T
+        out[:, :, c] = xy[..., :2] / xy[..., 2:]
+    return out
+
+
+def project(rig: Rig, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Undistorted projections (n, J, C, 2) px and depths (n, J, C) of points (n, J, 3)."""
+    Xc = np.einsum("cab,njb->njca", rig.rotations, points) + rig.translations
+    depth = Xc[..., 2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        xy = Xc[..., :2] / np.where(depth > 1e-9, depth, np.nan)[..., None]
+    K = np.stack([c.K for c in rig])
+    uv = np.einsum("cab,njcb->njca", K[:, :2, :2], xy) + K[:, :2, 2]
+    return uv, depth
+
+
+def triangulate_problem(rig: Rig, obs_px: np.ndarray, obs_conf: np.ndarray,
+                        reject_factor: float = 3.0, reject_min_px: float = 8.0) -> tuple[np.ndarray, np.ndarray]:
+    """Triangulate every joint of every row under ``rig``, dropping views that disagree.
+
+    Confidence-weighted ray intersection (:func:`skeletrack.triangulation.triangulate_rays`), then
+    the views whose reprojection error exceeds ``reject_factor`` times the joint's median and
+    ``reject_min_px`` are dropped and the joint triangulated again.
+
+    Returns
+    -------
+    points : (n, J, 3) float64, metres (NaN: fewer than two agreeing views or behind a camera)
+    weight : (n, J, C) float64, the confidences of the views kept
+    """
+    xy = _normalised(rig, obs_px)
+    xy1 = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
+    dirs = np.einsum("njca,cab->njcb", xy1, rig.rotations)  # R^T x, row form
+    dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
+    w = np.where(np.isfinite(obs_px[..., 0]), obs_conf, 0.0)
+    X = triangulate_rays(rig.centers, dirs, w, rig.focal_px)
+    uv, depth = project(rig, X)
+    err = np.linalg.norm(uv - obs_px, axis=-1)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # joints nobody saw
+        med = np.nanmedian(np.where(w > 0, err, np.nan), axis=-1, keepdims=True) if err.size else err
+        bad = (w > 0) & ((err > np.maximum(reject_factor * med, reject_min_px)) | ~(depth > 0))
+    w = np.where(bad, 0.0, w)
+    X = triangulate_rays(rig.centers, dirs, w, rig.focal_px)
+    _, depth = project(rig, X)
+    front = np.all((depth > 0) | (w == 0), axis=-1) & np.all(np.isfinite(X), axis=-1)
+    X[~front] = np.nan
+    return X, np.where(front[..., None], w, 0.0)
+
+
+def add_camera_reprojection_factors(graph, obs_px: np.ndarray, sigma_px: np.ndarray, seen: np.ndarray,
+                                    point_keys: np.ndarray, calibrations: list, free_focal: np.ndarray,
+                                    huber_k: float, kernel: str = "huber") -> int:
+    """One robust reprojection factor per seen observation, with the camera as a variable.
+
+    Residual: projected - observed square pixel (px, 2D) of joint X by camera c with pose
+    ``pose_key(c)`` and, when ``free_focal[c]``, the focal-only calibration ``calibration_key(c)``
+    (``GeneralSFMFactor2Cal3Bundler``), else the fixed ``calibrations[c]``
+    (``GenericProjectionFactorCal3_S2``). Whitened by ``sigma_px``, Huber at ``huber_k`` sigmas.
+
+    Parameters
+    ----------
+    graph : gtsam.NonlinearFactorGraph
+    obs_px : (n, J, C, 2) square pixels (:func:`square_pixels`); sigma_px : (n, J, C) px;
+    seen : (n, J, C) bool
+    point_keys : (n, J) int, keys of the Point3 variables
+    calibrations : list of C gtsam.Cal3_S2 (:func:`square_calibration`, for the fixed cameras)
+    free_focal : (C,) bool
+    huber_k : float
+    kernel : str, "huber" (default) or another kernel of :class:`skeletrack.factors.FactorNoise`,
+        at its own 95 %-efficiency threshold
+
+    Returns
+    -------
+    int, the number of factors added.
+    """
+    rr, jj, cc = np.nonzero(seen)
+    sig = sigma_px[rr, jj, cc]
+    levels, which = np.unique(sig, return_inverse=True)
+    noise = FactorNoise(kernel=kernel, kernel_k=huber_k if kernel == "huber" else None)
+    models = [robust_model(noise, float(s)) for s in levels]
+    uv = obs_px[rr, jj, cc].astype(float)
+    keys = point_keys[rr, jj].tolist()
+    pkeys = [pose_key(c) for c in range(len(calibrations))]
+    kkeys = [calibration_key(c) for c in range(len(calibrations))]
+    free = [bool(f) for f in free_focal]
+    add = graph.add
+    for key, c, m, z in zip(keys, cc.tolist(), which.tolist(), uv):
+        if free[c]:
+            add(gtsam.GeneralSFMFactor2Cal3Bundler(z, models[m], pkeys[c], key, kkeys[c]))
+        else:
+            add(gtsam.GenericProjectionFactorCal3_S2(z, models[m], pkeys[c], key, calibrations[c]))
+    return len(keys)
+
+
+def add_camera_prior_factors(graph, rig: Rig, rotation_sigma_rad: np.ndarray, centre_sigma_m: np.ndarray) -> int:
+    """A prior on every camera's pose at ``rig``'s (the gauge, or a hold).
+
+    Residual: ``Logmap(prior^-1 X)`` (6D: rotation rad, then translation m in the camera frame),
+    diagonal sigmas per camera.
+    """
+    for c, cam in enumerate(rig):
+        model = gtsam.noiseModel.Diagonal.Sigmas(np.array([rotation_sigma_rad[c]] * 3 + [centre_sigma_m[c]] * 3))
+        graph.add(gtsam.PriorFactorPose3(pose_key(c), gtsam_pose(cam), model))
+    return len(rig)
+
+
+def add_focal_prior_factors(graph, rig: Rig, focal_sigma: np.ndarray, free_focal: np.ndarray) -> int:
+    """A prior on every free focal-only calibration at ``rig``'s: relative sigma ``focal_sigma`` on
+    f, :data:`ZERO_RADIAL_SIGMA` on Cal3Bundler's k1 and k2 (held at 0: the points are undistorted).
+
+    Residual: ``Cal3Bundler.localCoordinates`` of the prior and the variable: (f px, k1, k2).
+    """
+    n = 0
+    for c, cam in enumerate(rig):
+        if not free_focal[c]:
+            continue
+        s = np.array([focal_sigma[c] * cam.K[0, 0], ZERO_RADIAL_SIGMA, ZERO_RADIAL_SIGMA])
+        graph.add(gtsam.PriorFactorCal3Bundler(calibration_key(c), focal_calibration(cam.K),
+                                               gtsam.noiseModel.Diagonal.Sigmas(s)))
+        n += 1
+    return n
+
+
+def _bone_factors(graph, problem: BundleProblem, rows: np.ndarray, points: np.ndarray, bones: np.ndarray,
+                  sigma_m: float) -> int:
+    """Each person-track's bones at their median lengths in every used row (keys ``row * J + j``)."""
+    if sigma_m <= 0:
+        return 0
+    noise = FactorNoise(bone_sigma_m=sigma_m)
+    present = np.all(np.isfinite(points), axis=-1)
+    n = 0
+    for g in np.unique(problem.group[rows]):
+        mine = problem.group[rows] == g
+        lengths = bone_lengths(points[mine], bones)
+        n += add_bone_factors(graph, present & mine[:, None], bones, lengths, noise)
+    return n
+
+
+def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarray, params: SelfCalParams, *,
+                  free_focal: np.ndarray, hold_pose: np.ndarray) -> BundleResult:
+    """Refine the cameras on the used rows of ``problem``, starting from ``rig``.
+
+    Parameters
+    ----------
+    problem : BundleProblem
+    rig : Rig, the starting values
+    start : Rig, the user's calibration: the priors (gauge and holds) are at its poses and focals
+    bones : (B, 2) int, the skeleton's bones
+    params : SelfCalParams
+    free_focal : (C,) bool, cameras whose focal length is estimated
+    hold_pose : (C,) bool, cameras held at their starting pose
+
+    Returns
+    -------
+    BundleResult
+    """
+    t0 = time.perf_counter()
+    rows = np.flatnonzero(problem.use)
+    obs, conf = problem.obs_px[rows], problem.obs_conf[rows]
+    X, w = triangulate_problem(rig, obs, conf)
+    obs = square_pixels(start, obs)  # the pixels as the start's K saw them, square
+    n, J, C = w.shape
+    present = np.all(np.isfinite(X), axis=-1)
+    seen = (w > 0) & present[..., None]
+    seen &= seen.sum(axis=-1, keepdims=True) >= 2  # a joint seen once fixes nothing
+    present &= seen.any(axis=-1)
+    X[~present] = np.nan
+    _, depth = project(rig, X)
+    noise = FactorNoise(reprojection_sigma_m=params.reprojection_sigma_m, reprojection_min_px=params.reprojection_min_px,
+                        min_confidence=max(params.min_confidence, 0.05))
+    sigma = reprojection_sigmas(rig.focal_px, depth, np.where(seen, conf, 0.0), noise)
+    seen &= np.isfinite(sigma)
+    keys = (np.arange(n)[:, None] * J + np.arange(J)[None, :]).astype(np.int64)
+    # Fixed cameras keep the start's K; a free one's f is relative to the start's square pixels.
+    cals = [square_calibration(c.K) for c in start]
+    data = gtsam.NonlinearFactorGraph()
+    nf = add_camera_reprojection_factors(data, obs, sigma, seen, keys, cals, free_focal, params.huber_k, params.kernel)
+    _bone_factors(data, problem, rows, X, bones, params.bone_sigma_m)
+    graph = gtsam.NonlinearFactorGraph(data)
+    rot = np.where(hold_pose, HOLD_SIGMA, math.radians(params.prior_rotation_deg))
+    cen = np.where(hold_pose, HOLD_SIGMA, params.prior_centre_m)
+    add_camera_prior_factors(graph, start, rot, cen)
+    add_focal_prior_factors(graph, start, np.full(C, params.prior_focal), free_focal)
+    values = gtsam.Values()
+    for c, cam in enumerate(rig):
+        values.insert(pose_key(c), gtsam_pose(cam))
+        if free_focal[c]:
+            # The current focal in the start's square pixels: f = fx_now (pixels did not change).
+            values.insert(calibration_key(c), focal_calibration(start[c].K, cam.K[0, 0]))
+    for r, j in zip(*np.nonzero(present)):
+        values.insertPoint3(int(keys[r, j]), X[r, j])
+    lm = gtsam.LevenbergMarquardtParams()
+    lm.setMaxIterations(params.lm_iterations)
+    lm.setRelativeErrorTol(params.lm_relative_tol)
+    lm.setAbsoluteErrorTol(0.0)
+    opt = gtsam.LevenbergMarquardtOptimizer(graph, values, lm)
+    e0 = graph.error(values)
+    result = opt.optimize()
+    cams = [camera_from_gtsam(s, result.atPose3(pose_key(c)),
+                              result.atCal3Bundler(calibration_key(c)).fx() if free_focal[c] else None)
+            for c, s in enumerate(start)]
+    refined = Rig(cams)
+    out = BundleResult(refined, float(e0), float(graph.error(result)), int(opt.iterations()), nf, int(present.sum()),
+                       time.perf_counter() - t0, data, result, np.asarray(free_focal, bool).copy(), keys[present])
+    log.debug("bundle adjustment: %d points, %d reprojection factors, error %.4g -> %.4g in %d iterations, %.2f s",
+              out.points, nf, out.initial_error, out.final_error, out.iterations, out.seconds)
+    return out
+
+
+def gauge_free_std(data, values, rig: Rig, free_focal: np.ndarray, point_keys: np.ndarray) -> dict[str, np.ndarray]:
+    """Standard deviations of the camera parameters that the data alone fixes, the gauge removed.
+
+    The data factors (no priors) are linearised at ``values`` and the joints eliminated, leaving
+    the reduced camera system ``Lambda`` over the poses and (free) calibrations; skew and
+    principal point are not variables, Cal3Bundler's k1 and k2 are conditioned on (held). ``Lambda`` is singular along the 7 similarity
+    directions of the whole rig (what no image can fix); the covariance is taken on the
+    complement of those directions (rotation in rad, translation in units of the rig's radius,
+    focal lengths relative), so a parameter with a large standard deviation is one the images do
+    not determine: one person standing still, two cameras' focal lengths.
+
+    Returns
+    -------
+    dict with (C,) arrays ``rotation_deg``, ``centre_m``, ``focal`` (relative, NaN when fixed).
+    """
+    C = len(rig)
+    gfg = data.linearize(values)
+    pts = gtsam.Ordering()
+    for k in np.asarray(point_keys).tolist():
+        pts.push_back(int(k))
+    _, reduced = gfg.eliminatePartialSequential(pts)
+    order = gtsam.Ordering()
+    dims = []
+    for c in range(C):
+        order.push_back(pose_key(c))
+        dims.append(("pose", c, 6))
+    for c in range(C):
+        if free_focal[c]:
+            order.push_back(calibration_key(c))
+            dims.append(("cal", c, 3))
+    H, _ = reduced.hessian(order)
+    # Keep the pose dims and f; conditioning on the held k1, k2 = dropping their rows.
+    keep, scale, start = [], [], 0
+    centre = rig.centers.mean(axis=0)
+    radius = float(np.mean(np.linalg.norm(rig.centers - centre, axis=1))) or 1.0
+    for kind, c, d in dims:
+        if kind == "pose":
+            keep += list(range(start, start + 6))
+            scale += [1.0] * 3 + [1.0 / radius] * 3
+        else:
+            keep += [start]  # f; k1, k2 are held (conditioned on)
+            scale += [1.0 / rig[c].K[0, 0]]
+        start += d
+    H = H[np.ix_(keep, keep)]
+    D = np.array(scale)
+    Hn = H / D[:, None] / D[None, :]
+    # Similarity directions (rotation w, translation tau, log-scale l) in body-frame tangents.
+    G = np.zeros((len(keep), 7))
+    for c, cam in enumerate(rig):
+        Rwc, Cc = cam.R.T, cam.center
+        rows = slice(6 * c, 6 * c + 6)
+        block = np.zeros((6, 7))
+        block[:3, :3] = Rwc.T
+        skew = np.array([[0, -Cc[2], Cc[1]], [Cc[2], 0, -Cc[0]], [-Cc[1], Cc[0], 0]])
+        block[3:, :3] = Rwc.T @ (-skew)  # w x C = -[C]x w
+        block[3:, 3:6] = Rwc.T
+        block[3:, 6] = Rwc.T @ Cc
+        G[rows] = block
+    Gn = G * D[:, None]
+    u, _, _ = np.linalg.svd(Gn, full_matrices=True)
+    Q = u[:, 7:]
+    S = Q @ np.linalg.pinv(Q.T @ Hn @ Q, hermitian=True) @ Q.T
+    S = S / D[:, None] / D[None, :]
+    rot, cen, foc = np.zeros(C), np.zeros(C), np.full(C, np.nan)
+    for c in range(C):
+        b = 6 * c
+        rot[c] = math.degrees(math.sqrt(max(np.linalg.eigvalsh(S[b:b + 3, b:b + 3]).max(), 0.0)))
+        cen[c] = math.sqrt(max(np.linalg.eigvalsh(S[b + 3:b + 6, b + 3:b + 6]).max(), 0.0))
+    i = 6 * C
+    for c in range(C):
+        if free_focal[c]:
+            foc[c] = math.sqrt(max(S[i, i], 0.0)) / rig[c].K[0, 0]
+            i += 1
+    return {"rotation_deg": rot, "centre_m": cen, "focal": foc}

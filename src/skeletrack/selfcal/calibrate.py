@@ -1,0 +1,208 @@
+"""Self-calibration and synchronisation from the people: the orchestration.
+
+1. per camera, 2D tracklets (:mod:`.tracklets`; no calibration needed);
+2. with ``sync``, the time offsets from the accumulated costs scanned over shifts (:mod:`.sync`);
+3. cross-view matching of the tracklets: in the first round by epipolar distances under essential
+   matrices fitted to the likely matches (:mod:`.epipolar`), which do not depend on the starting
+   extrinsics, then by the ray-to-ray costs of the refined rig (:mod:`.matching`);
+4. bundle adjustment of the cameras on every k-th frame of the matched people (:mod:`.bundle`);
+5. back to 2 (offsets re-estimated once, with the refined rig) until the association no longer
+   changes; then what the data does not fix is held at its start, and the result is kept only if
+   it lowers the reprojection error of the held-out frames.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from ..camera import Camera, Rig
+from ..errors import InputError
+from ..structures import DetectionSequence
+from .bundle import bundle_adjust
+from .epipolar import epipolar_costs
+from .matching import TrackletIndex, cluster_tracklets, person_frames, tracklet_costs
+from .params import SelfCalParams
+from .bundle import BundleProblem, project, triangulate_problem
+from .report import CameraReport, SelfCalResult, reprojection_by_camera, rotation_angle_deg
+from .sync import estimate_offsets
+from .tracklets import camera_poses, link_tracklets
+
+__all__ = ["calibrate"]
+
+log = logging.getLogger(__name__)
+
+
+def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalParams(), *, sync: bool = False,
+              fix_intrinsics: bool = False) -> SelfCalResult:
+    """Refine a rig's cameras (and, with ``sync``, find their time offsets) from the people it sees.
+
+    Parameters
+    ----------
+    detections : DetectionSequence
+        2D poses with the starting calibration as ``detections.rig`` (any error up to a few
+        degrees and decimetres; distortion is used as given and kept). Offsets already on the
+        rig (``time_offset_frames``) are used when ``sync`` is False.
+    params : SelfCalParams
+    sync : bool
+        Estimate each camera's time offset relative to the first camera.
+    fix_intrinsics : bool
+        Keep K as given (else the focal lengths are refined; skew and principal point are held).
+
+    Returns
+    -------
+    SelfCalResult
+        ``rig``: the refined cameras (or the input, ``kept_input``, when the refined calibration
+        does not lower the held-out reprojection error; logged as a WARNING), per-camera report,
+        offsets, and notes on what was unobservable and held.
+
+    Raises
+    ------
+    InputError
+        Fewer than two cameras, or nothing associable: no camera pair shares a person followed
+        for ``min_tracklet_frames`` frames.
+
+    Example
+    -------
+    >>> from skeletrack.synthetic import make_scene
+    >>> scene = make_scene("lab", seed=0, frames=120, rotation_error_deg=2, translation_error_m=0.1)
+    >>> result = calibrate(scene.detections)  # doctest: +SKIP
+    >>> print(result.format())  # doctest: +SKIP
+    """
+    clock = time.perf_counter
+    t0 = clock()
+    timings: dict[str, float] = {}
+    start = detections.rig
+    C = len(start)
+    if C < 2:
+        raise InputError(f"self-calibration needs at least two cameras; the rig has {C} ({start.names[0]})")
+    poses = camera_poses(detections, params)
+    tracklets = [t for c, p in enumerate(poses) for t in link_tracklets(p, c, params)]
+    index = TrackletIndex(poses, tracklets)
+    timings["tracklets"] = clock() - t0
+    if len({t.camera for t in tracklets}) < 2:
+        raise InputError("nothing to calibrate from: fewer than two cameras followed a person for "
+                         f"{params.min_tracklet_frames} frames in a row (min_tracklet_frames)")
+    notes: list[str] = []
+    free = np.full(C, not fix_intrinsics)
+    if not fix_intrinsics and C < 3:
+        free[:] = False
+        notes.append("two cameras: their focal lengths are not observable from people (the optical axes "
+                     "meet near the people, a degenerate configuration for two-view focal lengths): held")
+    hold = np.zeros(C, dtype=bool)
+    offsets = np.array([c.time_offset_frames for c in start], dtype=float)
+    bones = detections.skeleton.bone_array
+    rig, prev, ba, converged, rounds = start, None, None, False, 0
+    groups: list[list[int]] = []
+    for r in range(params.max_rounds):
+        t1 = clock()
+        if sync and r < 2:
+            est, pairs = estimate_offsets(index, rig, params)
+            lost = [start.names[c] for c in np.flatnonzero(~np.isfinite(est))]
+            if lost:
+                notes.append(f"no time offset found for {', '.join(lost)} (no person moving in view of it and "
+                             "another camera): 0 assumed")
+            offsets = np.where(np.isfinite(est), est, 0.0)
+            timings["sync"] = timings.get("sync", 0.0) + clock() - t1
+        d = np.rint(offsets).astype(np.int64)
+        t1 = clock()
+        costs = tracklet_costs(index, rig, d, params)
+        if r == 0:
+            epi, _ = epipolar_costs(index, rig, d, costs, params, np.random.default_rng(0))
+            groups, _ = cluster_tracklets(index, epi, d, params, (params.tau_min_px, params.tau_max_px))
+        else:
+            groups, _ = cluster_tracklets(index, costs, d, params)
+        timings["match"] = timings.get("match", 0.0) + clock() - t1
+        if not groups:
+            if ba is None:
+                raise InputError("nothing could be associated: no person followed in one camera matched one in "
+                                 "another (check that the cameras overlap and the calibration is roughly right)")
+            break
+        if groups == prev:
+            converged = True
+            break
+        rounds += 1
+        problem, _, held_out = person_frames(index, groups, d, C, params.ba_person_frames)
+        t1 = clock()
+        ba = bundle_adjust(problem, rig, start, bones, params, free_focal=free, hold_pose=hold)
+        wrong = _misfits(problem, ba.rig, params)
+        if wrong.size:  # person-tracks the refined rig cannot explain: wrong matches; without them, again
+            log.info("round %d: %d of %d person-tracks do not fit the refined rig: left out", r + 1, wrong.size,
+                     len(groups))
+            groups = [g for n, g in enumerate(groups) if n not in set(wrong.tolist())]
+            problem, _, held_out = person_frames(index, groups, d, C, params.ba_person_frames)
+            ba = bundle_adjust(problem, rig, start, bones, params, free_focal=free, hold_pose=hold)
+        timings["bundle"] = timings.get("bundle", 0.0) + clock() - t1
+        rig, prev = ba.rig, groups
+        log.info("round %d: %d person-tracks, %d person-frames; bundle error %.4g -> %.4g", r + 1, len(groups),
+                 int(problem.use.sum()), ba.initial_error, ba.final_error)
+    std = ba.gauge_free_std()
+    unobs_pose = (std["rotation_deg"] > params.max_rotation_std_deg) | (std["centre_m"] > params.max_centre_std_m)
+    unobs_focal = free & (np.nan_to_num(std["focal"], nan=0.0) > params.max_focal_std)
+    if unobs_pose.any() or unobs_focal.any():
+        for c in np.flatnonzero(unobs_pose):
+            notes.append(f"{start.names[c]}: pose unobservable (gauge-free std {std['rotation_deg'][c]:.2f} deg, "
+                         f"{100 * std['centre_m'][c]:.1f} cm): held at its start")
+        for c in np.flatnonzero(unobs_focal):
+            notes.append(f"{start.names[c]}: focal length unobservable (std {100 * std['focal'][c]:.1f} %): held")
+        hold |= unobs_pose
+        free &= ~unobs_focal
+        reset = Rig(s if (unobs_pose[c] or unobs_focal[c]) else rig[c] for c, s in enumerate(start))
+        t1 = clock()
+        ba = bundle_adjust(problem, reset, start, bones, params, free_focal=free, hold_pose=hold)
+        timings["bundle"] += clock() - t1
+        rig = ba.rig
+    # The "no worse" rule, on the frames between those the bundle adjustment used.
+    rows = held_out if held_out.any() else np.ones(len(problem), dtype=bool)
+    before, before_c = reprojection_by_camera(start, problem.obs_px[rows], problem.obs_conf[rows])
+    after, after_c = reprojection_by_camera(rig, problem.obs_px[rows], problem.obs_conf[rows])
+    improved = bool(after < before)
+    final_offsets = offsets if sync else np.array([c.time_offset_frames for c in start], dtype=float)
+    if improved:
+        out_rig = Rig(Camera(c.name, c.K, c.R, c.t, c.dist, c.size, c.fisheye, float(o))
+                      for c, o in zip(rig, final_offsets))
+    else:
+        log.warning("self-calibration did not lower the reprojection error of the associated poses "
+                    "(%.2f px -> %.2f px): the input calibration is kept", before, after)
+        notes.append(f"the refined calibration did not lower the reprojection error ({before:.2f} -> {after:.2f} px): "
+                     "input kept")
+        out_rig = Rig(Camera(c.name, c.K, c.R, c.t, c.dist, c.size, c.fisheye, float(o))
+                      for c, o in zip(start, final_offsets)) if sync else start
+    used = problem.use
+    obs_by_cam = (problem.obs_conf[used] > 0).any(axis=1)  # (n_used, C)
+    reports = []
+    for c, (s, e) in enumerate(zip(start, rig)):
+        held = tuple(n for n, flag in (("pose", hold[c]), ("focal", not free[c] and not fix_intrinsics)) if flag)
+        reports.append(CameraReport(
+            s.name, rotation_angle_deg(e.R, s.R), 100.0 * float(np.linalg.norm(e.center - s.center)),
+            100.0 * (e.focal_px / s.focal_px - 1.0), float(before_c[c]), float(after_c[c]),
+            int(obs_by_cam[:, c].sum()), int(np.unique(problem.group[used][obs_by_cam[:, c]]).size),
+            float(final_offsets[c]), held, float(std["rotation_deg"][c]), float(std["centre_m"][c]),
+            float(std["focal"][c])))
+    timings["total"] = clock() - t0
+    result = SelfCalResult(out_rig, final_offsets, tuple(reports), "refined" if improved else "not_improved",
+                           not improved, before, after, rounds, converged, int(used.sum()), len(groups),
+                           tuple(notes), timings)
+    log.info("self-calibration %s in %.1f s: held-out reprojection %.2f -> %.2f px", result.status,
+             timings["total"], before, after)
+    return result
+
+
+def _misfits(problem: BundleProblem, rig: Rig, params: SelfCalParams) -> np.ndarray:
+    """Person-tracks whose median reprojection error under ``rig`` (used rows) exceeds
+    ``misfit_factor`` times the median over all of them and ``misfit_min_px``."""
+    rows = problem.use
+    X, w = triangulate_problem(rig, problem.obs_px[rows], problem.obs_conf[rows])
+    uv, _ = project(rig, X)
+    err = np.linalg.norm(uv - problem.obs_px[rows], axis=-1)
+    ok = (problem.obs_conf[rows] > 0) & np.isfinite(err)
+    group = np.broadcast_to(problem.group[rows][:, None, None], err.shape)[ok]
+    err = err[ok]
+    if err.size == 0:
+        return np.zeros(0, np.int64)
+    ids = np.unique(group)
+    med = np.array([np.median(err[group == g]) for g in ids])
+    bad = med > max(params.misfit_factor * float(np.median(err)), params.misfit_min_px)
+    return ids[bad]

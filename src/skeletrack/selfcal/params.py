@@ -1,0 +1,155 @@
+"""The parameters of self-calibration (one frozen record, validated)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+__all__ = ["SelfCalParams"]
+
+
+@dataclass(frozen=True)
+class SelfCalParams:
+    """Parameters of :func:`skeletrack.selfcal.calibrate`.
+
+    Attributes
+    ----------
+    min_confidence : float
+        Joints of lower detector confidence are ignored.
+    min_joints : int
+        Poses with fewer such joints are ignored.
+    link_gate : float
+        Per-camera tracklets: two poses of consecutive frames can be one person when the median
+        displacement of their shared joints is below this share of the pose's size (diagonal of
+        its bounding box), per frame of gap.
+    link_ambiguity : float
+        A link is refused (both tracklets end) when its cost exceeds this share of the second
+        best candidate's, in its row or its column: crossing people in the image.
+    max_gap_frames : int
+        A tracklet may skip this many frames without a pose.
+    min_tracklet_frames : int
+        Shorter tracklets are dropped.
+    cost_frame_step : int
+        Cross-view costs are sampled on every n-th frame of the first camera's timeline.
+    joint_cap_m : float
+        Cap on each joint's ray-to-ray distance (Eq. 1) inside a pose cost, metres.
+    min_shared_joints : int
+        Pose pairs sharing fewer joints give no cost.
+    min_overlap_samples : int
+        Tracklet pairs with fewer sampled frames in common are not compared.
+    epipolar_threshold : float
+        RANSAC threshold of the per-camera-pair essential matrices, as a share of the median pose
+        size (bounding-box diagonal) in the two cameras: the detector errs by a share of the
+        person (1.5 % of a 550 px lab person is 8 px).
+    epipolar_min_px : float
+        Floor of that threshold, px.
+    match_ratio : float
+        Ratio test of the tracklet matching: a pair is a candidate when its cost is at most this
+        share of every simultaneous alternative's, on both sides.
+    tau_factor : float
+        Threshold of the tracklet clustering, per camera pair: this times the median cost of its
+        candidate pairs (adaptive: costs under a wrong calibration are systematically larger),
+        clipped to ``[tau_min_m, tau_max_m]`` for ray-to-ray costs and to
+        ``[tau_min_px, tau_max_px]`` for epipolar ones.
+    tau_min_m, tau_max_m, tau_min_px, tau_max_px : float
+    max_offset_frames : int
+        With ``sync``: the largest time offset searched, frames.
+    ba_person_frames : int
+        Budget of person-frames (one person seen by >= 2 cameras at one frame) in the bundle
+        adjustment; every k-th frame is used, and the frames in between are held out to decide
+        whether the refined calibration is better.
+    reprojection_sigma_m, reprojection_min_px : float
+        Image noise, as in :class:`skeletrack.factors.FactorNoise` (metres across the ray at the
+        joint's depth, floor in px), divided by the detector's confidence.
+    kernel : str
+        Robust kernel of the reprojection factors: ``"huber"`` or one of
+        :class:`skeletrack.factors.FactorNoise`'s (at its own default threshold).
+    huber_k : float
+        Huber threshold of the reprojection factors, in sigmas.
+    bone_sigma_m : float
+        Deviation of a bone from its median length over the person-track, metres (0: no bone
+        factors).
+    prior_rotation_deg, prior_centre_m : float
+        The gauge: a weak prior holds every camera near its starting pose with these sigmas;
+        what the images do not fix (the similarity of the whole rig) stays at the starting
+        rig's mean position, orientation and scale.
+    prior_focal : float
+        Relative sigma of the prior on each focal length at its starting value.
+    misfit_factor, misfit_min_px : float
+        After each bundle adjustment, a person-track whose median reprojection error exceeds both
+        this many times the overall median and this many pixels is a wrong match: it is left out
+        and the adjustment run again.
+    max_rounds : int
+        Association and calibration alternate until the association no longer changes, at most
+        this many times.
+    lm_iterations : int
+        Levenberg-Marquardt iterations per bundle adjustment, at most.
+    lm_relative_tol : float
+        It stops when an iteration lowers the error by less than this share.
+    max_rotation_std_deg, max_centre_std_m, max_focal_std : float
+        A camera parameter whose gauge-free standard deviation (from the reduced camera system of
+        the data factors) exceeds this is unobservable: it is reported and held at its start.
+    """
+
+    min_confidence: float = 0.2
+    min_joints: int = 6
+    link_gate: float = 0.08
+    link_ambiguity: float = 0.7
+    max_gap_frames: int = 2
+    min_tracklet_frames: int = 10
+    cost_frame_step: int = 2
+    joint_cap_m: float = 3.0
+    min_shared_joints: int = 5
+    min_overlap_samples: int = 5
+    epipolar_threshold: float = 0.015
+    epipolar_min_px: float = 1.5
+    match_ratio: float = 0.6
+    tau_factor: float = 3.0
+    tau_min_m: float = 0.05
+    tau_max_m: float = 2.0
+    tau_min_px: float = 4.0
+    tau_max_px: float = 30.0
+    max_offset_frames: int = 15
+    ba_person_frames: int = 400
+    reprojection_sigma_m: float = 0.02
+    reprojection_min_px: float = 1.0
+    kernel: str = "huber"
+    huber_k: float = 1.345
+    bone_sigma_m: float = 0.02
+    prior_rotation_deg: float = 10.0
+    prior_centre_m: float = 1.0
+    prior_focal: float = 0.1
+    misfit_factor: float = 3.0
+    misfit_min_px: float = 3.0
+    max_rounds: int = 4
+    lm_iterations: int = 50
+    lm_relative_tol: float = 1e-3
+    max_rotation_std_deg: float = 0.3
+    max_centre_std_m: float = 0.05
+    max_focal_std: float = 0.02
+
+    def __post_init__(self) -> None:
+        whole = {"min_joints": 1, "max_gap_frames": 0, "min_tracklet_frames": 2, "cost_frame_step": 1,
+                 "min_shared_joints": 1, "min_overlap_samples": 1, "max_offset_frames": 0, "ba_person_frames": 10,
+                 "max_rounds": 1, "lm_iterations": 1}
+        for name, low in whole.items():
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ValueError(f"SelfCalParams.{name} must be a whole number >= {low}; got {v!r}")
+        if self.kernel not in ("huber", "cauchy", "tukey", "geman_mcclure"):
+            raise ValueError(f"SelfCalParams.kernel must be huber, cauchy, tukey or geman_mcclure; got {self.kernel!r}")
+        for f in fields(self):
+            if f.name in whole or f.name == "kernel":
+                continue
+            v = getattr(self, f.name)
+            zero_ok = f.name in ("min_confidence", "bone_sigma_m")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or v < 0 or (v == 0 and not zero_ok):
+                raise ValueError(f"SelfCalParams.{f.name} must be a finite number > 0; got {v!r}")
+        for name in ("min_confidence", "link_ambiguity", "match_ratio"):
+            if getattr(self, name) >= 1:
+                raise ValueError(f"SelfCalParams.{name} must be < 1; got {getattr(self, name)!r}")
+        if self.tau_min_px > self.tau_max_px:
+            raise ValueError(f"SelfCalParams: tau_min_px ({self.tau_min_px}) must not exceed tau_max_px ({self.tau_max_px})")
+        if self.tau_min_m > self.tau_max_m:
+            raise ValueError(f"SelfCalParams: tau_min_m ({self.tau_min_m}) must not exceed tau_max_m ({self.tau_max_m})")
