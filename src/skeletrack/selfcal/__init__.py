@@ -11,11 +11,11 @@ The public calls::
 Modules: :mod:`.tracklets` (per-camera 2D tracklets), :mod:`.matching` and :mod:`.epipolar`
 (cross-view matching by accumulated costs), :mod:`.sync` (time offsets), :mod:`.bundle` (the GTSAM
 bundle adjustment), :mod:`.report` (result records, gauge-free rig comparison) and
-:mod:`.calibrate` (the orchestration). The method: ``docs/calibration.md``.
+:mod:`.calibration` (the orchestration). The method: ``docs/calibration.md``.
 """
 
 from .bundle import SELFCAL_FAMILIES
-from .calibrate import calibrate
+from .calibration import calibrate
 from .params import SelfCalParams
 from .report import CameraReport, SelfCalResult, align_rig, rig_errors, transform_rig, umeyama
 from .sync import apply_time_offsets, estimate_offsets, with_rig

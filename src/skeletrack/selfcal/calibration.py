@@ -158,7 +158,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     rows = held_out if held_out.any() else np.ones(len(problem), dtype=bool)
     before, before_c = reprojection_by_camera(start, problem.obs_px[rows], problem.obs_conf[rows])
     after, after_c = reprojection_by_camera(rig, problem.obs_px[rows], problem.obs_conf[rows])
-    improved = bool(after < before)
+    improved = bool(after < (1.0 - params.min_improvement) * before)
     final_offsets = offsets if sync else np.array([c.time_offset_frames for c in start], dtype=float)
     if improved:
         out_rig = Rig(Camera(c.name, c.K, c.R, c.t, c.dist, c.size, c.fisheye, float(o))

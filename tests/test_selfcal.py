@@ -1,0 +1,220 @@
+"""Self-calibration and synchronisation (skeletrack.selfcal), time offsets in calibrations and the
+synthetic scenes' calibration error: seeded, small scenes."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from skeletrack.camera import Camera, Rig
+from skeletrack.errors import InputError
+from skeletrack.io import read_calibration, write_calibration_toml
+from skeletrack.selfcal import SelfCalParams, apply_time_offsets, calibrate, rig_errors, with_rig
+from skeletrack.selfcal import calibration as calibrate_module
+from skeletrack.selfcal.report import align_rig, transform_rig, umeyama
+from skeletrack.structures import DetectionSequence, FrameDetections
+from skeletrack.synthetic import make_scene, perturb_rig, rotation_about
+
+
+def _frames_equal(a, b) -> bool:
+    return all(x.frame == y.frame and all(np.array_equal(p, q, equal_nan=True) for p, q in zip(x.poses, y.poses))
+               for x, y in zip(a, b))
+
+
+# ----- synthetic calibration error and offsets ------------------------------------------------
+
+def test_scene_without_errors_is_unchanged_by_the_new_parameters():
+    plain = make_scene("demo", seed=3, frames=12)
+    zero = make_scene("demo", seed=3, frames=12, rotation_error_deg=0.0, translation_error_m=0.0, focal_error=0.0,
+                      time_offset_max_frames=0)
+    assert _frames_equal(plain.detections, zero.detections)
+    assert plain.truth.rig is not None and np.array_equal(plain.rig.rotations, plain.truth.rig.rotations)
+    assert np.array_equal(plain.truth.time_offsets_frames, np.zeros(len(plain.rig)))
+
+
+def test_perturbed_scene_gives_a_wrong_rig_and_keeps_the_truth():
+    scene = make_scene("demo", seed=1, frames=12, rotation_error_deg=2.0, translation_error_m=0.1, focal_error=0.03)
+    e = rig_errors(scene.rig, scene.truth.rig, align=False)
+    np.testing.assert_allclose(e["rotation_deg"], 2.0, atol=1e-9)
+    np.testing.assert_allclose(e["centre_m"], 0.1, atol=1e-9)
+    np.testing.assert_allclose(e["focal"], 0.03, atol=1e-12)
+    assert scene.detections.rig is scene.rig
+    # The detections are the true cameras' (same seed, no error).
+    assert _frames_equal(scene.detections, make_scene("demo", seed=1, frames=12).detections)
+
+
+def test_time_offsets_shift_each_cameras_frames():
+    scene = make_scene("demo", seed=2, frames=30, time_offset_max_frames=4)
+    d = scene.truth.time_offsets_frames
+    assert d[0] == 0 and np.all(np.abs(d) <= 4) and np.any(d != 0)
+    c = int(np.argmax(np.abs(d)))
+    f = 12
+    ct = scene.truth[f].cameras[c]
+    row = int(np.flatnonzero(ct.source >= 0)[0])
+    j = int(np.flatnonzero(ct.joint_source[row] >= 0)[0])
+    shown = scene.truth.rig[c].project(scene.truth[f + int(d[c])].points)[ct.source[row], ct.joint_source[row, j]]
+    np.testing.assert_allclose(ct.uv_true[row, j], shown, atol=1e-9)  # frame f of c shows frame f + d
+
+
+def test_rig_parameters_are_validated():
+    with pytest.raises(ValueError, match="rotation_error_deg"):
+        make_scene("demo", rotation_error_deg=-1.0)
+    with pytest.raises(ValueError, match="time_offset_max_frames"):
+        make_scene("demo", time_offset_max_frames=1.5)
+
+
+# ----- time offsets in calibrations -----------------------------------------------------------
+
+def test_toml_round_trip_with_time_offsets(tmp_path):
+    rig = make_scene("demo", seed=0, frames=2).rig
+    shifted = Rig(Camera(c.name, c.K, c.R, c.t, c.dist, c.size, c.fisheye, o)
+                  for c, o in zip(rig, [0.0, -3.0, 2.25, 0.0]))
+    path = write_calibration_toml(shifted, tmp_path / "calib.toml")
+    text = path.read_text()
+    assert text.count("time_offset_frames") == 2 and "time_offset_frames = 2.25" in text
+    back = read_calibration(path)
+    assert [c.time_offset_frames for c in back] == [0.0, -3.0, 2.25, 0.0]
+    np.testing.assert_allclose(back.rotations, shifted.rotations, atol=1e-12)
+    plain = write_calibration_toml(rig, tmp_path / "plain.toml").read_text()
+    assert "time_offset_frames" not in plain
+    (tmp_path / "bad.toml").write_text(text.replace("time_offset_frames = 2.25", 'time_offset_frames = "x"'))
+    with pytest.raises(InputError, match="time_offset_frames"):
+        read_calibration(tmp_path / "bad.toml")
+
+
+def test_camera_time_offset_is_validated_and_kept_by_with_pose():
+    cam = make_scene("demo", seed=0, frames=2).rig[0]
+    for bad in (float("nan"), float("inf"), "1", True):
+        with pytest.raises(ValueError, match="time_offset_frames"):
+            Camera(cam.name, cam.K, cam.R, cam.t, time_offset_frames=bad)
+    moved = Camera(cam.name, cam.K, cam.R, cam.t, time_offset_frames=4).with_pose(cam.R, cam.t + 1)
+    assert moved.time_offset_frames == 4.0
+
+
+def test_apply_time_offsets_puts_every_camera_in_the_first_cameras_timeline():
+    scene = make_scene("demo", seed=2, frames=30, time_offset_max_frames=4)
+    d = scene.truth.time_offsets_frames
+    seq = apply_time_offsets(scene.detections, d)
+    assert all(c.time_offset_frames == 0 for c in seq.rig) and seq.frames == scene.detections.frames
+    for g in (5, 17):
+        for c in range(len(scene.rig)):
+            f = g - int(d[c])
+            want = scene.detections[f].poses[c] if f in scene.detections.frames else np.zeros((0, 25, 3))
+            np.testing.assert_array_equal(seq[g].poses[c], want)
+    # The rig's own offsets are the default, and a synchronised rig is a no-op.
+    rig = Rig(Camera(c.name, c.K, c.R, c.t, c.dist, c.size, c.fisheye, float(o)) for c, o in zip(scene.rig, d))
+    again = apply_time_offsets(with_rig(scene.detections, rig))
+    assert _frames_equal(again, seq)
+    assert apply_time_offsets(scene.detections) is scene.detections
+    with pytest.raises(ValueError, match="offsets"):
+        apply_time_offsets(scene.detections, [0.0, 1.0])
+
+
+def test_umeyama_recovers_a_similarity():
+    rng = np.random.default_rng(0)
+    src = rng.normal(size=(6, 3))
+    Q = rotation_about(rng.normal(size=3), 0.5)
+    s, Q2, p = umeyama(src, 1.7 * src @ Q.T + [1.0, 2.0, 3.0])
+    assert s == pytest.approx(1.7) and np.allclose(Q2, Q) and np.allclose(p, [1.0, 2.0, 3.0])
+    rig = make_scene("demo", frames=2).rig
+    moved = transform_rig(rig, 2.0, Q, np.array([0.5, 0.0, -1.0]))
+    X = np.array([[0.2, 0.1, 1.0]])
+    np.testing.assert_allclose(moved.project(2.0 * X @ Q.T + [0.5, 0.0, -1.0]), rig.project(X), atol=1e-9)
+    assert np.allclose(rig_errors(moved, rig)["rotation_deg"], 0.0, atol=1e-4)  # acos near 1
+    assert np.allclose(align_rig(moved, rig).centers, rig.centers)
+
+
+# ----- calibrate ------------------------------------------------------------------------------
+
+def test_calibrate_recovers_a_perturbed_rig():
+    scene = make_scene("lab", seed=1, frames=90, rotation_error_deg=1.5, translation_error_m=0.08)
+    result = calibrate(scene.detections, fix_intrinsics=True)
+    before, after = rig_errors(scene.rig, scene.truth.rig), rig_errors(result.rig, scene.truth.rig)
+    assert result.status == "refined" and not result.kept_input
+    assert after["rotation_deg"].max() < 0.2 < before["rotation_deg"].min()
+    assert after["centre_m"].max() < 0.02 < before["centre_m"].min()
+    assert result.reproj_after_px < 0.5 * result.reproj_before_px
+    assert result.rig.names == scene.rig.names and np.array_equal(result.rig.focal_px, scene.rig.focal_px)
+    assert len(result.cameras) == 5 and all(c.frames > 0 and c.people > 0 for c in result.cameras)
+    assert "refined" in result.format()
+
+
+def test_calibrate_finds_time_offsets():
+    scene = make_scene("lab", seed=2, frames=120, rotation_error_deg=0.5, translation_error_m=0.03,
+                       time_offset_max_frames=6)
+    result = calibrate(scene.detections, SelfCalParams(max_offset_frames=8), sync=True, fix_intrinsics=True)
+    np.testing.assert_array_equal(np.rint(result.time_offsets_frames), scene.truth.time_offsets_frames)
+    assert [c.time_offset_frames for c in result.rig] == list(result.time_offsets_frames)
+
+
+def test_no_worse_rule_keeps_the_input(monkeypatch, caplog):
+    scene = make_scene("lab", seed=1, frames=60, rotation_error_deg=1.0, translation_error_m=0.05)
+    real = calibrate_module.bundle_adjust
+
+    def worse(problem, rig, start, *args, **kwargs):  # a bundle adjustment that makes things worse
+        out = real(problem, rig, start, *args, **kwargs)
+        out.rig = perturb_rig(start, 3.0, 0.2, 0.0, np.random.default_rng(0))
+        return out
+
+    monkeypatch.setattr(calibrate_module, "bundle_adjust", worse)
+    with caplog.at_level(logging.WARNING, logger="skeletrack.selfcal"):
+        result = calibrate(scene.detections, fix_intrinsics=True)
+    assert result.kept_input and result.status == "not_improved" and result.rig is scene.rig
+    assert result.reproj_after_px >= result.reproj_before_px
+    assert any("did not lower" in r.message for r in caplog.records)
+
+
+def test_one_person_standing_still_is_unobservable_and_held():
+    scene = make_scene("lab", seed=0, frames=60, people=1, activity=(1.0, 0.0, 0.0), rotation_error_deg=1.0,
+                       translation_error_m=0.05)
+    result = calibrate(scene.detections)
+    held = [c for c in result.cameras if c.held]
+    assert held and any("unobservable" in n for n in result.notes)
+    if len(held) == len(result.cameras):  # nothing left to refine: no gain, the input is kept
+        assert result.kept_input and result.rig is scene.rig
+    for c in held:
+        assert c.std_rotation_deg > 0.3 or c.std_centre_m > 0.05 or c.std_focal > 0.02
+        if "pose" in c.held:
+            assert c.rotation_deg < 1e-3 and c.centre_cm < 1e-3
+
+
+def test_two_cameras_hold_their_focal_lengths():
+    scene = make_scene("lab", seed=1, frames=60, cameras=2, rotation_error_deg=0.5, translation_error_m=0.02)
+    result = calibrate(scene.detections)
+    assert all("focal" in c.held and c.focal_pct == 0.0 for c in result.cameras)
+    assert any("two cameras" in n for n in result.notes)
+
+
+def test_nothing_associable_raises_one_clear_error():
+    scene = make_scene("demo", seed=0, frames=40)
+    J = scene.skeleton.num_joints
+    frames = []
+    for fd in scene.detections:  # camera 1 sees people only after camera 0 stopped seeing them
+        keep0, keep1 = fd.frame < 20, fd.frame >= 20
+        poses = tuple(p if (c == 0 and keep0) or (c == 1 and keep1) else np.zeros((0, J, 3))
+                      for c, p in enumerate(fd.poses))
+        frames.append(FrameDetections(fd.frame, poses))
+    seq = DetectionSequence.from_frames(scene.rig, scene.skeleton, frames)
+    with pytest.raises(InputError, match="nothing could be associated"):
+        calibrate(seq)
+    empty = DetectionSequence.from_frames(scene.rig, scene.skeleton,
+                                          [FrameDetections(f.frame, tuple(np.zeros((0, J, 3)) for _ in f.poses))
+                                           for f in scene.detections])
+    with pytest.raises(InputError, match="nothing to calibrate from"):
+        calibrate(empty)
+    with pytest.raises(InputError, match="two cameras"):
+        calibrate(DetectionSequence.from_frames(scene.rig[:1], scene.skeleton,
+                                                [FrameDetections(f.frame, f.poses[:1]) for f in scene.detections]))
+
+
+def test_params_are_validated():
+    with pytest.raises(ValueError, match="min_tracklet_frames"):
+        SelfCalParams(min_tracklet_frames=0)
+    with pytest.raises(ValueError, match="match_ratio"):
+        SelfCalParams(match_ratio=1.5)
+    with pytest.raises(ValueError, match="kernel"):
+        SelfCalParams(kernel="l2")
+    with pytest.raises(ValueError, match="prior_focal"):
+        SelfCalParams(prior_focal=float("nan"))
