@@ -1,0 +1,218 @@
+"""The factor families of the self-calibration graph (skeletrack.selfcal.bundle) against hand
+computations, and their pages in ``factors/``.
+
+Per family: the residual against numpy at a chosen point, and the linearisation (``graph.linearize``:
+whitened A and b) against central differences of the hand residual, the camera perturbed through
+GTSAM's own ``retract`` (so that the tangent space is GTSAM's). Then the catalogue: every family
+has a page with the promised sections, names the GTSAM class its builder constructs, and cites
+tests of this file.
+"""
+
+from __future__ import annotations
+
+import inspect
+import re
+from pathlib import Path
+
+import gtsam
+import numpy as np
+import pytest
+
+from skeletrack.camera import Camera, Rig
+from skeletrack.selfcal import bundle
+from skeletrack.selfcal.bundle import (
+    SELFCAL_FAMILIES,
+    add_camera_prior_factors,
+    add_camera_reprojection_factors,
+    add_focal_prior_factors,
+    calibration_key,
+    focal_calibration,
+    gtsam_pose,
+    pose_key,
+    square_calibration,
+    square_pixels,
+)
+
+CATALOGUE = Path(__file__).resolve().parents[1] / "factors"
+K = np.array([[1100.0, 0.7, 950.0], [0.0, 1050.0, 530.0], [0.0, 0.0, 1.0]])
+R = gtsam.Rot3.RzRyRx(0.1, -0.2, 0.3).matrix()
+T = np.array([0.2, -0.1, 4.0])
+CAM = Camera("c", K, R, T)
+X0 = np.array([0.3, -0.2, 0.5])
+SIGMA = 2.0
+
+
+def hand_projection(pose: gtsam.Pose3, X: np.ndarray, f: float, k1: float = 0.0, k2: float = 0.0) -> np.ndarray:
+    """Square-pixel projection, OpenCV's convention: f g (R X + t) / z + principal point, with
+    Cal3Bundler's radial factor g = 1 + k1 r^2 + k2 r^4 (held at 1 by the focal prior)."""
+    Rwc, C = np.asarray(pose.rotation().matrix()), np.asarray(pose.translation())
+    xc = Rwc.T @ (X - C)
+    x, y = xc[0] / xc[2], xc[1] / xc[2]
+    r2 = x * x + y * y
+    g = 1.0 + k1 * r2 + k2 * r2 * r2
+    return np.array([K[0, 2] + f * g * x, K[1, 2] + f * g * y])
+
+
+def numeric(f, n: int, eps: float = 1e-6) -> np.ndarray:
+    cols = []
+    for i in range(n):
+        e = np.zeros(n)
+        e[i] = eps
+        cols.append((np.asarray(f(e)) - np.asarray(f(-e))) / (2 * eps))
+    return np.stack(cols, axis=-1)
+
+
+def _radial(cal: gtsam.Cal3Bundler) -> tuple[float, float]:
+    return float(cal.k1()), float(cal.k2())
+
+
+def reprojection_graph(z: np.ndarray, free: bool) -> gtsam.NonlinearFactorGraph:
+    graph = gtsam.NonlinearFactorGraph()
+    n = add_camera_reprojection_factors(graph, z.reshape(1, 1, 1, 2), np.full((1, 1, 1), SIGMA),
+                                        np.ones((1, 1, 1), bool), np.array([[0]]), [square_calibration(K)],
+                                        np.array([free]), huber_k=1.345)
+    assert n == 1 == graph.size()
+    return graph
+
+
+def values_at(pose: gtsam.Pose3, X: np.ndarray, f: float | None = None) -> gtsam.Values:
+    v = gtsam.Values()
+    v.insert(pose_key(0), pose)
+    v.insertPoint3(0, X)
+    if f is not None:
+        v.insert(calibration_key(0), focal_calibration(K, f))
+    return v
+
+
+def test_square_pixels_give_the_same_rays():
+    uv = np.array([[[[1200.0, 300.0]]]])
+    sq = square_pixels(Rig([CAM]), uv)[0, 0, 0]
+    x = np.linalg.solve(K, [uv[0, 0, 0, 0], uv[0, 0, 0, 1], 1.0])
+    np.testing.assert_allclose(sq, [K[0, 2] + K[0, 0] * x[0], K[1, 2] + K[0, 0] * x[1]], rtol=1e-12)
+
+
+@pytest.mark.parametrize("free", [False, True])
+def test_camera_reprojection_residual_matches_hand_projection(free):
+    pose = gtsam_pose(CAM)
+    z = hand_projection(pose, X0, K[0, 0]) + np.array([1.0, -0.5])
+    graph = reprojection_graph(z, free)
+    values = values_at(pose, X0, K[0, 0] if free else None)
+    r = hand_projection(pose, X0, K[0, 0]) - z
+    assert graph.error(values) == pytest.approx(0.5 * np.sum((r / SIGMA) ** 2), rel=1e-9)  # inside Huber's zone
+    name = "GeneralSFMFactor2Cal3Bundler" if free else "GenericProjectionFactorCal3_S2"
+    assert type(graph.at(0)).__name__ == name
+
+
+@pytest.mark.parametrize("free", [False, True])
+def test_camera_reprojection_linearization_matches_finite_differences(free):
+    pose, f = gtsam_pose(CAM), K[0, 0] * 1.01
+    z = hand_projection(pose, X0, f) + np.array([0.8, 0.6])
+    graph = reprojection_graph(z, free)
+    values = values_at(pose, X0, f if free else None)
+    lin = graph.linearize(values).at(0)
+    A, b = lin.jacobian()
+    f_fixed = f if free else K[0, 0]
+    J_pose = numeric(lambda d: hand_projection(pose.retract(d), X0, f_fixed) - z, 6)
+    J_point = numeric(lambda d: hand_projection(pose, X0 + d, f_fixed) - z, 3)
+    blocks = {pose_key(0): J_pose, 0: J_point}
+    if free:
+        cal = focal_calibration(K, f)
+        blocks[calibration_key(0)] = numeric(
+            lambda d: hand_projection(pose, X0, *np.asarray(cal.retract(d).vector())[[0]], *_radial(cal.retract(d))) - z,
+            3)
+    expected = [blocks[key] for key in lin.keys()]
+    r = hand_projection(pose, X0, f_fixed) - z
+    assert np.linalg.norm(r / SIGMA) < 1.345  # Huber's weight is 1 here
+    np.testing.assert_allclose(A, np.hstack(expected) / SIGMA, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(b, -r / SIGMA, rtol=1e-9, atol=1e-9)
+
+
+def test_camera_reprojection_is_huber_beyond_k():
+    pose = gtsam_pose(CAM)
+    z = hand_projection(pose, X0, K[0, 0]) + np.array([30.0, 0.0])  # 15 sigmas
+    graph = reprojection_graph(z, False)
+    u = 30.0 / SIGMA
+    assert graph.error(values_at(pose, X0)) == pytest.approx(1.345 * (u - 1.345 / 2), rel=1e-9)
+
+
+def test_camera_prior_residual_and_linearization():
+    rig = Rig([CAM])
+    graph = gtsam.NonlinearFactorGraph()
+    assert add_camera_prior_factors(graph, rig, np.array([0.1]), np.array([0.5])) == 1
+    prior = gtsam_pose(CAM)
+    delta = np.array([0.01, -0.02, 0.015, 0.05, 0.1, -0.07])
+    x = prior.retract(delta)
+    v = gtsam.Values()
+    v.insert(pose_key(0), x)
+    sig = np.array([0.1] * 3 + [0.5] * 3)
+    r = gtsam.Pose3.Logmap(prior.between(x))
+    assert graph.error(v) == pytest.approx(0.5 * np.sum((r / sig) ** 2), rel=1e-9)
+    A, b = graph.linearize(v).at(0).jacobian()
+    J = numeric(lambda d: gtsam.Pose3.Logmap(prior.between(x.retract(d))), 6)
+    np.testing.assert_allclose(A, J / sig[:, None], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(b, -r / sig, rtol=1e-9, atol=1e-12)
+
+
+def test_focal_prior_residual_and_linearization():
+    rig = Rig([CAM])
+    graph = gtsam.NonlinearFactorGraph()
+    assert add_focal_prior_factors(graph, rig, np.array([0.1]), np.array([False])) == 0
+    assert add_focal_prior_factors(graph, rig, np.array([0.1]), np.array([True])) == 1
+    start = focal_calibration(K)
+    x = focal_calibration(K, K[0, 0] * 1.03)
+    v = gtsam.Values()
+    v.insert(calibration_key(0), x)
+    sig = np.array([0.1 * K[0, 0], bundle.ZERO_RADIAL_SIGMA, bundle.ZERO_RADIAL_SIGMA])
+    r = np.array([0.03 * K[0, 0], 0.0, 0.0])
+    assert graph.error(v) == pytest.approx(0.5 * np.sum((r / sig) ** 2), rel=1e-9)
+    A, b = graph.linearize(v).at(0).jacobian()
+    J = numeric(lambda d: start.localCoordinates(x.retract(d)), 3)
+    np.testing.assert_allclose(A, J / sig[:, None], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(b, -r / sig, rtol=1e-9, atol=1e-9)
+
+
+def test_camera_from_gtsam_scales_the_whole_focal_block():
+    pose = gtsam_pose(CAM)
+    out = bundle.camera_from_gtsam(CAM, pose, K[0, 0] * 1.02)
+    np.testing.assert_allclose(out.K[:2, :2], K[:2, :2] * 1.02)
+    np.testing.assert_allclose(out.K[:2, 2], K[:2, 2])
+    np.testing.assert_allclose(out.R, CAM.R, atol=1e-12)
+    np.testing.assert_allclose(out.t, CAM.t, atol=1e-12)
+
+
+# ----- the catalogue -----------------------------------------------------------------------------
+
+BUILDERS = {name: getattr(bundle, f"add_{name}_factors") for name in SELFCAL_FAMILIES}
+
+
+def page(name: str) -> str:
+    return (CATALOGUE / f"{name}.md").read_text(encoding="utf-8")
+
+
+def promised_sections() -> list[str]:
+    layout = page("README").split("## Page layout", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"^\d+\. \*\*(.+?)\*\*", layout, re.M)
+
+
+def test_every_selfcal_family_has_a_page_with_the_promised_sections():
+    readme = page("README")
+    for name in SELFCAL_FAMILIES:
+        assert f"({name}.md)" in readme, f"factors/README.md does not link {name}.md"
+        headings = re.findall(r"^## (.+?)\s*$", page(name), re.M)
+        assert headings == promised_sections(), f"factors/{name}.md has sections {headings}"
+
+
+def test_selfcal_pages_name_the_gtsam_classes_their_builders_use():
+    for name in SELFCAL_FAMILIES:
+        classes = re.findall(r"^Class: gtsam\.(\w+)\s*$", page(name), re.M)
+        assert classes, f"factors/{name}.md needs a 'Class: gtsam.<name>' line"
+        for cls in classes:
+            assert f"gtsam.{cls}(" in inspect.getsource(BUILDERS[name]), f"{name}: {cls} not constructed"
+
+
+def test_selfcal_pages_cite_existing_tests():
+    here = {n for n, f in globals().items() if n.startswith("test_") and callable(f)}
+    for name in SELFCAL_FAMILIES:
+        test = page(name).split("\n## Test\n", 1)[1]
+        cited = set(re.findall(r"`(test_\w+)`", test))
+        assert cited and cited <= here, f"factors/{name}.md cites {sorted(cited - here)} (missing) or none"
