@@ -1,0 +1,286 @@
+"""Self-calibration and synchronisation from the people (issue 15's "Done when" list, criteria 1-7).
+
+Every camera error is gauge-free: the estimated rig is first carried onto the true one by the
+Umeyama similarity of the camera centres (``skeletrack.selfcal.align_rig``), then each camera's
+rotation angle, centre distance and relative focal error are taken. MPJPE, association F1 and ID
+switches come from ``reconstruct`` run with that aligned rig (``evaluate_scene``), beside the same
+run with the true rig.
+
+Criteria: 1 lab 3 deg / 15 cm; 2 lab 2 deg / 10 cm / 3 % focal; 3 pitch 1 deg / 50 cm; 4 lab out
+of step by up to +-12 frames at 2 deg / 10 cm; 5 Shelf (needs DATA_DIR), the published calibration
+moved by 2 deg / 10 cm, and the published calibration refined itself; 6 the breakdown curves
+against rotation and translation error beside today's (the perturbed rig handed to reconstruct);
+7 calibrate's time against reconstruct's (from 1 and 3).
+
+Usage::
+
+    python benchmarks/selfcal.py [DATA_DIR] [--only 1,2,3,4,5,6] [--seed 0] [--json out.json]
+        [--curve-presets lab,pitch] [--curve-frames lab=150,pitch=100] [--plot PNG]
+    python benchmarks/selfcal.py --replot out.json --plot docs/images/selfcal_curves.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+
+import numpy as np
+
+from _common import machine, read_shelf, shelf_root, source_state
+from skeletrack.evaluation import evaluate_scene, evaluate_shelf
+from skeletrack.pipeline import reconstruct
+from skeletrack.project import truth_reconstruction
+from skeletrack.selfcal import align_rig, apply_time_offsets, calibrate, rig_errors, with_rig
+from skeletrack.structures import Reconstruction
+from skeletrack.synthetic import make_scene, perturb_rig
+
+
+def camera_errors(estimate, reference) -> dict:
+    e = rig_errors(estimate, reference)
+    return {"rot_max_deg": float(e["rotation_deg"].max()), "rot_mean_deg": float(e["rotation_deg"].mean()),
+            "centre_max_cm": float(100 * e["centre_m"].max()), "centre_mean_cm": float(100 * e["centre_m"].mean()),
+            "focal_max_pct": float(100 * e["focal"].max())}
+
+
+def score(detections, rig, truth_rec) -> dict:
+    t0 = time.perf_counter()
+    rec = reconstruct(with_rig(detections, rig))
+    seconds = time.perf_counter() - t0
+    rep = evaluate_scene(rec, truth_rec)
+    return {"mpjpe_mm": 1e3 * rep.mpjpe_m, "f1": rep.association.f1,
+            "idf1": rep.identity.idf1 if rep.identity is not None else float("nan"),
+            "switches": int(rep.identity.num_switches) if rep.identity is not None else -1,
+            "reconstruct_s": seconds}
+
+
+def shifted_truth(scene, offsets) -> Reconstruction:
+    """The truth with each 2D pose's frame moved into the first camera's timeline (as
+    ``apply_time_offsets`` moves the detections)."""
+    t = truth_reconstruction(scene)
+    a = t.assignments.copy()
+    a[:, 0] += np.rint(offsets).astype(np.int64)[a[:, 1]]
+    a = a[np.isin(a[:, 0], t.frames)]
+    return Reconstruction(t.skeleton, t.cameras, t.frames, t.tracks, a, t.fps)
+
+
+def line(label: str, cal, cams: dict, run: dict, ref: dict | None = None) -> str:
+    s = (f"{label:42s} rot max {cams['rot_max_deg']:.3f} deg (mean {cams['rot_mean_deg']:.3f}), centre max "
+         f"{cams['centre_max_cm']:.2f} cm (mean {cams['centre_mean_cm']:.2f}), focal max {cams['focal_max_pct']:.2f} %")
+    if run:
+        s += f" | MPJPE {run['mpjpe_mm']:.1f} mm, F1 {run['f1']:.4f}, IDF1 {run['idf1']:.4f}, switches {run['switches']}"
+    if ref:
+        s += f" (true rig: MPJPE {ref['mpjpe_mm']:.1f} mm, F1 {ref['f1']:.4f}, switches {ref['switches']})"
+    if cal is not None:
+        s += f" | calibrate {cal.timings['total']:.1f} s, {cal.rounds} rounds, status {cal.status}"
+    return s
+
+
+def synthetic_case(name: str, preset: str, seed: int, frames: int, rot: float, trans: float, focal: float,
+                   offsets: int, fix: bool) -> dict:
+    scene = make_scene(preset, seed=seed, frames=frames, rotation_error_deg=rot, translation_error_m=trans,
+                       focal_error=focal, time_offset_max_frames=offsets)
+    truth = scene.truth
+    result = calibrate(scene.detections, sync=offsets > 0, fix_intrinsics=fix)
+    aligned = align_rig(result.rig, truth.rig)
+    out = {"case": name, "preset": preset, "frames": frames, "seed": seed, "fix_intrinsics": fix,
+           "given": camera_errors(scene.rig, truth.rig), "refined": camera_errors(result.rig, truth.rig),
+           "calibrate_s": result.timings["total"], "rounds": result.rounds, "status": result.status,
+           "notes": list(result.notes)}
+    if offsets:
+        est = result.time_offsets_frames
+        out["offsets_true"] = truth.time_offsets_frames.tolist()
+        out["offsets_est"] = np.round(est, 3).tolist()
+        out["offsets_exact"] = bool(np.array_equal(np.rint(est), truth.time_offsets_frames))
+        out["offsets_subframe_err_max"] = float(np.abs(est - truth.time_offsets_frames).max())
+        truth_rec = shifted_truth(scene, truth.time_offsets_frames)
+        det_true = apply_time_offsets(scene.detections, truth.time_offsets_frames)
+        det_est = apply_time_offsets(scene.detections, est)
+        out["true_rig"] = score(det_true, truth.rig, truth_rec)  # synchronised, true calibration
+        out["given_rig"] = score(scene.detections, scene.rig, truth_recon(scene))  # today: unsynchronised, wrong rig
+        out["self"] = score(det_est, aligned, truth_rec)
+    else:
+        truth_rec = truth_recon(scene)
+        out["true_rig"] = score(scene.detections, truth.rig, truth_rec)
+        out["given_rig"] = score(scene.detections, scene.rig, truth_rec)
+        out["self"] = score(scene.detections, aligned, truth_rec)
+    print(f"\n## criterion {name}: {preset}, {frames} frames, seed {seed}, every camera {rot:g} deg / {100 * trans:g} cm"
+          + (f" / {100 * focal:g} % focal" if focal else "") + (f", offsets up to +-{offsets}" if offsets else "")
+          + (", --fix-intrinsics" if fix else ", focal free"))
+    print(line("given rig (today)", None, out["given"], out["given_rig"]))
+    print(line("self-calibrated, aligned", result, out["refined"], out["self"], out["true_rig"]))
+    if offsets:
+        print(f"offsets: true {out['offsets_true']}, estimated {out['offsets_est']} -> whole frames exact: "
+              f"{out['offsets_exact']} (sub-frame error max {out['offsets_subframe_err_max']:.2f})")
+    for n in result.notes:
+        print(f"note: {n}")
+    print(f"time: calibrate {out['calibrate_s']:.1f} s, reconstruct {out['true_rig']['reconstruct_s']:.1f} s")
+    sys.stdout.flush()
+    return out
+
+
+def truth_recon(scene):
+    return truth_reconstruction(scene)
+
+
+def shelf_case(data_dir, seed: int) -> dict:
+    seq = read_shelf(data_dir)
+    gt = shelf_root(data_dir) / "gt.txt"
+    published = seq.rig
+
+    def pcp(rig):
+        rep = evaluate_shelf(reconstruct(with_rig(seq, rig)), gt)
+        return float(rep.pcp.headline_average_total_pct), [round(float(v), 2) for v in rep.pcp.headline_average_pct]
+
+    out = {"case": "5", "preset": "shelf", "variants": {}}
+    moved = perturb_rig(published, 2.0, 0.10, 0.0, np.random.default_rng([seed, 15]))
+    out["pcp_published"], out["pcp_published_actors"] = pcp(published)
+    out["pcp_moved"], _ = pcp(moved)
+    out["moved"] = camera_errors(moved, published)
+    print("\n## criterion 5: Shelf, real OpenPose detections (4D Association's), frames 0..300")
+    print(f"published calibration: PCP {out['pcp_published']:.2f} {out['pcp_published_actors']}")
+    print(line("moved 2 deg / 10 cm (today)", None, out["moved"], {}) + f" | PCP {out['pcp_moved']:.2f}")
+    for fix in (False, True):
+        v = out["variants"]["fix_intrinsics" if fix else "focal_free"] = {}
+        res = calibrate(with_rig(seq, moved), fix_intrinsics=fix)
+        v["refined"] = camera_errors(res.rig, published)
+        v["pcp_refined"], v["pcp_refined_actors"] = pcp(align_rig(res.rig, published))
+        v["calibrate_s"], v["status"] = res.timings["total"], res.status
+        own = calibrate(seq, fix_intrinsics=fix)
+        v["published_refined"] = camera_errors(own.rig, published)
+        v["pcp_published_refined"], _ = pcp(align_rig(own.rig, published))
+        v["moved_vs_own"] = camera_errors(res.rig, own.rig)
+        v["reproj_published_px"], v["reproj_own_px"] = own.reproj_before_px, own.reproj_after_px
+        tag = "--fix-intrinsics" if fix else "focal free"
+        print(line(f"self-calibrated from the moved one, {tag}", res, v["refined"], {})
+              + f" | PCP {v['pcp_refined']:.2f} {v['pcp_refined_actors']} (carried into the published frame)")
+        print(line(f"published refined itself, {tag}", own, v["published_refined"], {})
+              + f" | PCP {v['pcp_published_refined']:.2f}; held-out reprojection {own.reproj_before_px:.2f} -> "
+              f"{own.reproj_after_px:.2f} px")
+        print(line("  the two refined rigs against each other", None, v["moved_vs_own"], {}))
+        print(res.format())
+    sys.stdout.flush()
+    return out
+
+
+CURVE_LEVELS = {"lab": {"rotation": [0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 12.0], "translation": [0.05, 0.1, 0.2, 0.5, 1.0, 2.0]},
+                "pitch": {"rotation": [0.1, 0.25, 0.5, 1.0, 2.0], "translation": [0.1, 0.5, 1.0]}}
+
+
+def curves(preset: str, frames: int, seed: int) -> dict:
+    levels = CURVE_LEVELS[preset]
+    out = {"preset": preset, "frames": frames, "rows": []}
+    print(f"\n## criterion 6: breakdown curves, {preset}, {frames} frames, seed {seed} (today = the perturbed rig "
+          "handed to reconstruct; self = calibrate, then reconstruct with its rig aligned)")
+    print(f"{'error':>14s} {'today MPJPE':>11s} {'F1':>7s} {'IDF1':>7s} | {'self MPJPE':>10s} {'F1':>7s} {'IDF1':>7s} "
+          f"{'rot max':>8s} {'cm max':>7s} {'s':>5s}")
+    for kind, values in levels.items():
+        for v in values:
+            kw = {"rotation_error_deg": v} if kind == "rotation" else {"translation_error_m": v}
+            scene = make_scene(preset, seed=seed, frames=frames, **kw)
+            truth_rec = truth_recon(scene)
+            today = score(scene.detections, scene.rig, truth_rec)
+            try:
+                res = calibrate(scene.detections)
+                aligned = align_rig(res.rig, scene.truth.rig)
+                mine, cams, secs = score(scene.detections, aligned, truth_rec), camera_errors(res.rig, scene.truth.rig), \
+                    res.timings["total"]
+            except Exception as exc:  # a failure is a point of the curve, not the end of the run
+                mine, cams, secs = {"mpjpe_mm": float("nan"), "f1": float("nan"), "idf1": float("nan")}, \
+                    {"rot_max_deg": float("nan"), "centre_max_cm": float("nan")}, float("nan")
+                print(f"   calibrate failed: {exc}")
+            label = f"{v:g} deg" if kind == "rotation" else f"{100 * v:g} cm"
+            print(f"{label:>14s} {today['mpjpe_mm']:11.1f} {today['f1']:7.4f} {today['idf1']:7.4f} | "
+                  f"{mine['mpjpe_mm']:10.1f} {mine['f1']:7.4f} {mine['idf1']:7.4f} {cams['rot_max_deg']:8.3f} "
+                  f"{cams['centre_max_cm']:7.2f} {secs:5.1f}")
+            sys.stdout.flush()
+            out["rows"].append({"kind": kind, "level": v, "today": today, "self": mine, "cameras": cams, "seconds": secs})
+    return out
+
+
+def plot(curve_sets: list, path: str) -> None:
+    """F1, IDF1 and MPJPE against rotation (top) and translation (bottom) error, today's rig against
+    the self-calibrated one, per preset (Agg backend, no pyplot)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(13, 7.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, 3)
+    colours = {"lab": "tab:blue", "pitch": "tab:orange"}
+    for r, kind in enumerate(("rotation", "translation")):
+        for k, (metric, label) in enumerate((("f1", "association F1"), ("idf1", "IDF1"), ("mpjpe_mm", "MPJPE (mm)"))):
+            ax = axes[r, k]
+            for cs in curve_sets:
+                rows = [x for x in cs["rows"] if x["kind"] == kind]
+                xs = [x["level"] * (100 if kind == "translation" else 1) for x in rows]
+                for which, style in (("today", "--"), ("self", "-")):
+                    ax.plot(xs, [x[which][metric] for x in rows], style, marker="o", markersize=3,
+                            color=colours.get(cs["preset"], "k"), label=f"{cs['preset']}, {which}")
+            ax.set_xscale("log")
+            ax.set_xlabel("rotation error (deg)" if kind == "rotation" else "translation error (cm)")
+            ax.set_ylabel(label)
+            if metric == "mpjpe_mm":
+                ax.set_yscale("log")
+            else:
+                ax.set_ylim(-0.02, 1.02)
+                ax.axhline(0.95, color="grey", linestyle=":", linewidth=0.8)
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("Perturbed calibration: today's rig (dashed) against skeletrack.selfcal.calibrate's (solid, aligned "
+                 "to the truth); every camera off by the same amount, seed 0", fontsize=10.5)
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("data_dir", nargs="?", help="the shared data folder (for Shelf, criterion 5)")
+    ap.add_argument("--only", default="1,2,3,4,5,6")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--curve-presets", default="lab", help="comma-separated: lab, pitch")
+    ap.add_argument("--curve-frames", default="lab=150,pitch=100")
+    ap.add_argument("--json", metavar="FILE")
+    ap.add_argument("--plot", metavar="PNG", help="draw the curves of criterion 6")
+    ap.add_argument("--replot", metavar="JSON", help="only draw --plot from a saved --json run")
+    args = ap.parse_args(argv)
+    if args.replot:
+        with open(args.replot) as fh:
+            plot(json.load(fh)["curves"], args.plot or "selfcal_curves.png")
+        return 0
+    logging.basicConfig(level=logging.WARNING)
+    only = set(args.only.split(","))
+    print(f"# {machine()}; {source_state()}")
+    t0 = time.perf_counter()
+    report = {"machine": machine(), "source": source_state(), "cases": []}
+    s = args.seed
+    if "1" in only:
+        report["cases"].append(synthetic_case("1", "lab", s, 300, 3.0, 0.15, 0.0, 0, fix=False))
+        report["cases"].append(synthetic_case("1", "lab", s, 300, 3.0, 0.15, 0.0, 0, fix=True))
+    if "2" in only:
+        report["cases"].append(synthetic_case("2", "lab", s, 300, 2.0, 0.10, 0.03, 0, fix=False))
+    if "4" in only:
+        report["cases"].append(synthetic_case("4", "lab", s, 300, 2.0, 0.10, 0.0, 12, fix=False))
+        report["cases"].append(synthetic_case("4", "lab", s, 300, 2.0, 0.10, 0.0, 12, fix=True))
+    if "3" in only:
+        report["cases"].append(synthetic_case("3", "pitch", s, 250, 1.0, 0.50, 0.0, 0, fix=False))
+    if "5" in only:
+        if args.data_dir and shelf_root(args.data_dir).is_dir():
+            report["cases"].append(shelf_case(args.data_dir, s))
+        else:
+            print("\n## criterion 5: skipped (no DATA_DIR with shelf/4da)")
+    if "6" in only:
+        nframes = dict(item.split("=") for item in args.curve_frames.split(","))
+        report["curves"] = [curves(p, int(nframes[p]), s) for p in args.curve_presets.split(",")]
+    print(f"\n# run took {(time.perf_counter() - t0) / 60:.1f} min")
+    if args.plot and "curves" in report:
+        plot(report["curves"], args.plot)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(report, fh, indent=1, default=float)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
