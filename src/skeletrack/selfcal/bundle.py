@@ -38,6 +38,7 @@ from ..factors import FactorNoise, add_bone_factors, reprojection_sigmas, robust
 from ..refinement import bone_lengths
 from ..triangulation import triangulate_rays
 from .params import SelfCalParams
+from .tracklets import pixels_to_normalised
 
 __all__ = ["SELFCAL_FAMILIES", "BundleProblem", "BundleResult", "pose_key", "calibration_key", "gtsam_pose",
            "camera_from_gtsam", "square_calibration", "focal_calibration", "square_pixels", "add_camera_reprojection_factors", "add_camera_prior_factors",
@@ -85,10 +86,7 @@ def square_pixels(rig: Rig, obs_px: np.ndarray) -> np.ndarray:
     out = np.empty_like(obs_px)
     for c, cam in enumerate(rig):
         K = cam.K
-        y = (obs_px[..., c, 1] - K[1, 2]) / K[1, 1]
-        x = (obs_px[..., c, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
-        out[..., c, 0] = K[0, 2] + K[0, 0] * x
-        out[..., c, 1] = K[1, 2] + K[0, 0] * y
+        out[..., c, :] = pixels_to_normalised(K, obs_px[..., c, :]) * K[0, 0] + K[:2, 2]
     return out
 
 
@@ -160,12 +158,7 @@ class BundleResult:
 
 def _normalised(rig: Rig, obs_px: np.ndarray) -> np.ndarray:
     """(n, J, C, 2) normalised coordinates ``K_c^-1 [u v 1]`` of undistorted pixels."""
-    out = np.empty_like(obs_px)
-    for c, cam in enumerate(rig):
-        uv1 = np.concatenate([obs_px[:, :, c], np.ones(obs_px.shape[:2] + (1,))], axis=-1)
-        xy = uv1 @ np.linalg.inv(cam.K).T
-        out[:, :, c] = xy[..., :2] / xy[..., 2:]
-    return out
+    return np.stack([pixels_to_normalised(cam.K, obs_px[:, :, c]) for c, cam in enumerate(rig)], axis=2)
 
 
 def project(rig: Rig, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -19,9 +19,9 @@ import cv2
 import numpy as np
 
 from ..camera import Rig
-from .matching import PairCosts, TrackletIndex, distinctive_pairs, group_medians
+from .matching import PairCosts, TrackletIndex, distinctive_pairs, group_medians, pose_pairs
 from .params import SelfCalParams
-from .tracklets import _sizes
+from .tracklets import _sizes, pixels_to_normalised
 
 __all__ = ["normalised_points", "fit_essential", "epipolar_costs"]
 
@@ -30,25 +30,7 @@ log = logging.getLogger(__name__)
 
 def normalised_points(rig: Rig, index: TrackletIndex) -> list[np.ndarray]:
     """Per camera, (N, J, 2) undistorted normalised coordinates ``K^-1 [u v 1]`` of every pose joint."""
-    out = []
-    for cam, p in zip(rig, index.poses):
-        uv1 = np.concatenate([p.uv, np.ones(p.uv.shape[:-1] + (1,))], axis=-1)
-        xy = uv1 @ np.linalg.inv(cam.K).T
-        out.append(xy[..., :2] / xy[..., 2:])
-    return out
-
-
-def _pose_pairs(index: TrackletIndex, c1: int, c2: int, frames1: np.ndarray, delta: int):
-    bf1, bf2 = index.by_frame[c1], index.by_frame[c2]
-    r1, r2 = [], []
-    for f in frames1.tolist():
-        a, b = bf1.get(f), bf2.get(f + delta)
-        if a is not None and b is not None:
-            r1.append(np.repeat(a, b.size))
-            r2.append(np.tile(b, a.size))
-    if not r1:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return np.concatenate(r1), np.concatenate(r2)
+    return [pixels_to_normalised(cam.K, p.uv) for cam, p in zip(rig, index.poses)]
 
 
 def fit_essential(x1: np.ndarray, x2: np.ndarray, threshold: float, rng: np.random.Generator,
@@ -104,7 +86,7 @@ def epipolar_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, costs3d:
     size = [np.median(_sizes(p.uv)) if len(p) else np.nan for p in index.poses]
     for c1 in range(len(rig)):
         for c2 in range(c1 + 1, len(rig)):
-            r1, r2 = _pose_pairs(index, c1, c2, ref - d[c1], int(d[c1] - d[c2]))
+            r1, r2 = pose_pairs(index, c1, c2, ref - d[c1], int(d[c1] - d[c2]))
             if r1.size == 0:
                 continue
             t1, t2 = index.owner[c1][r1], index.owner[c2][r2]

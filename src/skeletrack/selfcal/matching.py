@@ -19,9 +19,9 @@ import numpy as np
 from ..camera import Rig
 from ..costs import ray_ray_distance
 from .params import SelfCalParams
-from .tracklets import CameraPoses, Tracklet
+from .tracklets import CameraPoses, Tracklet, pixels_to_normalised
 
-__all__ = ["TrackletIndex", "PairCosts", "pose_rays", "sample_pair_costs", "tracklet_costs", "cluster_tracklets",
+__all__ = ["TrackletIndex", "PairCosts", "pose_rays", "pose_pairs", "sample_pair_costs", "tracklet_costs", "cluster_tracklets",
            "distinctive_pairs", "group_medians"]
 
 log = logging.getLogger(__name__)
@@ -34,8 +34,8 @@ def pose_rays(rig: Rig, poses: list[CameraPoses]) -> list[np.ndarray]:
     """
     out = []
     for cam, p in zip(rig, poses):
-        uv1 = np.concatenate([p.uv, np.ones(p.uv.shape[:-1] + (1,))], axis=-1)
-        d = uv1 @ np.linalg.inv(cam.K).T @ cam.R  # K^-1 [u v 1], then to the world: R^T (row form)
+        xy = pixels_to_normalised(cam.K, p.uv)
+        d = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1) @ cam.R  # R^T x, row form
         out.append(d / np.linalg.norm(d, axis=-1, keepdims=True))
     return out
 
@@ -76,6 +76,21 @@ class TrackletIndex:
         return np.unique(np.concatenate(frames)) if frames else np.zeros(0, np.int64)
 
 
+def pose_pairs(index: TrackletIndex, c1: int, c2: int, frames1: np.ndarray, delta: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair of tracklet poses of camera c1 at its frames ``frames1`` and camera c2 at ``frames1 + delta``:
+    (M,) rows of each camera's CameraPoses."""
+    bf1, bf2 = index.by_frame[c1], index.by_frame[c2]
+    r1, r2 = [], []
+    for f in frames1.tolist():
+        a, b = bf1.get(f), bf2.get(f + delta)
+        if a is not None and b is not None:
+            r1.append(np.repeat(a, b.size))
+            r2.append(np.tile(b, a.size))
+    if not r1:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(r1), np.concatenate(r2)
+
+
 def sample_pair_costs(index: TrackletIndex, rays: list[np.ndarray], centers: np.ndarray, c1: int, c2: int,
                       frames1: np.ndarray, delta: int, params: SelfCalParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pose costs between camera ``c1`` at its frames ``frames1`` and camera ``c2`` at ``frames1 + delta``.
@@ -88,18 +103,10 @@ def sample_pair_costs(index: TrackletIndex, rays: list[np.ndarray], centers: np.
     t1, t2 : (M,) int64, the tracklets of the two poses
     cost : (M,) float64, metres
     """
-    bf1, bf2 = index.by_frame[c1], index.by_frame[c2]
-    r1, r2 = [], []
-    for f in frames1.tolist():
-        a, b = bf1.get(f), bf2.get(f + delta)
-        if a is None or b is None:
-            continue
-        r1.append(np.repeat(a, b.size))
-        r2.append(np.tile(b, a.size))
-    if not r1:
+    r1, r2 = pose_pairs(index, c1, c2, frames1, delta)
+    if r1.size == 0:
         e = np.zeros(0, np.int64)
         return e, e, np.zeros(0)
-    r1, r2 = np.concatenate(r1), np.concatenate(r2)
     d1, d2 = rays[c1][r1], rays[c2][r2]  # (M, J, 3)
     dist = ray_ray_distance(centers[c1], d1, centers[c2], d2)  # NaN where either joint is unused
     dist = np.minimum(dist, params.joint_cap_m)

@@ -19,7 +19,7 @@ from scipy.optimize import linear_sum_assignment
 from ..structures import DetectionSequence
 from .params import SelfCalParams
 
-__all__ = ["CameraPoses", "Tracklet", "camera_poses", "link_tracklets"]
+__all__ = ["CameraPoses", "Tracklet", "camera_poses", "link_tracklets", "pixels_to_normalised"]
 
 log = logging.getLogger(__name__)
 
@@ -110,6 +110,13 @@ def camera_poses(detections: DetectionSequence, params: SelfCalParams) -> list[C
         uv = cam.undistort(uv) if cam.has_distortion else uv
         out.append(CameraPoses(uv, np.concatenate(a["conf"]), np.concatenate(a["frame"]), np.concatenate(a["det"])))
     return out
+
+
+def pixels_to_normalised(K: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """(..., 2) undistorted pixels to normalised coordinates ``K^-1 [u v 1]`` (skew included)."""
+    y = (uv[..., 1] - K[1, 2]) / K[1, 1]
+    x = (uv[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    return np.stack([x, y], axis=-1)
 
 
 def _sizes(uv: np.ndarray) -> np.ndarray:
