@@ -365,7 +365,8 @@ def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarra
     return out
 
 
-def gauge_free_std(data, values, rig: Rig, free_focal: np.ndarray, point_keys: np.ndarray) -> dict[str, np.ndarray]:
+def gauge_free_std(data, values, rig: Rig, free_focal: np.ndarray, point_keys: np.ndarray,
+                   _cameras: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Standard deviations of the camera parameters that the data alone fixes, the gauge removed.
 
     The data factors (no priors) are linearised at ``values`` and the joints eliminated, leaving
@@ -375,6 +376,8 @@ def gauge_free_std(data, values, rig: Rig, free_focal: np.ndarray, point_keys: n
     complement of those directions (rotation in rad, translation in units of the rig's radius,
     focal lengths relative), so a parameter with a large standard deviation is one the images do
     not determine: one person standing still, two cameras' focal lengths.
+
+    A camera without any observation gets ``inf``.
 
     Returns
     -------
@@ -386,14 +389,29 @@ def gauge_free_std(data, values, rig: Rig, free_focal: np.ndarray, point_keys: n
     for k in np.asarray(point_keys).tolist():
         pts.push_back(int(k))
     _, reduced = gfg.eliminatePartialSequential(pts)
+    have = set(reduced.keys())
+    seen = np.array([pose_key(c) in have for c in range(C)])
+    if seen.sum() < 2:
+        inf = np.full(C, np.inf)
+        return {"rotation_deg": inf, "centre_m": inf, "focal": np.where(free_focal, np.inf, np.nan)}
+    if not seen.all():  # a camera without any observation: unobservable; the others on their own
+        sub = np.flatnonzero(seen)
+        part = gauge_free_std(data, values, rig.subset([rig.names[c] for c in sub]), free_focal[sub], point_keys,
+                              _cameras=sub)
+        out = {k: np.full(C, np.inf) for k in ("rotation_deg", "centre_m")}
+        out["focal"] = np.where(free_focal, np.inf, np.nan)
+        for k in out:
+            out[k][sub] = part[k]
+        return out
+    cams = np.arange(C) if _cameras is None else np.asarray(_cameras)
     order = gtsam.Ordering()
     dims = []
     for c in range(C):
-        order.push_back(pose_key(c))
+        order.push_back(pose_key(int(cams[c])))
         dims.append(("pose", c, 6))
     for c in range(C):
-        if free_focal[c]:
-            order.push_back(calibration_key(c))
+        if free_focal[c] and calibration_key(int(cams[c])) in have:
+            order.push_back(calibration_key(int(cams[c])))
             dims.append(("cal", c, 3))
     H, _ = reduced.hessian(order)
     # Keep the pose dims and f; conditioning on the held k1, k2 = dropping their rows.
@@ -434,8 +452,8 @@ def gauge_free_std(data, values, rig: Rig, free_focal: np.ndarray, point_keys: n
         rot[c] = math.degrees(math.sqrt(max(np.linalg.eigvalsh(S[b:b + 3, b:b + 3]).max(), 0.0)))
         cen[c] = math.sqrt(max(np.linalg.eigvalsh(S[b + 3:b + 6, b + 3:b + 6]).max(), 0.0))
     i = 6 * C
-    for c in range(C):
-        if free_focal[c]:
+    for kind, c, _ in dims:
+        if kind == "cal":
             foc[c] = math.sqrt(max(S[i, i], 0.0)) / rig[c].K[0, 0]
             i += 1
     return {"rotation_deg": rot, "centre_m": cen, "focal": foc}

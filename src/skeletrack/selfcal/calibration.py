@@ -95,8 +95,11 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     offsets = np.array([c.time_offset_frames for c in start], dtype=float)
     bones = detections.skeleton.bone_array
     rig, prev, ba, converged, rounds = start, None, None, False, 0
+    # The focal lengths join once the association agrees with the extrinsics: estimated from a
+    # wrong association they run away along the focal-distance ambiguity (the pitch: 50 %).
+    focal_on = False
     groups: list[list[int]] = []
-    for r in range(params.max_rounds):
+    for r in range(params.max_rounds + 1):
         t1 = clock()
         if sync and r < 2:
             est, pairs = estimate_offsets(index, rig, params)
@@ -121,23 +124,33 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
                                  "another (check that the cameras overlap and the calibration is roughly right)")
             break
         if groups == prev:
-            converged = True
+            if free.any() and not focal_on:
+                focal_on = True
+            else:
+                converged = True
+                break
+        elif r == params.max_rounds:
             break
+        prev = groups
         rounds += 1
         problem, _, held_out = person_frames(index, groups, d, C, params.ba_person_frames)
         t1 = clock()
-        ba = bundle_adjust(problem, rig, start, bones, params, free_focal=free, hold_pose=hold)
+        ba = bundle_adjust(problem, rig, start, bones, params, free_focal=free & focal_on, hold_pose=hold)
         wrong = _misfits(problem, ba.rig, params)
-        if wrong.size:  # person-tracks the refined rig cannot explain: wrong matches; without them, again
-            log.info("round %d: %d of %d person-tracks do not fit the refined rig: left out", r + 1, wrong.size,
-                     len(groups))
-            groups = [g for n, g in enumerate(groups) if n not in set(wrong.tolist())]
+        if wrong:  # views the refined rig cannot explain: wrong matches; without them, again
+            log.info("round %d: %d views of %d person-tracks do not fit the refined rig: left out", r + 1,
+                     len(wrong), len(groups))
+            groups = _without(groups, index, wrong)
             problem, _, held_out = person_frames(index, groups, d, C, params.ba_person_frames)
-            ba = bundle_adjust(problem, rig, start, bones, params, free_focal=free, hold_pose=hold)
+            ba = bundle_adjust(problem, rig, start, bones, params, free_focal=free & focal_on, hold_pose=hold)
         timings["bundle"] = timings.get("bundle", 0.0) + clock() - t1
-        rig, prev = ba.rig, groups
+        rig = ba.rig
         log.info("round %d: %d person-tracks, %d person-frames; bundle error %.4g -> %.4g", r + 1, len(groups),
                  int(problem.use.sum()), ba.initial_error, ba.final_error)
+    if free.any() and not focal_on:
+        notes.append(f"the association did not settle within max_rounds = {params.max_rounds}: focal lengths not "
+                     "refined (held)")
+        free[:] = False
     std = ba.gauge_free_std()
     unobs_pose = (std["rotation_deg"] > params.max_rotation_std_deg) | (std["centre_m"] > params.max_centre_std_m)
     unobs_focal = free & (np.nan_to_num(std["focal"], nan=0.0) > params.max_focal_std)
@@ -183,26 +196,43 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
             float(std["focal"][c])))
     timings["total"] = clock() - t0
     result = SelfCalResult(out_rig, final_offsets, tuple(reports), "refined" if improved else "not_improved",
-                           not improved, before, after, rounds, converged, int(used.sum()), len(groups),
+                           not improved, before, after, rounds, converged, int(used.sum()), int(np.unique(problem.group[used]).size),
                            tuple(notes), timings)
     log.info("self-calibration %s in %.1f s: held-out reprojection %.2f -> %.2f px", result.status,
              timings["total"], before, after)
     return result
 
 
-def _misfits(problem: BundleProblem, rig: Rig, params: SelfCalParams) -> np.ndarray:
-    """Person-tracks whose median reprojection error under ``rig`` (used rows) exceeds
-    ``misfit_factor`` times the median over all of them and ``misfit_min_px``."""
+def _misfits(problem: BundleProblem, rig: Rig, params: SelfCalParams) -> list[tuple[int, int]]:
+    """(group, camera) pairs whose views do not fit ``rig``: the median reprojection error of the
+    group's joints seen by that camera (used rows) exceeds ``misfit_factor`` times the median over
+    all views and ``misfit_min_px``. A wrong tracklet in a group shows in its own camera only."""
     rows = problem.use
     X, w = triangulate_problem(rig, problem.obs_px[rows], problem.obs_conf[rows])
     uv, _ = project(rig, X)
-    err = np.linalg.norm(uv - problem.obs_px[rows], axis=-1)
+    err = np.linalg.norm(uv - problem.obs_px[rows], axis=-1)  # (n, J, C)
     ok = (problem.obs_conf[rows] > 0) & np.isfinite(err)
+    if not ok.any():
+        return []
+    n, J, C = err.shape
     group = np.broadcast_to(problem.group[rows][:, None, None], err.shape)[ok]
-    err = err[ok]
-    if err.size == 0:
-        return np.zeros(0, np.int64)
-    ids = np.unique(group)
-    med = np.array([np.median(err[group == g]) for g in ids])
-    bad = med > max(params.misfit_factor * float(np.median(err)), params.misfit_min_px)
-    return ids[bad]
+    cam = np.broadcast_to(np.arange(C)[None, None, :], err.shape)[ok]
+    e = err[ok]
+    gate = max(params.misfit_factor * float(np.median(e)), params.misfit_min_px)
+    key = group * C + cam
+    order = np.lexsort((e, key))
+    k, v = key[order], e[order]
+    uniq, starts, counts = np.unique(k, return_index=True, return_counts=True)
+    med = 0.5 * (v[starts + (counts - 1) // 2] + v[starts + counts // 2])
+    return [(int(u // C), int(u % C)) for u in uniq[med > gate]]
+
+
+def _without(groups: list[list[int]], index: TrackletIndex, misfits: list[tuple[int, int]]) -> list[list[int]]:
+    """The groups without the tracklets of their misfitting cameras (a group left with one camera goes)."""
+    drop = set(misfits)
+    out = []
+    for g, members in enumerate(groups):
+        kept = [k for k in members if (g, int(index.camera[k])) not in drop]
+        if len({int(index.camera[k]) for k in kept}) >= 2:
+            out.append(kept)
+    return out

@@ -76,9 +76,9 @@ class SelfCalParams:
     prior_focal : float
         Relative sigma of the prior on each focal length at its starting value.
     misfit_factor, misfit_min_px : float
-        After each bundle adjustment, a person-track whose median reprojection error exceeds both
-        this many times the overall median and this many pixels is a wrong match: it is left out
-        and the adjustment run again.
+        After each bundle adjustment, a camera's views of a person-track whose median reprojection
+        error exceeds both this many times the overall median and this many pixels are a wrong
+        match: that camera's tracklets leave the person-track and the adjustment is run again.
     min_improvement : float
         The refined calibration replaces the input only if it lowers the held-out median
         reprojection error by at least this share.
