@@ -33,7 +33,8 @@ from _common import machine, read_shelf, shelf_root, source_state
 from skeletrack.evaluation import evaluate_scene, evaluate_shelf
 from skeletrack.pipeline import reconstruct
 from skeletrack.project import truth_reconstruction
-from skeletrack.selfcal import align_rig, apply_time_offsets, calibrate, rig_errors, with_rig
+from skeletrack.selfcal import (align_rig, apply_time_offsets, assignments_in_first_timeline, calibrate, rig_errors,
+                               with_rig)
 from skeletrack.structures import Reconstruction
 from skeletrack.synthetic import make_scene, perturb_rig
 
@@ -60,9 +61,7 @@ def shifted_truth(scene, offsets) -> Reconstruction:
     """The truth with each 2D pose's frame moved into the first camera's timeline (as
     ``apply_time_offsets`` moves the detections)."""
     t = truth_reconstruction(scene)
-    a = t.assignments.copy()
-    a[:, 0] += np.rint(offsets).astype(np.int64)[a[:, 1]]
-    a = a[np.isin(a[:, 0], t.frames)]
+    a = assignments_in_first_timeline(t.assignments, offsets, t.frames)
     return Reconstruction(t.skeleton, t.cameras, t.frames, t.tracks, a, t.fps)
 
 

@@ -102,7 +102,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     for r in range(params.max_rounds + 1):
         t1 = clock()
         if sync and r < 2:
-            est, pairs = estimate_offsets(index, rig, params)
+            est, pairs = estimate_offsets(index, rig, params, around=None if r == 0 else offsets)
             lost = [start.names[c] for c in np.flatnonzero(~np.isfinite(est))]
             if lost:
                 notes.append(f"no time offset found for {', '.join(lost)} (no person moving in view of it and "

@@ -24,7 +24,7 @@ from ..structures import DetectionSequence, FrameDetections
 from .matching import TrackletIndex, group_medians, pose_rays, sample_pair_costs
 from .params import SelfCalParams
 
-__all__ = ["shift_scores", "estimate_offsets", "apply_time_offsets", "with_rig"]
+__all__ = ["shift_scores", "estimate_offsets", "apply_time_offsets", "with_rig", "assignments_in_first_timeline"]
 
 log = logging.getLogger(__name__)
 
@@ -66,7 +66,8 @@ def _vertex(y_minus: float, y0: float, y_plus: float) -> float:
     return float(np.clip((y_minus - y_plus) / (2.0 * rise), -0.5, 0.5))
 
 
-def estimate_offsets(index: TrackletIndex, rig: Rig, params: SelfCalParams) -> tuple[np.ndarray, dict]:
+def estimate_offsets(index: TrackletIndex, rig: Rig, params: SelfCalParams, around: np.ndarray | None = None,
+                     radius: int = 3) -> tuple[np.ndarray, dict]:
     """Each camera's time offset relative to the first camera, frames (sub-frame).
 
     Parameters
@@ -74,6 +75,9 @@ def estimate_offsets(index: TrackletIndex, rig: Rig, params: SelfCalParams) -> t
     index : TrackletIndex
     rig : Rig, the current calibration
     params : SelfCalParams (``max_offset_frames`` bounds each camera's offset)
+    around : (C,) float, optional
+        A previous estimate: each pair's shifts are then scanned only within ``radius`` frames of
+        what it implies (the re-estimate with a refined rig), instead of the whole range.
 
     Returns
     -------
@@ -83,10 +87,15 @@ def estimate_offsets(index: TrackletIndex, rig: Rig, params: SelfCalParams) -> t
     C = len(rig)
     rays = pose_rays(rig, index.poses)
     S = int(params.max_offset_frames)
-    shifts = np.arange(-2 * S, 2 * S + 1)
+    full = np.arange(-2 * S, 2 * S + 1)
     pairs: dict[tuple[int, int], tuple[float, float]] = {}
     for c1 in range(C):
         for c2 in range(c1 + 1, C):
+            if around is None:
+                shifts = full
+            else:
+                mid = int(np.rint(around[c1] - around[c2]))
+                shifts = np.arange(mid - radius, mid + radius + 1)
             score, matched = shift_scores(index, rays, rig, c1, c2, shifts, params)
             if not np.isfinite(score).any():
                 continue
@@ -205,3 +214,25 @@ def with_rig(detections: DetectionSequence, rig: Rig) -> DetectionSequence:
         raise ValueError(f"the rig's cameras {list(rig.names)} are not the detections' {list(detections.rig.names)}")
     return DetectionSequence(rig, detections.skeleton, detections.frames, detections._loader, detections.source,
                              detections.fps)
+
+
+def assignments_in_first_timeline(assignments: np.ndarray, offsets, frames=None) -> np.ndarray:
+    """2D-pose rows ``(frame, camera, detection, id)`` of each camera's own frames moved into the first
+    camera's timeline, as :func:`apply_time_offsets` moves the detections (for scoring a synchronised
+    reconstruction against a truth whose assignments are per camera frame).
+
+    Parameters
+    ----------
+    assignments : (A, 4) int64
+    offsets : (C,) float, rounded to whole frames as :func:`apply_time_offsets` does
+    frames : iterable of int, optional: keep only rows that land on these frames
+
+    Returns
+    -------
+    (A', 4) int64, a new array
+    """
+    a = np.array(assignments, dtype=np.int64, copy=True).reshape(-1, 4)
+    a[:, 0] += np.rint(np.asarray(offsets, dtype=float)).astype(np.int64)[a[:, 1]]
+    if frames is not None:
+        a = a[np.isin(a[:, 0], np.fromiter(frames, dtype=np.int64))]
+    return a
