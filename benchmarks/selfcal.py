@@ -10,11 +10,11 @@ Criteria: 1 lab 3 deg / 15 cm; 2 lab 2 deg / 10 cm / 3 % focal; 3 pitch 1 deg / 
 of step by up to +-12 frames at 2 deg / 10 cm; 5 Shelf (needs DATA_DIR), the published calibration
 moved by 2 deg / 10 cm, and the published calibration refined itself; 6 the breakdown curves
 against rotation and translation error beside today's (the perturbed rig handed to reconstruct);
-7 calibrate's time against reconstruct's (from 1 and 3).
+7 calibrate's time against reconstruct's (alternating runs, medians; 1-4 print single runs too).
 
 Usage::
 
-    python benchmarks/selfcal.py [DATA_DIR] [--only 1,2,3,4,5,6] [--seed 0] [--json out.json]
+    python benchmarks/selfcal.py [DATA_DIR] [--only 1,2,3,4,5,6,7] [--repeats 3] [--seed 0] [--json out.json]
         [--curve-presets lab,pitch] [--curve-frames lab=150,pitch=100] [--plot PNG]
     python benchmarks/selfcal.py --replot out.json --plot docs/images/selfcal_curves.png
 """
@@ -233,10 +233,35 @@ def plot(curve_sets: list, path: str) -> None:
     fig.savefig(path, dpi=110)
 
 
+def timing(seed: int, repeats: int) -> dict:
+    """Criterion 7 on its own: calibrate and reconstruct on the same input, alternately, the median of
+    ``repeats`` runs each (lab 300 frames, 3 deg / 15 cm; pitch 250 frames, 1 deg / 50 cm)."""
+    out = {}
+    print(f"\n## criterion 7: calibrate against reconstruct on the same input, median of {repeats} alternating runs")
+    for preset, frames, rot, trans in (("lab", 300, 3.0, 0.15), ("pitch", 250, 1.0, 0.5)):
+        scene = make_scene(preset, seed=seed, frames=frames, rotation_error_deg=rot, translation_error_m=trans)
+        reconstruct(scene.detections.select(scene.detections.frames[:5]))  # compiled kernels, warm
+        cal, rec = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            calibrate(scene.detections)
+            cal.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            reconstruct(scene.detections)
+            rec.append(time.perf_counter() - t0)
+        out[preset] = {"calibrate_s": float(np.median(cal)), "reconstruct_s": float(np.median(rec)),
+                       "calibrate_runs": cal, "reconstruct_runs": rec}
+        print(f"{preset}: calibrate {np.median(cal):.1f} s {np.round(cal, 1).tolist()}, reconstruct "
+              f"{np.median(rec):.1f} s {np.round(rec, 1).tolist()}: ratio {np.median(cal) / np.median(rec):.1f}")
+        sys.stdout.flush()
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("data_dir", nargs="?", help="the shared data folder (for Shelf, criterion 5)")
-    ap.add_argument("--only", default="1,2,3,4,5,6")
+    ap.add_argument("--only", default="1,2,3,4,5,6,7")
+    ap.add_argument("--repeats", type=int, default=3, help="runs of each for criterion 7")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--curve-presets", default="lab", help="comma-separated: lab, pitch")
     ap.add_argument("--curve-frames", default="lab=150,pitch=100")
@@ -269,6 +294,8 @@ def main(argv=None) -> int:
             report["cases"].append(shelf_case(args.data_dir, s))
         else:
             print("\n## criterion 5: skipped (no DATA_DIR with shelf/4da)")
+    if "7" in only:
+        report["timing"] = timing(s, args.repeats)
     if "6" in only:
         nframes = dict(item.split("=") for item in args.curve_frames.split(","))
         report["curves"] = [curves(p, int(nframes[p]), s) for p in args.curve_presets.split(",")]

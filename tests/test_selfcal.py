@@ -11,7 +11,8 @@ import pytest
 from skeletrack.camera import Camera, Rig
 from skeletrack.errors import InputError
 from skeletrack.io import read_calibration, write_calibration_toml
-from skeletrack.selfcal import SelfCalParams, apply_time_offsets, calibrate, rig_errors, with_rig
+from skeletrack.selfcal import (SelfCalParams, apply_time_offsets, assignments_in_first_timeline, calibrate, rig_errors,
+                               with_rig)
 from skeletrack.selfcal import calibration as calibrate_module
 from skeletrack.selfcal.report import align_rig, transform_rig, umeyama
 from skeletrack.structures import DetectionSequence, FrameDetections
@@ -110,6 +111,13 @@ def test_apply_time_offsets_puts_every_camera_in_the_first_cameras_timeline():
     assert apply_time_offsets(scene.detections) is scene.detections
     with pytest.raises(ValueError, match="offsets"):
         apply_time_offsets(scene.detections, [0.0, 1.0])
+    # The truth's per-camera-frame labels follow the poses into the first camera's timeline.
+    rows = np.array([[f, c, k, int(scene.truth[f].cameras[c].labels[k])] for f in (10, 11) for c in range(len(d))
+                     for k in range(len(scene.truth[f].cameras[c]))])
+    moved = assignments_in_first_timeline(rows, d, seq.frames)
+    for g, c, k, label in moved.tolist():
+        assert np.array_equal(seq[g].poses[c][k], scene.detections[g - int(d[c])].poses[c][k], equal_nan=True)
+        assert label == scene.truth[g - int(d[c])].cameras[c].labels[k]
 
 
 def test_umeyama_recovers_a_similarity():
