@@ -123,7 +123,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
                 raise InputError("nothing could be associated: no person followed in one camera matched one in "
                                  "another (check that the cameras overlap and the calibration is roughly right)")
             break
-        if groups == prev:
+        if prev is not None and _agree(groups, prev, params.association_tolerance):
             if free.any() and not focal_on:
                 focal_on = True
             else:
@@ -201,6 +201,16 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     log.info("self-calibration %s in %.1f s: held-out reprojection %.2f -> %.2f px", result.status,
              timings["total"], before, after)
     return result
+
+
+def _agree(a: list[list[int]], b: list[list[int]], tolerance: float) -> bool:
+    """Two associations agree when the pairs of tracklets they put together differ by at most
+    ``tolerance`` of the pairs (a tracklet or two that flip between rounds do not keep it going)."""
+    def pairs(groups):
+        return {(x, y) for g in groups for i, x in enumerate(g) for y in g[i + 1:]}
+
+    pa, pb = pairs(a), pairs(b)
+    return len(pa ^ pb) <= tolerance * max(len(pa | pb), 1)
 
 
 def _misfits(problem: BundleProblem, rig: Rig, params: SelfCalParams) -> list[tuple[int, int]]:

@@ -82,6 +82,9 @@ class SelfCalParams:
     min_improvement : float
         The refined calibration replaces the input only if it lowers the held-out median
         reprojection error by at least this share.
+    association_tolerance : float
+        Association and calibration agree (the rounds stop, or the focal lengths join) when the
+        tracklet pairs put together differ from the previous round's by at most this share.
     max_rounds : int
         Association and calibration alternate until the association no longer changes, at most
         this many times.
@@ -125,6 +128,7 @@ class SelfCalParams:
     misfit_factor: float = 3.0
     misfit_min_px: float = 3.0
     min_improvement: float = 0.01
+    association_tolerance: float = 0.05
     max_rounds: int = 4
     lm_iterations: int = 50
     lm_relative_tol: float = 1e-3
@@ -150,7 +154,7 @@ class SelfCalParams:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or v < 0 or (v == 0 and not zero_ok):
                 raise ValueError(f"SelfCalParams.{f.name} must be a finite number > 0; got {v!r}")
-        for name in ("min_confidence", "link_ambiguity", "match_ratio", "min_improvement"):
+        for name in ("min_confidence", "link_ambiguity", "match_ratio", "min_improvement", "association_tolerance"):
             if getattr(self, name) >= 1:
                 raise ValueError(f"SelfCalParams.{name} must be < 1; got {getattr(self, name)!r}")
         if self.tau_min_px > self.tau_max_px:
