@@ -217,6 +217,13 @@ def test_nothing_associable_raises_one_clear_error():
                                                 [FrameDetections(f.frame, f.poses[:1]) for f in scene.detections]))
 
 
+def test_associations_agree_within_the_tolerance():
+    a = [[0, 1, 2], [3, 4]]
+    assert calibrate_module._agree(a, [[0, 1, 2], [3, 4]], 0.0)
+    moved = [[0, 1], [2, 3, 4]]  # tracklet 2 changed person: 4 of 6 pairs differ
+    assert not calibrate_module._agree(a, moved, 0.5) and calibrate_module._agree(a, moved, 0.7)
+
+
 def test_params_are_validated():
     with pytest.raises(ValueError, match="min_tracklet_frames"):
         SelfCalParams(min_tracklet_frames=0)

@@ -21,5 +21,6 @@ from .report import CameraReport, SelfCalResult, align_rig, rig_errors, transfor
 from .sync import apply_time_offsets, assignments_in_first_timeline, estimate_offsets, with_rig
 
 __all__ = ["calibrate", "SelfCalParams", "SelfCalResult", "CameraReport", "apply_time_offsets", "estimate_offsets",
-           "with_rig", "assignments_in_first_timeline", "align_rig", "rig_errors", "transform_rig", "umeyama", "SELFCAL_FAMILIES"]
+           "with_rig", "assignments_in_first_timeline", "align_rig", "rig_errors", "transform_rig", "umeyama",
+           "SELFCAL_FAMILIES"]
 

@@ -41,7 +41,8 @@ from .params import SelfCalParams
 from .tracklets import pixels_to_normalised
 
 __all__ = ["SELFCAL_FAMILIES", "BundleProblem", "BundleResult", "pose_key", "calibration_key", "gtsam_pose",
-           "camera_from_gtsam", "square_calibration", "focal_calibration", "square_pixels", "add_camera_reprojection_factors", "add_camera_prior_factors",
+           "camera_from_gtsam", "square_calibration", "focal_calibration", "square_pixels",
+           "add_camera_reprojection_factors", "add_camera_prior_factors",
            "add_focal_prior_factors", "triangulate_problem", "bundle_adjust", "gauge_free_std"]
 
 log = logging.getLogger(__name__)
@@ -324,7 +325,8 @@ def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarra
     present &= seen.any(axis=-1)
     X[~present] = np.nan
     _, depth = project(rig, X)
-    noise = FactorNoise(reprojection_sigma_m=params.reprojection_sigma_m, reprojection_min_px=params.reprojection_min_px,
+    noise = FactorNoise(reprojection_sigma_m=params.reprojection_sigma_m,
+                        reprojection_min_px=params.reprojection_min_px,
                         min_confidence=max(params.min_confidence, 0.05))
     sigma = reprojection_sigmas(rig.focal_px, depth, np.where(seen, conf, 0.0), noise)
     seen &= np.isfinite(sigma)
@@ -371,7 +373,8 @@ def gauge_free_std(data, values, rig: Rig, free_focal: np.ndarray, point_keys: n
 
     The data factors (no priors) are linearised at ``values`` and the joints eliminated, leaving
     the reduced camera system ``Lambda`` over the poses and (free) calibrations; skew and
-    principal point are not variables, Cal3Bundler's k1 and k2 are conditioned on (held). ``Lambda`` is singular along the 7 similarity
+    principal point are not variables, Cal3Bundler's k1 and k2 are conditioned on (held).
+    ``Lambda`` is singular along the 7 similarity
     directions of the whole rig (what no image can fix); the covariance is taken on the
     complement of those directions (rotation in rad, translation in units of the rig's radius,
     focal lengths relative), so a parameter with a large standard deviation is one the images do

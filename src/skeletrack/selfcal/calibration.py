@@ -196,7 +196,8 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
             float(std["focal"][c])))
     timings["total"] = clock() - t0
     result = SelfCalResult(out_rig, final_offsets, tuple(reports), "refined" if improved else "not_improved",
-                           not improved, before, after, rounds, converged, int(used.sum()), int(np.unique(problem.group[used]).size),
+                           not improved, before, after, rounds, converged, int(used.sum()),
+                           int(np.unique(problem.group[used]).size),
                            tuple(notes), timings)
     log.info("self-calibration %s in %.1f s: held-out reprojection %.2f -> %.2f px", result.status,
              timings["total"], before, after)

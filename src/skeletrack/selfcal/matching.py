@@ -21,7 +21,8 @@ from ..costs import ray_ray_distance
 from .params import SelfCalParams
 from .tracklets import CameraPoses, Tracklet, pixels_to_normalised
 
-__all__ = ["TrackletIndex", "PairCosts", "pose_rays", "pose_pairs", "sample_pair_costs", "tracklet_costs", "cluster_tracklets",
+__all__ = ["TrackletIndex", "PairCosts", "pose_rays", "pose_pairs", "sample_pair_costs", "tracklet_costs",
+           "cluster_tracklets",
            "distinctive_pairs", "group_medians"]
 
 log = logging.getLogger(__name__)
@@ -76,7 +77,8 @@ class TrackletIndex:
         return np.unique(np.concatenate(frames)) if frames else np.zeros(0, np.int64)
 
 
-def pose_pairs(index: TrackletIndex, c1: int, c2: int, frames1: np.ndarray, delta: int) -> tuple[np.ndarray, np.ndarray]:
+def pose_pairs(index: TrackletIndex, c1: int, c2: int, frames1: np.ndarray,
+               delta: int) -> tuple[np.ndarray, np.ndarray]:
     """Every pair of tracklet poses of camera c1 at its frames ``frames1`` and camera c2 at ``frames1 + delta``:
     (M,) rows of each camera's CameraPoses."""
     bf1, bf2 = index.by_frame[c1], index.by_frame[c2]
@@ -92,7 +94,8 @@ def pose_pairs(index: TrackletIndex, c1: int, c2: int, frames1: np.ndarray, delt
 
 
 def sample_pair_costs(index: TrackletIndex, rays: list[np.ndarray], centers: np.ndarray, c1: int, c2: int,
-                      frames1: np.ndarray, delta: int, params: SelfCalParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                      frames1: np.ndarray, delta: int,
+                      params: SelfCalParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pose costs between camera ``c1`` at its frames ``frames1`` and camera ``c2`` at ``frames1 + delta``.
 
     Eq. 1 per joint (capped at ``joint_cap_m``), the median over the joints both poses saw

@@ -158,6 +158,8 @@ class SelfCalParams:
             if getattr(self, name) >= 1:
                 raise ValueError(f"SelfCalParams.{name} must be < 1; got {getattr(self, name)!r}")
         if self.tau_min_px > self.tau_max_px:
-            raise ValueError(f"SelfCalParams: tau_min_px ({self.tau_min_px}) must not exceed tau_max_px ({self.tau_max_px})")
+            raise ValueError(f"SelfCalParams: tau_min_px ({self.tau_min_px}) must not exceed "
+                             f"tau_max_px ({self.tau_max_px})")
         if self.tau_min_m > self.tau_max_m:
-            raise ValueError(f"SelfCalParams: tau_min_m ({self.tau_min_m}) must not exceed tau_max_m ({self.tau_max_m})")
+            raise ValueError(f"SelfCalParams: tau_min_m ({self.tau_min_m}) must not exceed "
+                             f"tau_max_m ({self.tau_max_m})")
