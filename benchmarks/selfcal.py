@@ -22,6 +22,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import sys
@@ -33,9 +34,8 @@ from _common import machine, read_shelf, shelf_root, source_state
 from skeletrack.evaluation import evaluate_scene, evaluate_shelf
 from skeletrack.pipeline import reconstruct
 from skeletrack.project import truth_reconstruction
-from skeletrack.selfcal import (align_rig, apply_time_offsets, assignments_in_first_timeline, calibrate, rig_errors,
-                               with_rig)
-from skeletrack.structures import Reconstruction
+from skeletrack.selfcal import align_rig, calibrate, rig_errors, with_rig
+from skeletrack.structures import Rig
 from skeletrack.synthetic import make_scene, perturb_rig
 
 
@@ -55,14 +55,6 @@ def score(detections, rig, truth_rec) -> dict:
             "idf1": rep.identity.idf1 if rep.identity is not None else float("nan"),
             "switches": int(rep.identity.num_switches) if rep.identity is not None else -1,
             "reconstruct_s": seconds}
-
-
-def shifted_truth(scene, offsets) -> Reconstruction:
-    """The truth with each 2D pose's frame moved into the first camera's timeline (as
-    ``apply_time_offsets`` moves the detections)."""
-    t = truth_reconstruction(scene)
-    a = assignments_in_first_timeline(t.assignments, offsets, t.frames)
-    return Reconstruction(t.skeleton, t.cameras, t.frames, t.tracks, a, t.fps)
 
 
 def line(label: str, cal, cams: dict, run: dict, ref: dict | None = None) -> str:
@@ -94,12 +86,14 @@ def synthetic_case(name: str, preset: str, seed: int, frames: int, rot: float, t
         out["offsets_est"] = np.round(est, 3).tolist()
         out["offsets_exact"] = bool(np.array_equal(np.rint(est), truth.time_offsets_frames))
         out["offsets_subframe_err_max"] = float(np.abs(est - truth.time_offsets_frames).max())
-        truth_rec = shifted_truth(scene, truth.time_offsets_frames)
-        det_true = apply_time_offsets(scene.detections, truth.time_offsets_frames)
-        det_est = apply_time_offsets(scene.detections, est)
-        out["true_rig"] = score(det_true, truth.rig, truth_rec)  # synchronised, true calibration
-        out["given_rig"] = score(scene.detections, scene.rig, truth_recon(scene))  # today: unsynchronised, wrong rig
-        out["self"] = score(det_est, aligned, truth_rec)
+        # The product's path: the rig carries the offsets (as skeletrack calibrate --sync writes
+        # them), reconstruct applies them, evaluate_scene moves the truth's 2D poses alike.
+        true_rig = Rig(dataclasses.replace(c, time_offset_frames=float(d))
+                       for c, d in zip(truth.rig, truth.time_offsets_frames))
+        truth_rec = truth_recon(scene)
+        out["true_rig"] = score(scene.detections, true_rig, truth_rec)  # synchronised, true calibration
+        out["given_rig"] = score(scene.detections, scene.rig, truth_rec)  # today: unsynchronised, wrong rig
+        out["self"] = score(scene.detections, aligned, truth_rec)  # aligned keeps the estimated offsets
     else:
         truth_rec = truth_recon(scene)
         out["true_rig"] = score(scene.detections, truth.rig, truth_rec)

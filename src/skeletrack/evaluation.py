@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import logging
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -111,6 +111,7 @@ def evaluate_scene(rec: Reconstruction, truth: Reconstruction) -> SceneReport:
         if missing:
             raise InputError(f"the reconstruction lacks cameras of the truth: {sorted(missing)}")
     cam_map = {i: truth.cameras.index(name) for i, name in enumerate(rec.cameras)}
+    truth = _in_timeline_of(truth, rec, cam_map)
     frames = sorted(set(rec.frames) & set(truth.frames))
     pred_frames, true_frames = rec.by_frame(), truth.by_frame()
     pred_labels, true_labels = _labels_by_frame(rec), _labels_by_frame(truth)
@@ -148,6 +149,25 @@ def evaluate_scene(rec: Reconstruction, truth: Reconstruction) -> SceneReport:
         identity=identity,
         mpjpe_result=err,
     )
+
+
+def _in_timeline_of(truth: Reconstruction, rec: Reconstruction, cam_map: dict[int, int]) -> Reconstruction:
+    """The truth with its 2D poses in the reconstruction's timeline: a run that applied time offsets
+    (``rec.time_offsets_frames``) has camera c's own frame f at ``f + d_c``. The labels compared are
+    people, so a wrong offset shows as a wrong 3D pose, not as a wrong association."""
+    if rec.time_offsets_frames is None and truth.time_offsets_frames is None:
+        return truth
+    shift = np.zeros(len(truth.cameras))
+    for i, j in cam_map.items():
+        if rec.time_offsets_frames is not None:
+            shift[j] += rec.time_offsets_frames[i]
+    if truth.time_offsets_frames is not None:
+        shift -= np.asarray(truth.time_offsets_frames, dtype=float)
+    if not np.rint(shift).any():
+        return truth
+    a = truth.assignments.copy()
+    a[:, 0] += np.rint(shift).astype(np.int64)[a[:, 1]]
+    return replace(truth, assignments=a, time_offsets_frames=rec.time_offsets_frames)
 
 
 @dataclass

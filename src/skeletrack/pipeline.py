@@ -27,8 +27,8 @@ from .refinement import problem as _problem
 from .structures import DetectionSequence, FrameRate, FrameResult, Reconstruction, Track, decide_frame_rate
 from .tracking import IncrementalTracker, ReleasedFrame
 
-__all__ = ["reconstruct", "stream", "per_frame", "frame_rate", "collect", "finish_tracks", "refine", "summarise",
-           "Collected"]
+__all__ = ["reconstruct", "stream", "per_frame", "frame_rate", "in_first_timeline", "collect", "finish_tracks",
+           "refine", "summarise", "Collected"]
 
 log = logging.getLogger(__name__)
 
@@ -84,6 +84,9 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
               predict: Callable[[int], np.ndarray] | None = None) -> Iterator[FrameResult]:
     """Every frame's step (:func:`skeletrack.frame.reconstruct_frame`), yielding :class:`FrameResult`.
 
+    A calibration with time offsets puts the frames in the first camera's timeline first
+    (:func:`in_first_timeline`), as :func:`reconstruct` does.
+
     Parameters
     ----------
     detections : DetectionSequence
@@ -98,6 +101,7 @@ def per_frame(detections: DetectionSequence, config: Config = Config(),
         :func:`reconstruct` guides with its own tracker).
     """
     guide = _Predictor(predict) if predict is not None else None
+    detections, _ = in_first_timeline(detections)
     for result, _ in frames(detections, detections.frames, detections.rig, detections.skeleton,
                             FrameParams.from_config(config), guide, True, timings):
         if on_frame is not None:
@@ -301,6 +305,7 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     if len(detections.rig) < 2:
         log.warning("the rig has one camera (%s): a single camera cannot triangulate: the output will be empty",
                     detections.rig.names[0])
+    detections, offsets = in_first_timeline(detections)
     fps = frame_rate(detections, config).hz
     collected = collect(detections, config, fps, on_frame=on_frame, executor=executor, workers=workers,
                         chunks=chunks, checkpoint=checkpoint)
@@ -310,7 +315,24 @@ def reconstruct(detections: DetectionSequence, config: Config = Config(),
     if config.tracking.enabled and config.refinement.enabled and tracks:
         tracks, refined, refined_px = refine(tracks, membership, collected, detections, config, fps, on_track,
                                              executor, extra_factors, pool)
-    return summarise(detections, collected, tracks, membership, refined, refined_px, fps)
+    rec = summarise(detections, collected, tracks, membership, refined, refined_px, fps)
+    rec.time_offsets_frames = offsets
+    return rec
+
+
+def in_first_timeline(detections: DetectionSequence) -> tuple[DetectionSequence, tuple[float, ...] | None]:
+    """The detections in the first camera's timeline when the calibration holds time offsets
+    (``Camera.time_offset_frames``, e.g. from ``skeletrack calibrate --sync``), and the whole-frame
+    offsets applied (None when the cameras are in step: then the detections are returned as they
+    are). See :func:`skeletrack.selfcal.apply_time_offsets`."""
+    if not any(c.time_offset_frames for c in detections.rig):
+        return detections, None
+    from .selfcal import apply_time_offsets
+
+    offsets = tuple(float(round(c.time_offset_frames)) for c in detections.rig)
+    log.info("time offsets %s frames (the calibration's time_offset_frames): frames are the first camera's",
+             list(offsets))
+    return apply_time_offsets(detections), offsets
 
 
 def _warn_single_camera(detections: DetectionSequence, collected: Collected) -> None:
@@ -357,6 +379,7 @@ def stream(detections: DetectionSequence, config: Config = Config(),
         log.info("streaming: the output is the tracked and filtered triangulation (refinement needs whole tracks)")
     stats = {} if stats is None else stats
     stats.update(frames=0, released=0, tracks_kept=0, tracks_culled=0, reprojection_px=float("nan"))
+    detections, _ = in_first_timeline(detections)
     fps = frame_rate(detections, config).hz
     tracking = config.tracking.enabled
     tracker = IncrementalTracker(config.tracking, fps, release=True, bounded=True) if tracking else None

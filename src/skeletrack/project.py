@@ -11,6 +11,7 @@ the reconstruction schema (one track per person; the true person of every 2D pos
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -66,21 +67,32 @@ def write_scene(scene, out_dir: str | os.PathLike) -> dict[str, Path]:
     Returns
     -------
     dict with the paths of ``"calibration"`` (the TOML), ``"detections"`` (the ``pose/`` folder),
-    ``"truth"`` (``truth.json``) and ``"config"`` (``Config.toml``, holding the frame rate).
+    ``"truth"`` (``truth.json``) and ``"config"`` (``Config.toml``, holding the frame rate); for a
+    scene whose calibration is wrong or whose cameras are out of step (``make_scene``'s
+    ``rotation_error_deg``, ..., ``time_offset_max_frames``), also ``"truth_calibration"``
+    (``truth_calibration.toml``: the true rig with the true ``time_offset_frames``, outside
+    ``calibration/`` so that the project reads the given one).
     """
     from .io import write_calibration_toml, write_openpose
     from .io.reconstruction import write_reconstruction
+    from .structures import Rig
 
     out = Path(out_dir)
     calib = write_calibration_toml(scene.rig, out / "calibration" / "Calib_scene.toml")
-    pose = out / "pose"
-    write_openpose(scene.detections, scene.rig, pose)
-    truth = write_reconstruction(truth_reconstruction(scene), out / "truth.json",
-                                 extra={"truth": {"preset": scene.preset, "seed": int(scene.seed)}})
-    config = out / "Config.toml"
-    config.write_text("# Written by skeletrack synth: the scene's frame rate, read as Pose2Sim reads it.\n"
+    paths = {"calibration": calib, "detections": out / "pose", "truth": out / "truth.json",
+             "config": out / "Config.toml"}
+    true_rig = scene.truth.rig
+    offsets = scene.truth.time_offsets_frames
+    if true_rig is not None and (true_rig is not scene.rig or (offsets is not None and np.any(offsets))):
+        if offsets is not None:
+            true_rig = Rig(dataclasses.replace(c, time_offset_frames=float(d)) for c, d in zip(true_rig, offsets))
+        paths["truth_calibration"] = write_calibration_toml(true_rig, out / "truth_calibration.toml")
+    write_openpose(scene.detections, scene.rig, paths["detections"])
+    write_reconstruction(truth_reconstruction(scene), paths["truth"],
+                         extra={"truth": {"preset": scene.preset, "seed": int(scene.seed)}})
+    paths["config"].write_text("# Written by skeletrack synth: the scene's frame rate, read as Pose2Sim reads it.\n"
                       f"[project]\nframe_rate = {float(scene.fps)!r}\n")
-    return {"calibration": calib, "detections": pose, "truth": truth, "config": config}
+    return paths
 
 
 def export_openpose(rec: Reconstruction, detections, folder: str | os.PathLike) -> dict[str, Path]:
@@ -95,7 +107,9 @@ def export_openpose(rec: Reconstruction, detections, folder: str | os.PathLike) 
     rec : Reconstruction
         The reconstruction (``OUT.json``) of these detections.
     detections : DetectionSequence
-        The 2D detections it was made from (same cameras and frames).
+        The 2D detections it was made from (same cameras and frames), in each camera's own frames:
+        when the run applied time offsets (``rec.time_offsets_frames``), the files keep each
+        camera's own frame numbers.
     folder : path-like
 
     Raises
@@ -109,7 +123,13 @@ def export_openpose(rec: Reconstruction, detections, folder: str | os.PathLike) 
     rig = detections.rig
     if tuple(rig.names) != tuple(rec.cameras):
         raise InputError(f"the detections' cameras {list(rig.names)} are not the reconstruction's {list(rec.cameras)}")
-    a = rec.assignments
+    a = rec.assignments.copy()
+    processed = [set(rec.frames)] * len(rig)
+    if rec.time_offsets_frames is not None:
+        # The run was in the first camera's timeline: camera c's own frame of a row is frame - d_c.
+        d = np.rint(np.asarray(rec.time_offsets_frames, dtype=float)).astype(np.int64)
+        a[:, 0] -= d[a[:, 1]]
+        processed = [{f - int(d[c]) for f in rec.frames} for c in range(len(rig))]
     ids: dict[tuple[int, int], list[int]] = {}
     swaps: dict[tuple[int, int, int], int] = {}
     for (f, c, d, t), sw in zip(a.tolist(), rec.swapped.tolist()):
@@ -119,14 +139,17 @@ def export_openpose(rec: Reconstruction, detections, folder: str | os.PathLike) 
     person_ids = {key: [t for _, t in sorted(v)] for key, v in ids.items()}
     skeleton = detections.skeleton
 
-    processed = set(rec.frames)
+    every = set().union(*processed)
 
     def corrected():
         for frame in detections:
-            if frame.frame not in processed:
+            if frame.frame not in every:
                 continue
             poses = []
             for c, kp in enumerate(frame.poses):
+                if frame.frame not in processed[c]:
+                    poses.append(kp)  # a camera frame shifted out of the run: written with ids -1
+                    continue
                 n = len(person_ids.get((frame.frame, c), []))
                 if n != len(kp):
                     raise InputError(f"frame {frame.frame}, camera {rig[c].name}: {len(kp)} poses in the detections, "

@@ -334,6 +334,10 @@ class Reconstruction:
         Summary figures of the run: ``"reprojection_px"``, the per-frame triangulation's mean
         reprojection error over the joints it triangulated; ``"refined_reprojection_px"``, the
         refined tracks' mean distance to the detections they came from (undistorted pixels).
+    time_offsets_frames : tuple of float, or None
+        The whole-frame time offsets the run applied (the calibration's ``time_offset_frames``):
+        frames, tracks and assignments are then in the first camera's timeline, and camera c's
+        own frame of a row is ``frame - time_offsets_frames[c]``. None: the cameras were in step.
     """
 
     skeleton: Skeleton
@@ -346,6 +350,7 @@ class Reconstruction:
     swapped: np.ndarray | None = None
     refinement: list = field(default_factory=list)
     stats: dict[str, float] = field(default_factory=dict)
+    time_offsets_frames: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.swapped is None:

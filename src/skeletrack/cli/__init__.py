@@ -6,7 +6,7 @@ status 2; progress goes to stderr, results to stdout.
 Layout: :mod:`~skeletrack.cli.flags` defines the flags several subcommands share, once each, as
 parent parsers; each subcommand has a small function adding its parser, beside the command itself,
 in a module by what the commands do: :mod:`~skeletrack.cli.reconstruct` (reconstruct, compare,
-config), :mod:`~skeletrack.cli.evaluate` (evaluate, synth, demo) and
+config), :mod:`~skeletrack.cli.calibrate` (calibrate), :mod:`~skeletrack.cli.evaluate` (evaluate, synth, demo) and
 :mod:`~skeletrack.cli.outputs` (export, render, plot). What commands share when they run is in
 :mod:`~skeletrack.cli.inputs` (reading what the flags name) and :mod:`~skeletrack.cli.run` (the
 pipeline with progress bars, the summary). The library is imported inside the commands, so that
@@ -22,14 +22,15 @@ import sys
 
 from .. import __version__
 from ..errors import InputError
-from . import evaluate, outputs, reconstruct
+from . import calibrate, evaluate, outputs, reconstruct
 from .flags import Parser, parents
 
 __all__ = ["main", "build_parser"]
 
 # The subcommands, in the order of --help.
-_SUBCOMMANDS = (reconstruct.add_reconstruct, reconstruct.add_compare, evaluate.add_evaluate, evaluate.add_synth,
-                evaluate.add_demo, outputs.add_export, outputs.add_render, outputs.add_plot, reconstruct.add_config)
+_SUBCOMMANDS = (reconstruct.add_reconstruct, calibrate.add_calibrate, reconstruct.add_compare, evaluate.add_evaluate,
+                evaluate.add_synth, evaluate.add_demo, outputs.add_export, outputs.add_render, outputs.add_plot,
+                reconstruct.add_config)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -53,8 +53,30 @@ def add_synth(sub, shared: Parents) -> None:
     s.add_argument("--people", type=int)
     s.add_argument("--cameras", type=int)
     s.add_argument("--frames", type=int)
+    s.add_argument("--calibration-error", metavar="DEG,METRES[,FOCAL]",
+                   help="write the calibration wrong: every camera turned by DEG degrees and moved by METRES, "
+                   "its focal length scaled by 1 +- FOCAL (e.g. 2,0.1,0.03); the true one goes to "
+                   "truth_calibration.toml")
+    s.add_argument("--time-offsets", type=int, metavar="MAX_FRAMES",
+                   help="put the cameras out of step: each but the first by a whole number of frames in "
+                   "[-MAX_FRAMES, MAX_FRAMES] (the true offsets go to truth_calibration.toml)")
     s.add_argument("--out", required=True, metavar="DIR")
     s.set_defaults(func=cmd_synth)
+
+
+def _calibration_error(text: str | None) -> dict:
+    """``--calibration-error DEG,METRES[,FOCAL]`` as make_scene's keyword arguments."""
+    if text is None:
+        return {}
+    parts = text.split(",")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) not in (2, 3) or not all(v >= 0 and v == v and v != float("inf") for v in values):
+        raise InputError(f"--calibration-error wants DEG,METRES[,FOCAL], numbers >= 0 (e.g. 2,0.1,0.03); got {text!r}")
+    keys = ("rotation_error_deg", "translation_error_m", "focal_error")
+    return dict(zip(keys, values))
 
 
 def cmd_synth(args) -> int:
@@ -66,6 +88,11 @@ def cmd_synth(args) -> int:
         value = getattr(args, key)
         if value is not None:
             overrides[key] = value
+    overrides.update(_calibration_error(args.calibration_error))
+    if args.time_offsets is not None:
+        if args.time_offsets < 0:
+            raise InputError(f"--time-offsets wants a whole number of frames >= 0; got {args.time_offsets}")
+        overrides["time_offset_max_frames"] = args.time_offsets
     try:
         scene = make_scene(args.preset, seed=args.seed, **overrides)
     except ValueError as exc:

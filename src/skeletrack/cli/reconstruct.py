@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from ..errors import InputError
+from .calibrate import add_calibration_flags, refine_calibration
 from .flags import LAYOUT, Parents
 from .inputs import configuration, load_inputs
 from .run import progress, run_reconstruct, summary_lines
@@ -42,6 +43,10 @@ def add_reconstruct(sub, shared: Parents) -> None:
     r.add_argument("--rerun", metavar="FILE.rrd", help="also write a Rerun recording (pip install \"skeletrack[rerun]\")")
     r.add_argument("--no-pose3d", action="store_true",
                    help="for a Pose2Sim project: do not write its pose-3d/*.trc files")
+    r.add_argument("--refine-calibration", action="store_true",
+                   help="first refine the calibration from the people (skeletrack calibrate), write it beside the "
+                   "output as OUT.calibration.toml, and reconstruct with it")
+    add_calibration_flags(r)
     r.set_defaults(func=cmd_reconstruct)
 
 
@@ -74,16 +79,22 @@ def _reconstruct(args) -> int:
     from ..io.reconstruction import write_reconstruction
 
     config = configuration(args)  # before reading inputs: a typo in the config fails at once
+    if (args.sync or args.fix_intrinsics) and not args.refine_calibration:
+        raise InputError("--sync and --fix-intrinsics belong to --refine-calibration (or to skeletrack calibrate)")
     seq = load_inputs(args)
     fps = _fps(args, seq)
     seq.fps = fps
-    if args.stream:
-        return _stream_reconstruct(args, config, seq, fps)
     out = args.output
-    if out is None:
+    if out is None and not args.stream:
         if not args.project:
             raise InputError("give the output file with -o OUT.json")
         out = Path(args.project) / "pose-3d" / "skeletrack.json"
+    if args.refine_calibration:
+        if out is None:
+            raise InputError("--refine-calibration writes OUT.calibration.toml beside the output: give -o")
+        seq = _with_refined_calibration(args, seq, Path(out))
+    if args.stream:
+        return _stream_reconstruct(args, config, seq, fps)
     pose3d = bool(args.project) and not args.no_pose3d
     timed = [flag for flag, value in (("--trc", args.trc), ("--c3d", args.c3d)) if value]
     timed += ["a project's pose-3d/*.trc files (--no-pose3d skips them)"] if pose3d else []
@@ -114,6 +125,19 @@ def _reconstruct(args) -> int:
     for path in written:
         print(f"wrote {path}")
     return 0
+
+
+def _with_refined_calibration(args, seq, out: Path):
+    """``--refine-calibration``: calibrate, write ``OUT.calibration.toml``, and hand the detections on
+    with the refined rig (its time offsets, with --sync, are applied by the pipeline)."""
+    from ..selfcal import with_rig
+
+    written = out.with_name(out.stem + ".calibration.toml")
+    result = refine_calibration(seq, args.sync, args.fix_intrinsics, written)
+    for line in result.format().splitlines():
+        print(line)
+    print(f"wrote {written}")
+    return with_rig(seq, result.rig)
 
 
 def _fps(args, seq) -> float | None:

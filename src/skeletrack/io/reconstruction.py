@@ -11,7 +11,10 @@
 
 ``detection`` is the index of the pose in that camera's input for that frame; every input pose
 appears once in ``assignments``. An assignment may also carry ``"swapped": ["arms", "legs"]``: the
-left/right limb pairs that swap correction exchanged in that pose (absent when none). Later versions add fields, never change these. Ground truth of
+left/right limb pairs that swap correction exchanged in that pose (absent when none). A run whose
+calibration held time offsets (``time_offset_frames``) adds ``"time_offsets_frames": [d per
+camera]``: its frames, tracks and assignments are in the first camera's timeline, and camera c's own
+frame of an assignment is ``frame - d[c]``. Later versions add fields, never change these. Ground truth of
 synthetic scenes is written in the same schema (tracks = people, ``track`` = the true person, null
 for false positives), so that :func:`skeletrack.metrics` can compare two such files.
 """
@@ -70,6 +73,8 @@ def reconstruction_to_dict(rec: Reconstruction, extra: dict | None = None) -> di
     }
     if rec.fps:
         doc["fps"] = float(rec.fps)
+    if rec.time_offsets_frames is not None:
+        doc["time_offsets_frames"] = [float(d) for d in rec.time_offsets_frames]
     if extra:
         doc.update(extra)
     return doc
@@ -178,6 +183,12 @@ def read_reconstruction(path: str | os.PathLike) -> Reconstruction:
     fps = doc.get("fps")
     if fps is not None and not (_is_coordinate(fps) and fps > 0):
         raise InputError(f"'fps' must be a positive number of frames per second; got {short_repr(fps)}", path)
+    offsets = doc.get("time_offsets_frames")
+    if offsets is not None:
+        if not isinstance(offsets, list) or len(offsets) != len(cameras) or not all(map(_is_coordinate, offsets)):
+            raise InputError(f"'time_offsets_frames' must hold one number per camera ({len(cameras)}); got "
+                             f"{short_repr(offsets)}", path)
+        offsets = tuple(float(d) for d in offsets)
     return Reconstruction(skeleton, cameras, frames, tracks, assignments,
                           None if fps is None else float(fps),
-                          swapped=np.array(swapped, dtype=np.uint8))
+                          swapped=np.array(swapped, dtype=np.uint8), time_offsets_frames=offsets)

@@ -1,0 +1,92 @@
+"""``calibrate``: the rig refined (and synchronised) from the people it sees (``skeletrack.selfcal``)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+
+from ..errors import InputError
+from .flags import LAYOUT, Parents
+from .inputs import load_inputs
+
+__all__ = ["add_calibrate", "refine_calibration"]
+
+log = logging.getLogger("skeletrack")
+
+
+def add_calibrate(sub, shared: Parents) -> None:
+    """The ``calibrate`` subcommand's parser."""
+    c = sub.add_parser("calibrate", parents=[shared.common, shared.inputs],
+                       help="refine the calibration (and time offsets) from the people the cameras see",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Refine every camera's pose (and focal length) from the 2D detections of the "
+                       "people walking through the rig, starting from the given calibration, and write the "
+                       "refined cameras as a Pose2Sim / anipose TOML with the same camera names. With --sync, "
+                       "also each camera's time offset to the first camera (time_offset_frames: its frame f "
+                       "shows the first camera's frame f + d). Method and limits: docs/calibration.md.",
+                       epilog=LAYOUT + "\nexamples:\n"
+                       "  skeletrack calibrate --calibration calib.toml --detections pose/ -o refined.toml\n"
+                       "  skeletrack calibrate my_pose2sim_project/ -o refined.toml --sync\n")
+    c.add_argument("project", nargs="?", metavar="PROJECT_DIR", help="a Pose2Sim trial folder")
+    c.add_argument("-o", "--output", required=True, metavar="REFINED.toml", help="the refined calibration")
+    add_calibration_flags(c)
+    c.set_defaults(func=cmd_calibrate)
+
+
+def add_calibration_flags(parser) -> None:
+    """--sync and --fix-intrinsics (``calibrate`` and ``reconstruct --refine-calibration``)."""
+    parser.add_argument("--sync", action="store_true",
+                        help="also find each camera's time offset to the first camera, from the people's motion")
+    parser.add_argument("--fix-intrinsics", action="store_true",
+                        help="keep every camera's K as given (else the focal lengths are refined)")
+
+
+def cmd_calibrate(args) -> int:
+    seq = load_inputs(args)
+    result = refine_calibration(seq, args.sync, args.fix_intrinsics, args.output)
+    print(result.format())
+    print(f"wrote {args.output}")
+    return 0
+
+
+def refine_calibration(seq, sync: bool, fix_intrinsics: bool, output) -> "object":
+    """Calibrate (``selfcal.calibrate``) and write the refined rig as TOML to ``output``.
+
+    Nothing is written when the run fails (one InputError line, exit 2). The report says when the
+    input was kept (the refined calibration did not lower the held-out reprojection error).
+    """
+    from ..io import write_calibration_toml
+    from ..selfcal import calibrate
+
+    if Path(output).suffix.lower() != ".toml":
+        raise InputError(f"the refined calibration is written as TOML: the name must end in .toml; got {str(output)!r}")
+    with _quiet_native_stdout():  # GTSAM's C++ prints a line per rejected point behind a camera
+        result = calibrate(seq, sync=sync, fix_intrinsics=fix_intrinsics)
+    write_calibration_toml(result.rig, output)
+    return result
+
+
+@contextmanager
+def _quiet_native_stdout():
+    """Send what native code writes to file descriptor 1 to /dev/null meanwhile (Python's own
+    ``print`` is flushed before and after; nothing of this command prints meanwhile)."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stdout (a notebook, a test capture)
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, fd)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, fd)
+        os.close(saved)
+        os.close(devnull)

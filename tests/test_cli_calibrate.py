@@ -1,0 +1,135 @@
+"""``skeletrack calibrate``, ``reconstruct --refine-calibration``, and time offsets carried through
+reconstruct, evaluate and export (issue 15's wiring into the product)."""
+
+import dataclasses
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from skeletrack.camera import Rig
+from skeletrack.cli import main
+from skeletrack.evaluation import evaluate_scene
+from skeletrack.io import read_calibration, read_detections
+from skeletrack.io.reconstruction import read_reconstruction, write_reconstruction
+from skeletrack.pipeline import reconstruct
+from skeletrack.project import export_openpose, truth_reconstruction
+from skeletrack.selfcal import rig_errors, with_rig
+from skeletrack.synthetic import make_scene
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "skeletrack", *args], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def wrong_rig_project(tmp_path_factory):
+    """A lab scene on disk whose calibration is 1.5 deg / 8 cm off, with its true calibration."""
+    out = tmp_path_factory.mktemp("selfcal") / "lab"
+    assert main(["synth", "--preset", "lab", "--seed", "1", "--frames", "90", "--calibration-error", "1.5,0.08",
+                 "--out", str(out)]) == 0
+    return out
+
+
+def test_synth_writes_the_wrong_calibration_and_the_true_one(wrong_rig_project):
+    given = read_calibration(wrong_rig_project / "calibration" / "Calib_scene.toml")
+    true = read_calibration(wrong_rig_project / "truth_calibration.toml")
+    errors = rig_errors(given, true, align=False)
+    np.testing.assert_allclose(errors["rotation_deg"], 1.5, atol=1e-6)
+    np.testing.assert_allclose(errors["centre_m"], 0.08, atol=1e-6)
+
+
+def test_synth_rejects_a_malformed_calibration_error(tmp_path):
+    r = run("synth", "--preset", "lab", "--calibration-error", "2", "--out", str(tmp_path / "s"))
+    assert r.returncode == 2 and "DEG,METRES" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "s").exists()
+
+
+def test_calibrate_writes_a_rig_closer_to_the_truth(wrong_rig_project, tmp_path, capsys):
+    refined = tmp_path / "refined.toml"
+    assert main(["calibrate", "-q", str(wrong_rig_project), "-o", str(refined), "--fix-intrinsics"]) == 0
+    text = capsys.readouterr().out
+    assert "refined" in text and f"wrote {refined}" in text
+    true = read_calibration(wrong_rig_project / "truth_calibration.toml")
+    given = read_calibration(wrong_rig_project / "calibration" / "Calib_scene.toml")
+    after, before = rig_errors(read_calibration(refined), true), rig_errors(given, true)
+    assert after["rotation_deg"].max() < 0.2 < before["rotation_deg"].min()
+    assert after["centre_m"].max() < 0.02 < before["centre_m"].min()
+
+
+def test_reconstruct_refine_calibration_writes_it_beside_the_output(wrong_rig_project, tmp_path):
+    out = tmp_path / "out.json"
+    plain = tmp_path / "plain.json"
+    assert main(["reconstruct", "-q", str(wrong_rig_project), "-o", str(plain)]) == 0
+    assert main(["reconstruct", "-q", str(wrong_rig_project), "-o", str(out), "--refine-calibration",
+                 "--fix-intrinsics"]) == 0
+    assert (tmp_path / "out.calibration.toml").is_file()
+    truth = read_reconstruction(wrong_rig_project / "truth.json")
+    refined = evaluate_scene(read_reconstruction(out), truth)
+    given = evaluate_scene(read_reconstruction(plain), truth)
+    assert refined.association.f1 > 0.98 and refined.mpjpe_m < 0.5 * given.mpjpe_m
+
+
+def test_calibration_flags_belong_to_refine_calibration(wrong_rig_project, tmp_path):
+    r = run("reconstruct", str(wrong_rig_project), "-o", str(tmp_path / "o.json"), "--sync")
+    assert r.returncode == 2 and "--refine-calibration" in r.stderr
+    assert not (tmp_path / "o.json").exists()
+
+
+def test_calibrate_fails_in_one_line_and_writes_nothing(tmp_path):
+    project = tmp_path / "p"
+    assert main(["synth", "--preset", "demo", "--frames", "10", "--out", str(project)]) == 0
+    for path in (project / "pose").glob("*/*.json"):  # no camera sees anyone
+        path.write_text(json.dumps({"version": 1.3, "people": []}))
+    r = run("calibrate", str(project), "-o", str(tmp_path / "refined.toml"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    errors = [line for line in r.stderr.splitlines() if "error:" in line]  # besides the reader's WARNING
+    assert len(errors) == 1 and "nothing to calibrate from" in errors[0]
+    assert not (tmp_path / "refined.toml").exists()
+    r = run("calibrate", str(project), "-o", str(tmp_path / "refined.json"))
+    assert r.returncode == 2 and ".toml" in r.stderr
+
+
+@pytest.fixture(scope="module")
+def out_of_step():
+    """A lab scene whose cameras are out of step (true calibration), its rig holding the true offsets."""
+    scene = make_scene("lab", seed=2, frames=80, time_offset_max_frames=5)
+    assert np.any(scene.truth.time_offsets_frames)
+    rig = Rig(dataclasses.replace(c, time_offset_frames=float(d))
+              for c, d in zip(scene.truth.rig, scene.truth.time_offsets_frames))
+    return scene, rig
+
+
+def test_reconstruct_honours_the_calibrations_time_offsets(out_of_step):
+    scene, rig = out_of_step
+    truth = truth_reconstruction(scene)
+    synced = reconstruct(with_rig(scene.detections, rig))
+    unsynced = reconstruct(scene.detections)
+    assert synced.time_offsets_frames == tuple(scene.truth.time_offsets_frames.tolist())
+    assert unsynced.time_offsets_frames is None
+    good, bad = evaluate_scene(synced, truth), evaluate_scene(unsynced, truth)
+    assert good.association.f1 > 0.98 and good.mpjpe_m < 0.03
+    assert bad.mpjpe_m > 2 * good.mpjpe_m
+
+
+def test_time_offsets_survive_the_file_and_export_keeps_each_cameras_frames(out_of_step, tmp_path):
+    scene, rig = out_of_step
+    rec = reconstruct(with_rig(scene.detections, rig))
+    path = write_reconstruction(rec, tmp_path / "out.json")
+    back = read_reconstruction(path)
+    assert back.time_offsets_frames == rec.time_offsets_frames
+    export_openpose(back, scene.detections, tmp_path / "tracked")
+    d = np.rint(rec.time_offsets_frames).astype(int)
+    track_of = {(f - d[c], c, det): t for f, c, det, t in rec.assignments.tolist()}
+    seq = read_detections(tmp_path / "tracked", scene.rig)
+    assert seq.frames == scene.detections.frames  # each camera's own frame numbers
+    checked = 0
+    for c, name in enumerate(scene.rig.names):
+        for path in sorted((tmp_path / "tracked" / f"{name}_json").glob("*.json"))[::7]:
+            frame = int(path.stem.split(".")[-1])
+            for det, person in enumerate(json.loads(path.read_text())["people"]):
+                assert person["person_id"] == [track_of.get((frame, c, det), -1)]
+                checked += person["person_id"][0] >= 0
+    assert checked > 20
