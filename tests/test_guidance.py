@@ -44,11 +44,19 @@ def test_guide_match_is_the_per_camera_hungarian_matching():
         c = np.where((s >= 3) & (c < 0.1), c, np.inf)
         _, got = guide_match(views, cost, shared, None, 0.1, 3)
         np.testing.assert_array_equal(got, _hungarian_per_camera(c, cam), err_msg=f"trial {trial}")
-        # Two tracks with identical predictions: every pose ties, and the Hungarian decides.
+        # Two tracks with identical predictions: every pose ties, and the assignment decides. Either
+        # of the tied tracks is a minimum: the matching must be one-to-one per camera, as large and
+        # as cheap as the Hungarian's.
         _, got = guide_match(views, np.concatenate([cost, cost[:, :, :1]], axis=2),
                              np.concatenate([shared, shared[:, :, :1]], axis=2), None, 0.1, 3)
-        np.testing.assert_array_equal(got, _hungarian_per_camera(np.concatenate([c, c[:, :1]], axis=1), cam),
-                                      err_msg=f"trial {trial}, tied")
+        tied = np.concatenate([c, c[:, :1]], axis=1)
+        want = _hungarian_per_camera(tied, cam)
+        assert (got >= 0).sum() == (want >= 0).sum(), f"trial {trial}, tied"
+        total = lambda m: tied[np.flatnonzero(m >= 0), m[m >= 0]].sum()  # noqa: E731
+        assert total(got) == pytest.approx(total(want), abs=1e-12), f"trial {trial}, tied"
+        for b in np.unique(cam):
+            mine = got[(cam == b) & (got >= 0)]
+            assert len(set(mine.tolist())) == len(mine), f"trial {trial}, tied: camera {b} not one-to-one"
     with pytest.raises(ValueError, match="variant"):
         guide_match(views, cost, shared, np.full(n, 2), 0.1, 3)
 

@@ -145,14 +145,12 @@ def match_poses(cost_all: np.ndarray, shared_all: np.ndarray, cam: np.ndarray, v
                                     num_cameras, float(gate_m), int(min_shared))
     matched = matched.astype(np.intp)
     if np.any(conflict):
-        from scipy.optimize import linear_sum_assignment  # only on the rare frames that need it
+        from ..assignment import min_cost_assignment  # only on the rare frames that need it
 
-        for c in np.flatnonzero(conflict):  # two poses of one camera want one skeleton: Hungarian
+        for c in np.flatnonzero(conflict):  # two poses of one camera want one skeleton: an assignment
             rows = np.flatnonzero(cam == c)
-            sub = cost[rows]
-            r, k = linear_sum_assignment(np.where(np.isfinite(sub), sub, 1e6))
-            ok = np.isfinite(sub[r, k])
-            matched[rows[r[ok]]] = k[ok]
+            r, k = min_cost_assignment(cost[rows])
+            matched[rows[r]] = k
     return matched
 
 

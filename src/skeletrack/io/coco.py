@@ -100,13 +100,23 @@ _COCO_TOKENS = re.compile(r'"(keypoints|keypoint_scores|instance_info|instances|
 # ----- recognising the format ------------------------------------------------------------------
 
 def _json_files(folder: Path) -> list[Path]:
-    return sorted(f for f in folder.iterdir()
-                  if f.suffix.lower() == ".json" and f.is_file() and not f.name.startswith("."))
+    """The visible ``.json`` files of a folder, sorted by name (scandir: no stat per file, no Path
+    comparisons; a folder of 600 frames is listed in a millisecond)."""
+    with os.scandir(folder) as listing:
+        names = sorted(e.name for e in listing
+                       if e.name.lower().endswith(".json") and not e.name.startswith(".") and e.is_file())
+    return [folder / name for name in names]
+
+
+def _subfolders(folder: Path) -> list[Path]:
+    """The visible subfolders of a folder, sorted by name."""
+    with os.scandir(folder) as listing:
+        names = sorted(e.name for e in listing if e.is_dir() and not e.name.startswith("."))
+    return [folder / name for name in names]
 
 
 def _json_dirs(folder: Path) -> list[Path]:
-    return sorted(d for d in folder.iterdir()
-                  if d.is_dir() and not d.name.startswith(".") and _json_files(d))
+    return [d for d in _subfolders(folder) if _json_files(d)]
 
 
 def _sniff(path: Path) -> bool | None:
@@ -137,9 +147,8 @@ def is_coco(path: str | os.PathLike) -> bool:
     if not path.is_dir():
         return False
     files = _json_files(path)
-    if not files:
-        dirs = _json_dirs(path)
-        files = _json_files(dirs[0]) if dirs else []
+    if not files:  # the first subfolder holding JSON files speaks for the others
+        files = next((found for d in _subfolders(path) if (found := _json_files(d))), [])
     for f in files[:_SNIFF_FILES]:
         verdict = _sniff(f)
         if verdict is not None:

@@ -113,9 +113,38 @@ def _keypoints(person: Any, d: int, path: Path) -> list:
     return kp
 
 
+_NUMBERS = frozenset((float, int))  # JSON numbers; bool (a subclass of int) is not one
+
+
 def _parse_file(path: Path, skeleton: Skeleton) -> np.ndarray:
-    """(D, J, 3) float64 poses of one OpenPose file (see ``check_keypoints``)."""
+    """(D, J, 3) float64 poses of one OpenPose file (see ``check_keypoints``).
+
+    The file's poses are converted and checked together; only a file that fails a check is read
+    again pose by pose (:func:`_parse_people`), for the error naming the pose and the problem.
+    """
     people = _people(path)
+    J, K = skeleton.num_joints, skeleton.num_keypoints
+    kps = [person.get("pose_keypoints_2d") if isinstance(person, dict) else None for person in people]
+    good = all(type(kp) is list and (not kp or (len(kp) == 3 * K and _NUMBERS.issuperset(map(type, kp))))
+               for kp in kps)
+    if good and kps:
+        try:
+            arr = np.array([kp or [0.0] * (3 * K) for kp in kps], dtype=float).reshape(len(kps), K, 3)
+        except OverflowError:  # JSON integers are unbounded
+            good = False
+        else:
+            conf = arr[..., 2]
+            good = bool(np.isfinite(arr).all() and conf.min() >= 0 and conf.max() <= 1.5)
+    out = arr[:, :J] if good and kps else _parse_people(people, path, skeleton)  # whole-body: named joints first
+    try:
+        return check_keypoints(out, J, what=f"poses of {path.name}")
+    except ValueError as e:
+        raise InputError(str(e), path) from None
+
+
+def _parse_people(people: list, path: Path, skeleton: Skeleton) -> np.ndarray:
+    """(D, J, 3) poses of one file, checked pose by pose: raises the InputError naming the first bad
+    pose and what is wrong with it."""
     J, K = skeleton.num_joints, skeleton.num_keypoints
     out = np.zeros((len(people), J, 3))
     for d, person in enumerate(people):
@@ -140,10 +169,7 @@ def _parse_file(path: Path, skeleton: Skeleton) -> np.ndarray:
             )
         # Whole-body layouts: the named joints come first; the extras are not part of the pose.
         out[d] = arr[:J]
-    try:
-        return check_keypoints(out, J, what=f"poses of {path.name}")
-    except ValueError as e:
-        raise InputError(str(e), path) from None
+    return out
 
 
 def _guess(files: list[dict[int, Path]], frames: list[int], root: Path) -> Skeleton:
