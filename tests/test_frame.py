@@ -166,15 +166,18 @@ SHARED = ("skeletrack._kernels", "skeletrack.costs", "skeletrack.camera", "skele
 FRAME_STAGES = ("skeletrack.guidance", "skeletrack.correction", "skeletrack.association", "skeletrack.triangulation")
 
 
-def _module_of(code, src_root):
-    """The skeletrack module a code object belongs to (by its file; None for other code)."""
+def _module_of(code, package_dir):
+    """The skeletrack module a code object belongs to (by its file; None for other code).
+
+    Rooted at the package's own folder, so that an installed copy (whose parent folder is
+    site-packages, beside numpy and networkx) counts only skeletrack's files."""
     import pathlib
 
     try:
-        rel = pathlib.Path(code.co_filename).resolve().relative_to(src_root)
+        rel = pathlib.Path(code.co_filename).resolve().relative_to(package_dir)
     except ValueError:
         return None
-    parts = list(rel.with_suffix("").parts)
+    parts = ["skeletrack", *rel.with_suffix("").parts]
     if parts[-1] == "__init__":
         parts = parts[:-1]
     return ".".join(parts)
@@ -188,7 +191,7 @@ def _frame_paths(run):
 
     import skeletrack
 
-    src_root = pathlib.Path(skeletrack.__file__).resolve().parent.parent
+    package_dir = pathlib.Path(skeletrack.__file__).resolve().parent
     paths, current = [], None
     depth = 0
 
@@ -199,7 +202,7 @@ def _frame_paths(run):
         nonlocal current, depth
         if event not in ("call", "return"):
             return
-        mod = _module_of(frame.f_code, src_root)
+        mod = _module_of(frame.f_code, package_dir)
         if frame.f_code.co_name == "reconstruct_frame" and mod == "skeletrack.frame":
             if event == "call":
                 current, depth = [], 0
@@ -209,7 +212,7 @@ def _frame_paths(run):
             return
         if current is None or event != "call" or shared(mod):
             return
-        caller = _module_of(frame.f_back.f_code, src_root) if frame.f_back else None
+        caller = _module_of(frame.f_back.f_code, package_dir) if frame.f_back else None
         if mod != caller and mod != "skeletrack.frame":
             current.append(mod)
 
