@@ -227,7 +227,8 @@ CALIBRATION_CASES = [
      r"'size' must be two non-negative whole numbers"),
     # --- EasyMocap / OpenCV YAML
     ("opencv-wrong-type", "opencv", "intri.yml", _yml_data("K_cam00", "abc"), r"'K_cam00' is not a valid !!opencv-matrix"),
-    ("opencv-missing-key", "opencv", "intri.yml", lambda t: t.replace("K_cam00:", "X_cam00:"), r"missing key 'K_cam00'"),
+    ("opencv-missing-key", "opencv", "intri.yml", lambda t: t.replace("K_cam00:", "X_cam00:"),
+     r"camera 'cam00' has no 'K_cam00' key"),
     ("opencv-nan", "opencv", "intri.yml", _yml_data("K_cam00", ".nan"), r"'K_cam00' contains NaN or infinite"),
     ("opencv-inf", "opencv", "extri.yml", _yml_data("T_cam00", ".inf"), r"'T_cam00' contains NaN or infinite"),
     ("opencv-singular-K", "opencv", "intri.yml", _yml_matrix_edit("K_cam00", _SINGULAR), r"K is singular"),
@@ -280,6 +281,34 @@ CALIBRATION_CASES = [
      _json_top(lambda d: d["cameras"].__setitem__(0, "cam")), r"cameras\[0\] must be a JSON object"),
     ("panoptic-no-camera", "panoptic", "calibration.json", _json_top(lambda d: d.__setitem__("cameras", [])),
      r"holds no camera"),
+]
+# A camera that has camera keys but lacks one: an error naming the camera and the key, in every
+# format (issue 16: a TOML table without 'matrix' used to be dropped, and the run then failed with
+# "folder cam00_json matches no camera").
+_REQUIRED_KEYS = {
+    "toml": ("calib.toml", "cam00", ("matrix", "rotation", "translation")),
+    "4da": ("calibration.json", "cam00", ("K", "RT")),
+    "voxelpose": ("calibration.json", "cam00", ("R", "T", "fx", "fy", "cx", "cy")),
+    "panoptic": ("calibration.json", "cam00", ("K", "R", "t")),
+}
+for _fmt, (_target, _cam, _keys) in _REQUIRED_KEYS.items():
+    for _k in _keys:
+        _edit = _first_line(_k, "") if _fmt == "toml" else _json(_del(_k))
+        CALIBRATION_CASES.append((f"{_fmt}-camera-without-{_k}", _fmt, _target, _edit,
+                                  rf"camera '{_cam}' has no '{_k}' key"))
+CALIBRATION_CASES += [
+    ("toml-table-with-only-a-name", "toml", "calib.toml", lambda t: t + '[cam_09]\nname = "cam09"\n',
+     r"camera 'cam09' has no 'matrix' key"),
+    ("toml-table-without-matrix-keeps-no-camera", "toml", "calib.toml",
+     lambda t: re.sub(r"^matrix = .*$", "", t, flags=re.MULTILINE), r"camera 'cam00' has no 'matrix' key"),
+    ("panoptic-camera-without-name", "panoptic", "calibration.json", _json(_del("name")),
+     r"camera 'cameras\[0\]' has no 'name' key"),
+    ("opencv-camera-without-T", "opencv", "extri.yml", lambda t: t.replace("T_cam00:", "X_cam00:"),
+     r"camera 'cam00' has no 'T_cam00' key"),
+    ("opencv-camera-without-rotation", "opencv", "extri.yml", lambda t: t.replace("Rot_cam00:", "X_cam00:"),
+     r"camera 'cam00' has no 'R_cam00' or 'Rot_cam00' key"),
+    ("opencv-camera-not-in-names", "opencv", "intri.yml", lambda t: t.replace('   - "cam00"\n', "", 1),
+     r"camera 'cam00' has a 'K_cam00' key but is not in 'names'"),
 ]
 for _fmt, (_cut, _what) in _TRUNCATE.items():
     CALIBRATION_CASES += [
@@ -589,12 +618,18 @@ def test_coco_scores_up_to_1_5_are_accepted(tmp_path, score):
     assert np.all(seq[1].poses[2][..., 2] == score)
 
 
-@pytest.mark.parametrize("count, what", [(19, r"19 keypoints per person match no known skeleton"),
-                                         (25, r"25 keypoints per person fit both body25 .* pass skeleton=")])
-def test_coco_count_matching_no_single_skeleton(tmp_path, count, what):
-    root = coco_tree(tmp_path / "pred", "file", instances=lambda cam, f: [coco_inst(count)])
-    with input_error(root / "cam00.json", what):
+def test_coco_count_matching_no_skeleton(tmp_path):
+    root = coco_tree(tmp_path / "pred", "file", instances=lambda cam, f: [coco_inst(19)])
+    with input_error(root / "cam00.json", r"19 keypoints per person match no known skeleton"):
         read_coco(root, RIG)
+
+
+def test_coco_25_keypoints_that_tell_no_layout_are_read_with_a_warning(tmp_path, caplog):
+    """Points on a line fit BODY_25 and BODY_25B alike: never silent (tests/test_io_layout.py has the rest)."""
+    root = coco_tree(tmp_path / "pred", "file", instances=lambda cam, f: [coco_inst(25)])
+    with caplog.at_level(logging.WARNING):
+        assert read_coco(root, RIG).skeleton.name == "body25"
+    assert "25 keypoints per person fit body25 or body25b and the poses do not tell which" in caplog.text
 
 
 def test_coco_sequence_entry_without_frame_key(tmp_path):
@@ -1418,8 +1453,9 @@ def test_cli_reconstruct_bad_input(project, tmp_path, target, edit, names, what)
     bad = root / target
     write(bad, edit(bad.read_text() if bad.exists() else ""))
     out = tmp_path / "out.json"
-    # With its frame rate: a run without one starts with a warning saying what it assumes.
-    r = _cli("reconstruct", "-q", "--fps", "25", "--calibration", str(root / "calibration" / "calib.toml"),
+    # With its frame rate (a run without one starts with a warning saying what it assumes) and
+    # --skeleton (the flat test poses do not show their layout, which would add a warning line).
+    r = _cli("reconstruct", "-q", "--fps", "25", "--skeleton", "body25", "--calibration", str(root / "calibration" / "calib.toml"),
              "--detections", str(root / "pose"), "-o", str(out))
     _assert_one_line_error(r, f"{root / (names or target)}: ", what)
     assert not out.exists() and not list(tmp_path.glob(".out.json.*"))
@@ -1434,10 +1470,11 @@ def _assert_one_line_error(r: subprocess.CompletedProcess, names: str, what: str
 
 
 def test_cli_reconstruct_good_project(project, tmp_path):
-    """The control: the same project, unedited, reconstructs (no skeleton: the poses are flat).
-    Without a frame rate the run says first, once, what it assumes and which flag gives it."""
+    """The control: the same project, unedited, reconstructs (--skeleton: the flat poses do not show
+    their layout). Without a frame rate the run says first, once, what it assumes and which flag
+    gives it."""
     out = tmp_path / "out.json"
-    args = ("reconstruct", "-q", "--no-refine", "--calibration", str(project / "calibration" / "calib.toml"),
+    args = ("reconstruct", "-q", "--no-refine", "--skeleton", "body25", "--calibration", str(project / "calibration" / "calib.toml"),
             "--detections", str(project / "pose"), "-o", str(out))
     r = _cli(*args)
     assert r.returncode == 0, r.stderr

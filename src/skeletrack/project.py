@@ -1,78 +1,49 @@
 """Pose2Sim-layout project folders: finding their inputs and writing synthetic scenes as one.
 
-A Pose2Sim project holds ``calibration/Calib*.toml`` and ``pose/<camera>_json/*.json`` (one
-OpenPose JSON file per frame). ``skeletrack synth`` writes a scene in that layout plus
-``truth.json``, the scene's ground truth in the reconstruction schema (one track per person; the
-true person of every 2D pose in ``assignments``, null for false positives and fused poses without
-a 70 % majority).
+A Pose2Sim project (a trial) holds ``pose/<camera>_json/*.json`` (one OpenPose JSON file per
+frame), its calibration in a folder whose name contains "calib" (``calibration/Calib*.toml``, or
+one level up in a session), and ``Config.toml`` (:mod:`skeletrack.io.session` finds them as
+Pose2Sim does; :func:`project_frame_rate` is its frame rate and where that comes from).
+``skeletrack synth`` writes a scene in that layout plus ``truth.json``, the scene's ground truth in
+the reconstruction schema (one track per person; the true person of every 2D pose in
+``assignments``, null for false positives and fused poses without a 70 % majority).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
+from .io.session import FrameRate, project_frame_rate, read_trial
 from .structures import Reconstruction, Track
 
-__all__ = ["find_project_inputs", "project_frame_rate", "truth_reconstruction", "write_scene", "export_openpose"]
+__all__ = ["find_project_inputs", "project_frame_rate", "FrameRate", "truth_reconstruction", "write_scene",
+           "export_openpose"]
 
 
 def find_project_inputs(project: str | os.PathLike) -> tuple[Path, Path]:
-    """The calibration file and the pose folder of a Pose2Sim project.
+    """The calibration and the pose folder of a Pose2Sim trial, found as Pose2Sim finds them.
+
+    The calibration is in a folder whose name contains "calib", in the trial or above it up to its
+    session (:func:`skeletrack.io.session.read_trial`, which also gives the configuration chain,
+    the pose model and the frame range).
+
+    Returns
+    -------
+    (calibration, pose)
+        A ``.toml`` file (or a folder of ``intri.yml`` + ``extri.yml``), and ``pose/``.
 
     Raises
     ------
     InputError
-        When the folder is missing, has no ``calibration/*.toml`` or no ``pose/`` folder, or has
-        several calibration files.
+        When the folder is missing, has no ``pose/`` folder, no calibration, or several.
     """
-    root = Path(project)
-    if not root.is_dir():
-        raise InputError("project folder not found", root)
-    calib_dir = root / "calibration"
-    tomls = sorted(calib_dir.glob("*.toml")) if calib_dir.is_dir() else []
-    if not tomls:
-        raise InputError("a Pose2Sim project needs calibration/Calib*.toml", root)
-    preferred = [p for p in tomls if p.name.lower().startswith("calib")]
-    tomls = preferred or tomls
-    if len(tomls) > 1:
-        names = ", ".join(p.name for p in tomls)
-        raise InputError(f"several calibration files ({names}); pass one with --calibration", calib_dir)
-    pose = root / "pose"
-    if not pose.is_dir():
-        raise InputError("a Pose2Sim project needs a pose/ folder of <camera>_json subfolders", root)
-    return tomls[0], pose
-
-
-def project_frame_rate(project: str | os.PathLike) -> float | None:
-    """The frame rate a Pose2Sim project's ``Config.toml`` gives (``[project] frame_rate``).
-
-    None when the file or the key is missing, or the rate is ``'auto'`` (Pose2Sim then reads it
-    from the videos, which skeletrack does not have).
-
-    Raises
-    ------
-    InputError
-        For a ``Config.toml`` that is not valid TOML or a rate that is not a positive number.
-    """
-    import tomllib
-
-    path = Path(project) / "Config.toml"
-    if not path.is_file():
-        return None
-    try:
-        with open(path, "rb") as fh:
-            rate = tomllib.load(fh).get("project", {}).get("frame_rate")
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"not valid TOML ({exc})", path) from None
-    if rate is None or (isinstance(rate, str) and rate.strip().lower() == "auto"):
-        return None
-    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
-        raise InputError(f"[project] frame_rate must be a positive number or 'auto'; got {rate!r}", path)
-    return float(rate)
+    trial = read_trial(project, pose_model=False)
+    return trial.calibration, trial.pose
 
 
 def truth_reconstruction(scene) -> Reconstruction:
@@ -96,21 +67,32 @@ def write_scene(scene, out_dir: str | os.PathLike) -> dict[str, Path]:
     Returns
     -------
     dict with the paths of ``"calibration"`` (the TOML), ``"detections"`` (the ``pose/`` folder),
-    ``"truth"`` (``truth.json``) and ``"config"`` (``Config.toml``, holding the frame rate).
+    ``"truth"`` (``truth.json``) and ``"config"`` (``Config.toml``, holding the frame rate); for a
+    scene whose calibration is wrong or whose cameras are out of step (``make_scene``'s
+    ``rotation_error_deg``, ..., ``time_offset_max_frames``), also ``"truth_calibration"``
+    (``truth_calibration.toml``: the true rig with the true ``time_offset_frames``, outside
+    ``calibration/`` so that the project reads the given one).
     """
     from .io import write_calibration_toml, write_openpose
     from .io.reconstruction import write_reconstruction
+    from .structures import Rig
 
     out = Path(out_dir)
     calib = write_calibration_toml(scene.rig, out / "calibration" / "Calib_scene.toml")
-    pose = out / "pose"
-    write_openpose(scene.detections, scene.rig, pose)
-    truth = write_reconstruction(truth_reconstruction(scene), out / "truth.json",
-                                 extra={"truth": {"preset": scene.preset, "seed": int(scene.seed)}})
-    config = out / "Config.toml"
-    config.write_text("# Written by skeletrack synth: the scene's frame rate, read as Pose2Sim reads it.\n"
+    paths = {"calibration": calib, "detections": out / "pose", "truth": out / "truth.json",
+             "config": out / "Config.toml"}
+    true_rig = scene.truth.rig
+    offsets = scene.truth.time_offsets_frames
+    if true_rig is not None and (true_rig is not scene.rig or (offsets is not None and np.any(offsets))):
+        if offsets is not None:
+            true_rig = Rig(dataclasses.replace(c, time_offset_frames=float(d)) for c, d in zip(true_rig, offsets))
+        paths["truth_calibration"] = write_calibration_toml(true_rig, out / "truth_calibration.toml")
+    write_openpose(scene.detections, scene.rig, paths["detections"])
+    write_reconstruction(truth_reconstruction(scene), paths["truth"],
+                         extra={"truth": {"preset": scene.preset, "seed": int(scene.seed)}})
+    paths["config"].write_text("# Written by skeletrack synth: the scene's frame rate, read as Pose2Sim reads it.\n"
                       f"[project]\nframe_rate = {float(scene.fps)!r}\n")
-    return {"calibration": calib, "detections": pose, "truth": truth, "config": config}
+    return paths
 
 
 def export_openpose(rec: Reconstruction, detections, folder: str | os.PathLike) -> dict[str, Path]:
@@ -125,7 +107,9 @@ def export_openpose(rec: Reconstruction, detections, folder: str | os.PathLike) 
     rec : Reconstruction
         The reconstruction (``OUT.json``) of these detections.
     detections : DetectionSequence
-        The 2D detections it was made from (same cameras and frames).
+        The 2D detections it was made from (same cameras and frames), in each camera's own frames:
+        when the run applied time offsets (``rec.time_offsets_frames``), the files keep each
+        camera's own frame numbers.
     folder : path-like
 
     Raises
@@ -139,7 +123,13 @@ def export_openpose(rec: Reconstruction, detections, folder: str | os.PathLike) 
     rig = detections.rig
     if tuple(rig.names) != tuple(rec.cameras):
         raise InputError(f"the detections' cameras {list(rig.names)} are not the reconstruction's {list(rec.cameras)}")
-    a = rec.assignments
+    a = rec.assignments.copy()
+    processed = [set(rec.frames)] * len(rig)
+    if rec.time_offsets_frames is not None:
+        # The run was in the first camera's timeline: camera c's own frame of a row is frame - d_c.
+        d = np.rint(np.asarray(rec.time_offsets_frames, dtype=float)).astype(np.int64)
+        a[:, 0] -= d[a[:, 1]]
+        processed = [{f - int(d[c]) for f in rec.frames} for c in range(len(rig))]
     ids: dict[tuple[int, int], list[int]] = {}
     swaps: dict[tuple[int, int, int], int] = {}
     for (f, c, d, t), sw in zip(a.tolist(), rec.swapped.tolist()):
@@ -149,14 +139,17 @@ def export_openpose(rec: Reconstruction, detections, folder: str | os.PathLike) 
     person_ids = {key: [t for _, t in sorted(v)] for key, v in ids.items()}
     skeleton = detections.skeleton
 
-    processed = set(rec.frames)
+    every = set().union(*processed)
 
     def corrected():
         for frame in detections:
-            if frame.frame not in processed:
+            if frame.frame not in every:
                 continue
             poses = []
             for c, kp in enumerate(frame.poses):
+                if frame.frame not in processed[c]:
+                    poses.append(kp)  # a camera frame shifted out of the run: written with ids -1
+                    continue
                 n = len(person_ids.get((frame.frame, c), []))
                 if n != len(kp):
                     raise InputError(f"frame {frame.frame}, camera {rig[c].name}: {len(kp)} poses in the detections, "

@@ -28,6 +28,7 @@ from ..errors import InputError
 from ..skeleton import Skeleton, get_skeleton, guess_skeleton
 from ..structures import DetectionSequence, FrameDetections, check_keypoints
 from ._util import atomic_write_text, frame_number, load_json, resolve_skeleton, short_repr
+from .layout import layout_candidates, settle_layout
 from .matching import match_rig
 
 __all__ = ["read_openpose", "write_openpose", "camera_folders"]
@@ -71,8 +72,13 @@ def camera_folders(root: str | os.PathLike, rig: Rig) -> tuple[Rig, list[Path]]:
 def _list_frames(folder: Path) -> dict[int, Path]:
     """``{frame: file}`` of the JSON files of one camera folder."""
     files: dict[int, Path] = {}
-    for f in sorted(folder.iterdir()):
-        if not (f.suffix.lower() == ".json" and f.is_file()):
+    # scandir: the file type comes with the listing (no stat per file); sorted by name, as Paths in
+    # one folder sort, without comparing Path objects (a tenth of a second on 600 frames x 4 cameras).
+    with os.scandir(folder) as listing:
+        entries = sorted(((e.name, e.is_file()) for e in listing), key=lambda e: e[0])
+    for name, is_file in entries:
+        f = folder / name
+        if not (f.suffix.lower() == ".json" and is_file):
             continue
         n = frame_number(f.stem)
         if n is None:
@@ -107,9 +113,38 @@ def _keypoints(person: Any, d: int, path: Path) -> list:
     return kp
 
 
+_NUMBERS = frozenset((float, int))  # JSON numbers; bool (a subclass of int) is not one
+
+
 def _parse_file(path: Path, skeleton: Skeleton) -> np.ndarray:
-    """(D, J, 3) float64 poses of one OpenPose file (see ``check_keypoints``)."""
+    """(D, J, 3) float64 poses of one OpenPose file (see ``check_keypoints``).
+
+    The file's poses are converted and checked together; only a file that fails a check is read
+    again pose by pose (:func:`_parse_people`), for the error naming the pose and the problem.
+    """
     people = _people(path)
+    J, K = skeleton.num_joints, skeleton.num_keypoints
+    kps = [person.get("pose_keypoints_2d") if isinstance(person, dict) else None for person in people]
+    good = all(type(kp) is list and (not kp or (len(kp) == 3 * K and _NUMBERS.issuperset(map(type, kp))))
+               for kp in kps)
+    if good and kps:
+        try:
+            arr = np.array([kp or [0.0] * (3 * K) for kp in kps], dtype=float).reshape(len(kps), K, 3)
+        except OverflowError:  # JSON integers are unbounded
+            good = False
+        else:
+            conf = arr[..., 2]
+            good = bool(np.isfinite(arr).all() and conf.min() >= 0 and conf.max() <= 1.5)
+    out = arr[:, :J] if good and kps else _parse_people(people, path, skeleton)  # whole-body: named joints first
+    try:
+        return check_keypoints(out, J, what=f"poses of {path.name}")
+    except ValueError as e:
+        raise InputError(str(e), path) from None
+
+
+def _parse_people(people: list, path: Path, skeleton: Skeleton) -> np.ndarray:
+    """(D, J, 3) poses of one file, checked pose by pose: raises the InputError naming the first bad
+    pose and what is wrong with it."""
     J, K = skeleton.num_joints, skeleton.num_keypoints
     out = np.zeros((len(people), J, 3))
     for d, person in enumerate(people):
@@ -134,10 +169,7 @@ def _parse_file(path: Path, skeleton: Skeleton) -> np.ndarray:
             )
         # Whole-body layouts: the named joints come first; the extras are not part of the pose.
         out[d] = arr[:J]
-    try:
-        return check_keypoints(out, J, what=f"poses of {path.name}")
-    except ValueError as e:
-        raise InputError(str(e), path) from None
+    return out
 
 
 def _guess(files: list[dict[int, Path]], frames: list[int], root: Path) -> Skeleton:
@@ -155,7 +187,8 @@ def _guess(files: list[dict[int, Path]], frames: list[int], root: Path) -> Skele
                         skeleton = guess_skeleton(len(kp) // 3)
                     except ValueError as e:
                         raise InputError(f"person {d}: {e}; pass the skeleton explicitly", path) from None
-                    logger.info("%s: %d keypoints per person, read as %s", root, len(kp) // 3, skeleton.name)
+                    if not layout_candidates(skeleton.num_keypoints):  # else settle_layout says which
+                        logger.info("%s: %d keypoints per person, read as %s", root, len(kp) // 3, skeleton.name)
                     return skeleton
             scanned += 1
             if scanned >= _GUESS_SCAN_FILES:
@@ -196,8 +229,9 @@ def read_openpose(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | 
         The calibration; subfolders are matched to its camera names
         (:func:`~skeletrack.io.matching.match_folders`).
     skeleton : Skeleton or str, optional
-        Keypoint layout; guessed from the first non-empty pose when omitted (25 keypoints read as
-        ``body25``: pass ``"body25b"`` for Pose2Sim's default model).
+        Keypoint layout; read from the keypoint count of the first non-empty pose when omitted. 25
+        keypoints fit BODY_25 and BODY_25B: the poses tell which
+        (:func:`~skeletrack.io.layout.settle_layout`), also when ``skeleton`` names one.
 
     Returns
     -------
@@ -215,7 +249,9 @@ def read_openpose(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | 
         JSON files, a file name without a frame number, an unknown ``skeleton``. While reading a
         frame: truncated or invalid JSON, non-UTF-8 or empty file, no ``people`` key, a wrong
         keypoint count, non-numeric, NaN or infinite values, confidences outside [0, 1.5]. The
-        message names the file.
+        message names the file. A :class:`~skeletrack.io.layout.LayoutError` when the poses show
+        another 25-point layout than ``skeleton``, an InputError when they disagree among
+        themselves and ``skeleton`` is omitted.
 
     Example
     -------
@@ -235,6 +271,8 @@ def read_openpose(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | 
             logger.info("camera %s: no file for %d of %d frames (first: %d); read as no detection",
                         name, missing, len(frames), first)
     skel = resolve_skeleton(skeleton, root, lambda: _guess(files, frames, root))
+    provisional = _Loader(root, files, skel, frames)
+    skel = settle_layout(lambda f: provisional(f).poses, frames, skel, asked=skeleton is not None, where=root)
     return DetectionSequence(sub_rig, skel, frames, _Loader(root, files, skel, frames), source=str(root))
 
 
