@@ -175,3 +175,20 @@ def test_only_pairs_within_names_mismatched_shapes():
     with pytest.raises(ValueError, match=r"near must be"):
         views.only_pairs_within(people, 12, np.ones((n - 1, 3), bool))
     assert len(views.only_pairs_within(people, 12, np.ones((n, 3), bool)).pair_distances()[0]) > 0
+
+
+def test_signed_line_distance_has_the_side_of_the_common_normal():
+    from skeletrack.costs import signed_line_distance
+
+    o1, d1 = np.array([-5.0, 0, 0]), np.array([1.0, 0, 0])
+    above, below = np.array([0.0, -5, 2]), np.array([0.0, -5, -2])
+    d2 = np.array([0.0, 1, 0])  # d1 x d2 = +z
+    assert signed_line_distance(o1, d1, above, d2) == pytest.approx(2.0)
+    assert signed_line_distance(o1, d1, below, d2) == pytest.approx(-2.0)
+    assert signed_line_distance(above, d2, o1, d1) == pytest.approx(2.0)  # both swapped: the same side
+    # Whole lines, not rays: the second starts past the crossing and still measures 2.
+    assert signed_line_distance(o1, d1, np.array([0.0, 5, 2]), d2) == pytest.approx(2.0)
+    assert np.isnan(signed_line_distance(o1, d1, above, d1))  # parallel
+    batch = signed_line_distance(np.tile(o1, (3, 1)), np.tile(d1, (3, 1)), np.stack([above, below, above]),
+                                 np.stack([d2, d2, -d2]))
+    np.testing.assert_allclose(batch, [2.0, -2.0, -2.0])

@@ -24,6 +24,7 @@ from . import _kernels
 
 __all__ = [
     "ray_ray_distance",
+    "signed_line_distance",
     "point_ray_distance",
     "point_point_distance",
     "pose_cost",
@@ -60,6 +61,26 @@ def ray_ray_distance(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndar
     """
     shape, (o1, d1, o2, d2) = _rows(o1, d1, o2, d2)
     return _kernels.geometry.ray_ray_rows(o1, d1, o2, d2).reshape(shape)
+
+
+def signed_line_distance(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray) -> np.ndarray:
+    """Signed distance between the lines ``o1 + s d1`` and ``o2 + t d2`` along their unit common
+    normal ``d1 x d2``: Eq. 1's perpendicular with the sign of the side (whole lines, not rays).
+
+    For the rays of one joint in two cameras the sign is that camera pair's, so the joints of one
+    pose can be compared with each other (:func:`skeletrack.selfcal.sync.articulation_costs`).
+
+    Parameters
+    ----------
+    o1, o2 : (..., 3) float64, metres
+    d1, d2 : (..., 3) float64, unit directions
+
+    Returns
+    -------
+    (...,) float64, metres; NaN where a direction is NaN or the lines are parallel.
+    """
+    shape, (o1, d1, o2, d2) = _rows(o1, d1, o2, d2)
+    return _kernels.geometry.line_line_signed_rows(o1, d1, o2, d2).reshape(shape)
 
 
 def point_ray_distance(X: np.ndarray, o: np.ndarray, d: np.ndarray) -> np.ndarray:

@@ -83,6 +83,17 @@ def ray_ray(ox, oy, oz, dx, dy, dz, px, py, pz, ex, ey, ez):
 
 
 @njit(cache=True, forceinline=True)
+def line_line_signed(ox, oy, oz, dx, dy, dz, px, py, pz, ex, ey, ez):
+    """Signed distance between the lines o + s d and p + t e along their common normal d x e
+    (unit): ``(p - o) . (d x e) / |d x e|``; NaN for (nearly) parallel lines."""
+    nx, ny, nz = dy * ez - dz * ey, dz * ex - dx * ez, dx * ey - dy * ex
+    nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+    if not nn > 1e-12:
+        return np.nan
+    return ((px - ox) * nx + (py - oy) * ny + (pz - oz) * nz) / nn
+
+
+@njit(cache=True, forceinline=True)
 def line_midpoint(ox, oy, oz, dx, dy, dz, px, py, pz, ex, ey, ez):
     """Midpoint of the common perpendicular of the lines o + s d and p + t e.
 
@@ -218,6 +229,17 @@ def ray_ray_rows(o1, d1, o2, d2):
     for p in range(P):
         out[p] = ray_ray(o1[p, 0], o1[p, 1], o1[p, 2], d1[p, 0], d1[p, 1], d1[p, 2],
                          o2[p, 0], o2[p, 1], o2[p, 2], d2[p, 0], d2[p, 1], d2[p, 2])
+    return out
+
+
+@njit(cache=True)
+def line_line_signed_rows(o1, d1, o2, d2):
+    """:func:`line_line_signed` of each row of (P, 3) arrays: (P,) metres."""
+    P = o1.shape[0]
+    out = np.empty(P)
+    for p in range(P):
+        out[p] = line_line_signed(o1[p, 0], o1[p, 1], o1[p, 2], d1[p, 0], d1[p, 1], d1[p, 2],
+                                  o2[p, 0], o2[p, 1], o2[p, 2], d2[p, 0], d2[p, 1], d2[p, 2])
     return out
 
 
