@@ -233,3 +233,61 @@ def test_params_are_validated():
         SelfCalParams(kernel="l2")
     with pytest.raises(ValueError, match="prior_focal"):
         SelfCalParams(prior_focal=float("nan"))
+
+
+# ----- synchronisation: consensus over camera pairs, offsets refined on the pixels -------------
+
+def test_consensus_outvotes_a_pair_whose_deepest_dip_is_wrong():
+    from skeletrack.selfcal.sync import consensus_offsets
+
+    s = np.arange(-6, 7)
+
+    def v(k):  # a V with its dip at shift k
+        return np.abs(s - k) + 1.0
+
+    wrong = v(3)
+    wrong[s == -2] = 0.5  # camera pair (0, 2): its deepest dip says -2, the others imply 3
+    offsets, _ = consensus_offsets({(0, 1): v(2), (1, 2): v(1), (0, 2): wrong}, s, 3, 4)
+    assert offsets.tolist() == [0, -2, -3]  # d0 - d1 = 2, d1 - d2 = 1, d0 - d2 = 3
+
+
+def test_row_medians_ignore_nan():
+    from skeletrack.selfcal.sync import row_medians
+
+    x = np.array([[1.0, np.nan, 3.0, 10.0], [np.nan] * 4, [2.0, 4.0, np.nan, np.nan], [5.0, np.nan, np.nan, np.nan]])
+    np.testing.assert_array_equal(row_medians(x), [3.0, np.nan, 3.0, 5.0])
+
+
+def test_resample_groups_interpolates_a_camera_at_a_fractional_offset():
+    from skeletrack.selfcal.matching import TrackletIndex
+    from skeletrack.selfcal.sync_refine import resample_groups
+    from skeletrack.selfcal.tracklets import CameraPoses, Tracklet
+
+    J = 3
+    uv = np.arange(4 * J * 2, dtype=float).reshape(4, J, 2)  # camera 1's poses at its frames 10..13
+    poses = [CameraPoses(uv[:2] + 100.0, np.ones((2, J)), np.array([10, 11]), np.zeros(2, np.int64)),
+             CameraPoses(uv, np.full((4, J), 0.8), np.arange(10, 14), np.zeros(4, np.int64))]
+    index = TrackletIndex(poses, [Tracklet(0, np.arange(2), np.array([10, 11])),
+                                  Tracklet(1, np.arange(4), np.arange(10, 14))])
+    group, frame, obs, conf = resample_groups(index, [[0, 1]], np.array([0.0, 0.0]), 2)
+    assert frame.tolist() == [10, 11, 12, 13] and group.tolist() == [0] * 4
+    np.testing.assert_array_equal(obs[:, :, 1], uv)  # whole offsets: the poses themselves
+    np.testing.assert_array_equal(obs[:2, :, 0], uv[:2] + 100.0)
+    assert np.isnan(obs[2:, :, 0]).all() and (conf[2:, :, 0] == 0).all()
+    # Offset 0.5: the first camera's frame F is camera 1's time F - 0.5, between two of its frames.
+    _, frame, obs, conf = resample_groups(index, [[0, 1]], np.array([0.0, 0.5]), 2)
+    assert frame.tolist() == [10, 11, 12, 13]
+    rows = np.flatnonzero(np.isfinite(obs[:, 0, 1, 0]))
+    assert frame[rows].tolist() == [11, 12, 13]
+    np.testing.assert_allclose(obs[rows, :, 1], 0.5 * (uv[:-1] + uv[1:]))
+    assert np.allclose(conf[rows, :, 1], 0.8)
+
+
+def test_calibrate_synchronises_a_rig_two_degrees_off():
+    """Issue 15, criterion 4's scene at a seed the tracklet scores alone got wrong by 12 frames:
+    the consensus over the camera pairs and the offsets refined on the pixels get every one."""
+    scene = make_scene("lab", seed=1, frames=300, rotation_error_deg=2.0, translation_error_m=0.1,
+                       time_offset_max_frames=12)
+    result = calibrate(scene.detections, sync=True)
+    np.testing.assert_array_equal(np.rint(result.time_offsets_frames), scene.truth.time_offsets_frames)
+    assert np.abs(result.time_offsets_frames - scene.truth.time_offsets_frames).max() < 0.3

@@ -28,6 +28,7 @@ from .params import SelfCalParams
 from .bundle import BundleProblem, project, triangulate_problem
 from .report import CameraReport, SelfCalResult, reprojection_by_camera, rotation_angle_deg
 from .sync import estimate_offsets
+from .sync_refine import refine_offsets
 from .tracklets import camera_poses, link_tracklets
 
 __all__ = ["calibrate"]
@@ -101,13 +102,16 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     groups: list[list[int]] = []
     for r in range(params.max_rounds + 1):
         t1 = clock()
-        if sync and r < 2:
-            est, pairs = estimate_offsets(index, rig, params, around=None if r == 0 else offsets)
+        if sync and r == 0:  # the tracklet scores, under the given rig
+            est, _ = estimate_offsets(index, rig, params)
             lost = [start.names[c] for c in np.flatnonzero(~np.isfinite(est))]
             if lost:
                 notes.append(f"no time offset found for {', '.join(lost)} (no person moving in view of it and "
                              "another camera): 0 assumed")
             offsets = np.where(np.isfinite(est), est, 0.0)
+            timings["sync"] = timings.get("sync", 0.0) + clock() - t1
+        elif sync:  # the reprojection error under the refined rig, with the last association
+            offsets, _ = refine_offsets(index, groups, rig, offsets, params, subframe=False)
             timings["sync"] = timings.get("sync", 0.0) + clock() - t1
         d = np.rint(offsets).astype(np.int64)
         t1 = clock()
@@ -167,6 +171,14 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         ba = bundle_adjust(problem, reset, start, bones, params, free_focal=free, hold_pose=hold)
         timings["bundle"] += clock() - t1
         rig = ba.rig
+    if sync:  # to a fraction of a frame, under the final rig and association
+        t1 = clock()
+        fine, _ = refine_offsets(index, groups, rig, offsets, params)
+        if not np.array_equal(np.rint(fine), np.rint(offsets)):
+            log.info("time offsets moved by whole frames after the last round: %s -> %s", np.rint(offsets).tolist(),
+                     np.rint(fine).tolist())
+        offsets = fine
+        timings["sync"] += clock() - t1
     # The "no worse" rule, on the frames between those the bundle adjustment used.
     rows = held_out if held_out.any() else np.ones(len(problem), dtype=bool)
     before, before_c = reprojection_by_camera(start, problem.obs_px[rows], problem.obs_conf[rows])

@@ -54,6 +54,10 @@ class SelfCalParams:
     tau_min_m, tau_max_m, tau_min_px, tau_max_px : float
     max_offset_frames : int
         With ``sync``: the largest time offset searched, frames.
+    sync_cost_scale : float
+        With ``sync``: scale of the Cauchy cost of the reprojection errors that refine the offsets,
+        as a share of the pose's size (bounding-box diagonal): the detector's error is about 1.5 %,
+        a frame of walking at 30 fps about 3 %.
     ba_person_frames : int
         Budget of person-frames (one person seen by >= 2 cameras at one frame) in the bundle
         adjustment; every k-th frame is used, and the frames in between are held out to decide
@@ -116,6 +120,7 @@ class SelfCalParams:
     tau_min_px: float = 4.0
     tau_max_px: float = 30.0
     max_offset_frames: int = 15
+    sync_cost_scale: float = 0.02
     ba_person_frames: int = 400
     reprojection_sigma_m: float = 0.02
     reprojection_min_px: float = 1.0

@@ -20,18 +20,66 @@ import logging
 import numpy as np
 
 from ..camera import Camera, Rig
+from ..costs import signed_line_distance
 from ..structures import DetectionSequence, FrameDetections
-from .matching import TrackletIndex, group_medians, pose_rays, sample_pair_costs
+from .matching import TrackletIndex, group_medians, pose_pairs, pose_rays
 from .params import SelfCalParams
 
-__all__ = ["shift_scores", "estimate_offsets", "apply_time_offsets", "with_rig", "assignments_in_first_timeline"]
+__all__ = ["row_medians", "articulation_costs", "shift_scores", "consensus_offsets", "estimate_offsets", "apply_time_offsets", "with_rig", "assignments_in_first_timeline"]
 
 log = logging.getLogger(__name__)
+
+
+def row_medians(values: np.ndarray) -> np.ndarray:
+    """(m,) median of each row of (m, J) over its finite entries (NaN for a row without any)."""
+    k = np.isfinite(values).sum(axis=1)
+    v = np.sort(np.where(np.isfinite(values), values, np.inf), axis=1)
+    rows = np.arange(len(values))
+    lo, hi = np.maximum(k - 1, 0) // 2, np.maximum(k, 1) // 2
+    with np.errstate(invalid="ignore"):
+        med = 0.5 * (v[rows, lo] + v[rows, hi])
+    return np.where(k > 0, med, np.nan)
+
+
+def articulation_costs(index: TrackletIndex, rays: list[np.ndarray], centers: np.ndarray, c1: int, c2: int,
+                       frames1: np.ndarray, delta: int,
+                       params: SelfCalParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pose costs between camera ``c1`` at its frames ``frames1`` and camera ``c2`` at ``frames1 + delta``
+    that a calibration error does not bias.
+
+    Per joint, the signed distance between the two cameras' lines through it along their common
+    normal (:func:`skeletrack.costs.signed_line_distance`). A calibration error of a degree or two
+    moves them all by about the same amount: a person is small beside its distance to the cameras.
+    A wrong time shift moves the limbs, which swing, against the trunk. The cost is the mean over
+    the joints both poses saw (at least ``min_shared_joints``) of the absolute deviation of the
+    signed distances from their median: the pose's articulation mismatch, in metres. (Eq. 1's
+    distance itself carries the calibration's bias, which a time shift can cancel along the
+    direction people walk: under 2 deg / 10 cm its dips sat up to 20 frames off.)
+
+    Returns
+    -------
+    t1, t2 : (M,) int64, the tracklets of the two poses
+    cost : (M,) float64, metres
+    """
+    r1, r2 = pose_pairs(index, c1, c2, frames1, delta)
+    if r1.size == 0:
+        e = np.zeros(0, np.int64)
+        return e, e, np.zeros(0)
+    dist = signed_line_distance(centers[c1], rays[c1][r1], centers[c2], rays[c2][r2])  # (M, J)
+    ok = np.isfinite(dist).sum(axis=1) >= params.min_shared_joints
+    dist = dist[ok]
+    dev = np.abs(dist - row_medians(dist)[:, None])
+    cost = np.nansum(dev, axis=1) / np.isfinite(dev).sum(axis=1)
+    return index.owner[c1][r1[ok]], index.owner[c2][r2[ok]], cost
 
 
 def shift_scores(index: TrackletIndex, rays: list[np.ndarray], rig: Rig, c1: int, c2: int, shifts: np.ndarray,
                  params: SelfCalParams) -> tuple[np.ndarray, np.ndarray]:
     """Score of every relative shift between cameras c1 and c2 (frame f of c1 with f + shift of c2).
+
+    Per tracklet pair, the median over the sampled frames they share (at least
+    ``min_overlap_samples``) of :func:`articulation_costs`; the score is the median over c1's
+    tracklets of their best match.
 
     Returns
     -------
@@ -43,7 +91,7 @@ def shift_scores(index: TrackletIndex, rays: list[np.ndarray], rig: Rig, c1: int
     score = np.full(len(shifts), np.inf)
     matched = np.zeros(len(shifts), dtype=np.int64)
     for i, s in enumerate(shifts.tolist()):
-        t1, t2, cost = sample_pair_costs(index, rays, rig.centers, c1, c2, frames1, int(s), params)
+        t1, t2, cost = articulation_costs(index, rays, rig.centers, c1, c2, frames1, int(s), params)
         keys, med, count = group_medians(t1 * K + t2, cost)
         ok = count >= params.min_overlap_samples
         if not ok.any():
@@ -66,75 +114,174 @@ def _vertex(y_minus: float, y0: float, y_plus: float) -> float:
     return float(np.clip((y_minus - y_plus) / (2.0 * rise), -0.5, 0.5))
 
 
-def estimate_offsets(index: TrackletIndex, rig: Rig, params: SelfCalParams, around: np.ndarray | None = None,
-                     radius: int = 3) -> tuple[np.ndarray, dict]:
-    """Each camera's time offset relative to the first camera, frames (sub-frame).
+def consensus_offsets(curves: dict[tuple[int, int], np.ndarray], shifts: np.ndarray, num_cameras: int,
+                      max_offset: int, rng=None, starts: int = 50) -> tuple[np.ndarray, float]:
+    """Whole offsets of every camera that agree best with all the camera pairs' shift scores.
+
+    Each pair's curve is divided by its median (1 = a typical shift, lower = a dip) and capped at 1,
+    and the offsets minimise the sum over pairs of the normalised score at the shift they imply,
+    ``d_c1 - d_c2`` (1 where a pair has no score there). A pair whose deepest dip is elsewhere is
+    outvoted by the cycles through the other pairs (``d_a - d_b + d_b - d_c = d_a - d_c``), and a
+    pair whose true dip is only its second is read there. The search is coordinate descent over
+    whole offsets in ``[-max_offset, max_offset]`` from ``starts`` spanning trees of the pairs'
+    deepest dips (random edge orders, ``rng``) and from all offsets 0; the best end point is kept.
+
+    Parameters
+    ----------
+    curves : dict (c1, c2) -> (S,) float, scores over ``shifts`` (lower is better; inf: none)
+    shifts : (S,) int, consecutive, the relative shifts ``d_c1 - d_c2`` scored
+    num_cameras : int
+    max_offset : int
+    rng : seed or Generator (default 0)
+    starts : int
+
+    Returns
+    -------
+    offsets : (C,) int64, offsets[0] = 0
+    objective : float, the sum of normalised scores at them (lower is better)
+
+    Example
+    -------
+    >>> s = np.arange(-4, 5)
+    >>> v = lambda k: np.abs(s - k) + 1.0          # a V with its dip at shift k
+    >>> consensus_offsets({(0, 1): v(2), (1, 2): v(1), (0, 2): v(3)}, s, 3, 3)[0].tolist()
+    [0, -2, -3]
+    """
+    rng = np.random.default_rng(0 if rng is None else rng)
+    C, lo = int(num_cameras), int(shifts[0])
+    norm, deepest = {}, {}
+    for pair, s in curves.items():
+        s = np.asarray(s, dtype=float)
+        fin = np.isfinite(s)
+        if not fin.any():
+            continue
+        norm[pair] = np.minimum(np.where(fin, s / max(float(np.median(s[fin])), 1e-12), 1.0), 1.0)
+        deepest[pair] = int(shifts[int(np.argmin(norm[pair]))])
+
+    def objective(D: np.ndarray) -> np.ndarray:  # (N, C) whole offsets -> (N,)
+        total = np.zeros(len(D))
+        for (a, b), s in norm.items():
+            i = D[:, a] - D[:, b] - lo
+            inside = (i >= 0) & (i < len(s))
+            total += np.where(inside, s[np.clip(i, 0, len(s) - 1)], 1.0)
+        return total
+
+    grid = np.arange(-int(max_offset), int(max_offset) + 1)
+
+    def descend(d: np.ndarray) -> np.ndarray:
+        for _ in range(10 * C):
+            before = d.copy()
+            for c in range(1, C):
+                D = np.repeat(d[None], len(grid), axis=0)
+                D[:, c] = grid
+                d = D[int(np.argmin(objective(D)))]
+            if np.array_equal(before, d):
+                break
+        return d
+
+    seeds = [np.zeros(C, dtype=np.int64)]
+    edges = list(deepest)
+    for _ in range(starts if edges else 0):
+        seeds.append(np.clip(_tree_offsets(C, [edges[i] for i in rng.permutation(len(edges))], deepest),
+                             -int(max_offset), int(max_offset)))
+    best, best_value = seeds[0], np.inf
+    for s0 in seeds:
+        d = descend(s0.copy())
+        value = float(objective(d[None])[0])
+        if value < best_value:
+            best, best_value = d, value
+    return best - best[0], best_value
+
+
+def _tree_offsets(C: int, edges: list[tuple[int, int]], shift: dict[tuple[int, int], int]) -> np.ndarray:
+    """Offsets implied by the spanning forest the edges make in their order (d_c1 - d_c2 = shift)."""
+    root = list(range(C))
+
+    def find(x: int) -> int:
+        while root[x] != x:
+            x = root[x]
+        return x
+
+    adj: dict[int, list[tuple[int, int]]] = {c: [] for c in range(C)}
+    for a, b in edges:
+        if find(a) != find(b):
+            root[find(a)] = find(b)
+            adj[a].append((b, -shift[(a, b)]))
+            adj[b].append((a, shift[(a, b)]))
+    d = np.zeros(C, dtype=np.int64)
+    seen, stack = {0}, [0]
+    while stack:
+        x = stack.pop()
+        for y, step in adj[x]:
+            if y not in seen:
+                d[y] = d[x] + step
+                seen.add(y)
+                stack.append(y)
+    return d
+
+
+def estimate_offsets(index: TrackletIndex, rig: Rig, params: SelfCalParams) -> tuple[np.ndarray, dict]:
+    """Each camera's time offset relative to the first camera from the tracklet scores, frames.
+
+    Every camera pair's score is scanned over all relative shifts up to twice
+    ``max_offset_frames``, the whole offsets are their :func:`consensus_offsets`, and the fraction
+    of a frame comes from the V fits of the pairs' dips at the shifts the consensus implies,
+    reconciled by weighted least squares (and kept within half a frame of the whole offsets).
 
     Parameters
     ----------
     index : TrackletIndex
     rig : Rig, the current calibration
     params : SelfCalParams (``max_offset_frames`` bounds each camera's offset)
-    around : (C,) float, optional
-        A previous estimate: each pair's shifts are then scanned only within ``radius`` frames of
-        what it implies (the re-estimate with a refined rig), instead of the whole range.
 
     Returns
     -------
     offsets : (C,) float64, offsets[0] = 0; NaN for a camera no pair could place
-    pairs : dict (c1, c2) -> (shift, weight): the per-pair estimates used
+    pairs : dict (c1, c2) -> (shift, weight): the per-pair estimates at the consensus
     """
     C = len(rig)
     rays = pose_rays(rig, index.poses)
     S = int(params.max_offset_frames)
     full = np.arange(-2 * S, 2 * S + 1)
-    pairs: dict[tuple[int, int], tuple[float, float]] = {}
+    curves: dict[tuple[int, int], np.ndarray] = {}
+    votes: dict[tuple[int, int], np.ndarray] = {}
     for c1 in range(C):
         for c2 in range(c1 + 1, C):
-            if around is None:
-                shifts = full
-            else:
-                mid = int(np.rint(around[c1] - around[c2]))
-                shifts = np.arange(mid - radius, mid + radius + 1)
-            score, matched = shift_scores(index, rays, rig, c1, c2, shifts, params)
-            if not np.isfinite(score).any():
-                continue
-            i = int(np.argmin(score))
-            lo, hi = score[i - 1] if i > 0 else np.inf, score[i + 1] if i + 1 < len(score) else np.inf
-            shift = float(shifts[i]) + _vertex(lo, score[i], hi)
-            # Weight: how clearly the dip stands out (median rise to the other shifts), times the
-            # tracklets that voted.
-            rest = score[np.isfinite(score) & (np.abs(shifts - shifts[i]) > 2)]
-            rise = float(np.median(rest) - score[i]) / max(score[i], 1e-6) if rest.size else 0.0
-            if rise > 0:
-                pairs[(c1, c2)] = (shift, rise * matched[i])
+            score, matched = shift_scores(index, rays, rig, c1, c2, full, params)
+            if np.isfinite(score).any():
+                curves[(c1, c2)], votes[(c1, c2)] = score, matched
     offsets = np.full(C, np.nan)
     offsets[0] = 0.0
-    if not pairs:
-        return offsets, pairs
-    eq = list(pairs.items())
-    for _ in range(3):  # weighted least squares, dropping pairs that disagree by over a frame
-        A = np.zeros((len(eq) + 1, C))
-        b = np.zeros(len(eq) + 1)
-        w = np.zeros(len(eq) + 1)
-        for n, ((c1, c2), (shift, weight)) in enumerate(eq):
+    if not curves:
+        return offsets, {}
+    whole, _ = consensus_offsets(curves, full, C, S)
+    pairs: dict[tuple[int, int], tuple[float, float]] = {}
+    for (c1, c2), score in curves.items():
+        i = int(whole[c1] - whole[c2]) - int(full[0])
+        if not np.isfinite(score[i]):
+            continue
+        lo, hi = score[i - 1] if i > 0 else np.inf, score[i + 1] if i + 1 < len(score) else np.inf
+        # Weight: how far the dip lies below the pair's typical score, times the tracklets that voted.
+        depth = 1.0 - score[i] / float(np.median(score[np.isfinite(score)]))
+        if depth > 0:
+            pairs[(c1, c2)] = (float(full[i]) + _vertex(lo, score[i], hi), depth * votes[(c1, c2)][i])
+    placed = np.zeros(C, dtype=bool)
+    placed[0] = True
+    for c1, c2 in pairs:
+        placed[[c1, c2]] = True
+    frac = np.zeros(C)
+    if pairs:
+        A = np.zeros((len(pairs) + 1, C))
+        b = np.zeros(len(pairs) + 1)
+        w = np.zeros(len(pairs) + 1)
+        for n, ((c1, c2), (shift, weight)) in enumerate(pairs.items()):
             # d_c1 - d_c2 = shift: frame f of c1 and f + shift of c2 are one instant.
             A[n, c1], A[n, c2], b[n], w[n] = 1.0, -1.0, shift, weight
         A[-1, 0], w[-1] = 1.0, 1e6  # d_0 = 0
         sw = np.sqrt(w)[:, None]
         x, *_ = np.linalg.lstsq(A * sw, b * sw[:, 0], rcond=None)
-        resid = np.abs(A[:-1] @ x - b[:-1])
-        keep = resid <= 1.0
-        if keep.all() or keep.sum() < C - 1:
-            break
-        eq = [e for e, k in zip(eq, keep) if k]
-    placed = np.zeros(C, dtype=bool)
-    placed[0] = True
-    for (c1, c2), _ in eq:
-        placed[[c1, c2]] = True
-    offsets = np.where(placed, x - x[0], np.nan)
-    if np.any(np.abs(offsets[placed]) > S + 0.5):
-        log.warning("time offsets %s exceed max_offset_frames = %d", np.round(offsets, 2).tolist(), S)
+        frac = np.clip(x - x[0] - whole, -0.5, 0.5)
+    offsets = np.where(placed, whole + frac, np.nan)
     return offsets, pairs
 
 
