@@ -2,15 +2,17 @@
 
 The loop is sequential by nature: every accepted association changes the costs that pick the next
 one, so NumPy cannot batch it. It runs here in one compiled call over flat arrays, grouped into
-records (named tuples, which numba passes without copying the arrays they hold):
+records: structrefs of arrays, one pointer between compiled functions (a named tuple of arrays is
+passed and reference-counted array by array, which made the loop's compilation a fifth slower),
+and a named tuple of scalars:
 
-- :class:`Poses`, the frame's poses as rays (read only);
+- :data:`POSES`, the frame's poses as rays (read only);
 - :class:`Rules`, the association's parameters (scalars);
-- :class:`Groups`, the growing groups: members as linked lists (``head``, ``nxt``, ``tail``), the
+- :data:`GROUPS`, the growing groups: members as linked lists (``head``, ``nxt``, ``tail``), the
   cameras and joints they hold, and each group's skeleton as the least-squares intersection of
   its rays, kept as summed normal equations so that a merge is one addition and one 3x3 solve per
   joint. Per-group arrays are valid at a group's root (its smallest pose index);
-- :class:`Slots`, the cost and rank tables. They are dense but over *slots*: the groups left once
+- :data:`SLOTS`, the cost and rank tables. They are dense but over *slots*: the groups left once
   the track seeds are merged, in root order; in a guided frame these are the tracked people and
   the few poses no track took, not every pose.
 
@@ -22,7 +24,8 @@ from __future__ import annotations
 from collections import namedtuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.experimental import structref
 
 from .geometry import (
     CONE_MARGIN,
@@ -44,17 +47,60 @@ DEFERRED = 1e6
 # skeleton lies near both parts, so a group farther than that from both cannot come within tau.
 REFRESH_REACH = 3.0
 
-#: The frame's poses: camera (N,), centre (N, 3), rays (N, J, 3), joints seen (N, J), confidences
-#: (N, J), pixels (N, J, 2), each joint's mirror (J,), and the cone holding each pose's rays (N, 4).
-Poses = namedtuple("Poses", "cam centers dirs valid conf uv flip cones")
 #: The association's parameters (:class:`skeletrack.association.AssociationParams`).
 Rules = namedtuple("Rules", "num_cameras tau min_shared alpha beta check_implied split_rule eps_px cap "
                             "min_agreement agreement_m confirm_seeds points_mode")
-#: The groups, indexed by pose; valid at roots (``owner[r] == r``).
-Groups = namedtuple("Groups", "owner head tail nxt size cam_in M B nv skel lone_o lone_d gmask")
-#: The cost and rank tables over slots, the row minima of ``rank``, and scratch space.
-Slots = namedtuple("Slots", "root of cost rank checked near rowmin rowarg")
-Scratch = namedtuple("Scratch", "tot cnt M B nv skel")
+
+
+@structref.register
+class PosesType(types.StructRef):
+    """The numba type class of :data:`POSES`."""
+
+
+@structref.register
+class GroupsType(types.StructRef):
+    """The numba type class of :data:`GROUPS`."""
+
+
+@structref.register
+class SlotsType(types.StructRef):
+    """The numba type class of :data:`SLOTS`."""
+
+
+@structref.register
+class ScratchType(types.StructRef):
+    """The numba type class of :data:`SCRATCH`."""
+
+
+_i1, _i2, _b1, _b2 = types.int64[::1], types.int64[:, ::1], types.bool_[::1], types.bool_[:, ::1]
+_f1, _f2, _f3, _f4 = types.float64[::1], types.float64[:, ::1], types.float64[:, :, ::1], types.float64[:, :, :, ::1]
+_ro = dict(readonly=True)
+#: The frame's poses (read only): camera (N,), centre (N, 3), rays (N, J, 3), joints seen (N, J),
+#: confidences (N, J), pixels (N, J, 2), each joint's mirror (J,), and the cone holding each pose's
+#: rays (N, 4).
+POSES = PosesType([("cam", types.Array(types.int64, 1, "C", **_ro)),
+                   ("centers", types.Array(types.float64, 2, "C", **_ro)),
+                   ("dirs", types.Array(types.float64, 3, "C", **_ro)),
+                   ("valid", types.Array(types.bool_, 2, "C", **_ro)),
+                   ("conf", types.Array(types.float64, 2, "C", **_ro)),
+                   ("uv", types.Array(types.float64, 3, "C", **_ro)),
+                   ("flip", types.Array(types.int64, 1, "C", **_ro)),
+                   ("cones", types.Array(types.float64, 2, "C", **_ro))])
+#: The groups, indexed by pose (N), valid at roots (``owner[r] == r``): each pose's root, the
+#: members as linked lists (``head``, ``tail``, ``nxt``: -1 ends), sizes, the cameras held (N, C),
+#: the summed normal equations M (N, J, 3, 3), B (N, J, 3) and rays nv (N, J), the skeleton
+#: (N, J, 3), the lone rays (origin, direction; N, J, 3) and the joint bit masks (N,).
+GROUPS = GroupsType([("owner", _i1), ("head", _i1), ("tail", _i1), ("nxt", _i1), ("size", _i1), ("cam_in", _b2),
+                     ("M", _f4), ("B", _f3), ("nv", _i2), ("skel", _f3), ("lone_o", _f3), ("lone_d", _f3),
+                     ("gmask", _i1)])
+#: The tables over slots (G): each slot's root, each pose's slot (N,; -1 for none), cost and rank
+#: (G, G), the seed pairs already confirmed (G, G), a mask of slots (G,), the row minima of
+#: ``rank`` and their columns (G,).
+SLOTS = SlotsType([("root", _i1), ("of", _i1), ("cost", _f2), ("rank", _f2), ("checked", _b2), ("near", _b1),
+                   ("rowmin", _f1), ("rowarg", _i1)])
+#: Scratch space over joints: sums and counts (J,), normal equations (J, 3, 3), (J, 3), (J,) and a
+#: skeleton (J, 3).
+SCRATCH = ScratchType([("tot", _f1), ("cnt", _i1), ("M", _f3), ("B", _f2), ("nv", _i1), ("skel", _f2)])
 
 
 @njit(cache=True, forceinline=True)
@@ -105,8 +151,12 @@ def _initial_groups(poses, num_cameras):
     cam_in = np.zeros((n, num_cameras), np.bool_)
     for p in range(n):
         cam_in[p, poses.cam[p]] = True
-    return Groups(np.arange(n), np.arange(n), np.arange(n), np.full(n, -1), np.ones(n, np.int64), cam_in, M, B, nv,
-                  np.full((n, J, 3), np.nan), lone_o, lone_d, valid_masks(valid))
+    groups = structref.new(GROUPS)
+    groups.owner, groups.head, groups.tail, groups.nxt = np.arange(n), np.arange(n), np.arange(n), np.full(n, -1)
+    groups.size, groups.cam_in, groups.M, groups.B, groups.nv = np.ones(n, np.int64), cam_in, M, B, nv
+    groups.skel, groups.lone_o, groups.lone_d = np.full((n, J, 3), np.nan), lone_o, lone_d
+    groups.gmask = valid_masks(valid)
+    return groups
 
 
 @njit(cache=True, forceinline=True)
@@ -380,8 +430,11 @@ def _make_slots(owner):
     for p in range(n):
         if slot_of[p] >= 0:
             root[slot_of[p]] = p
-    return Slots(root, slot_of, np.full((G, G), np.inf), np.full((G, G), np.inf), np.zeros((G, G), np.bool_),
-                 np.zeros(G, np.bool_), np.full(G, np.inf), np.full(G, -1))
+    slots = structref.new(SLOTS)
+    slots.root, slots.of, slots.cost, slots.rank = root, slot_of, np.full((G, G), np.inf), np.full((G, G), np.inf)
+    slots.checked, slots.near, slots.rowmin, slots.rowarg = np.zeros((G, G), np.bool_), np.zeros(G, np.bool_), \
+        np.full(G, np.inf), np.full(G, -1)
+    return slots
 
 
 @njit(cache=True, inline="always")
@@ -602,17 +655,21 @@ def _confirmed(a, b, groups, poses, rules, scratch):
 
 
 @njit(cache=True)
-def _run(poses, pi, pk, pcost, pshared, rules, seed_edges):
+def _run(cam, centers, dirs, valid, conf, uv, flip, cones, pi, pk, pcost, pshared, rules, seed_edges):
     """Algorithm 1: while a valid association exists, accept the best-ranked one (see
-    :func:`algorithm1`)."""
-    n, J = poses.valid.shape
+    :func:`algorithm1`, which calls it with keywords)."""
+    poses = structref.new(POSES)
+    poses.cam, poses.centers, poses.dirs, poses.valid = cam, centers, dirs, valid
+    poses.conf, poses.uv, poses.flip, poses.cones = conf, uv, flip, cones
+    n, J = valid.shape
     edges = np.zeros((max(n - 1, 1), 2), np.int64)
     stats = np.zeros(3, np.int64)
     if n < 2:
         return edges[:0], stats
     groups = _initial_groups(poses, rules.num_cameras)
-    scratch = Scratch(np.zeros(J), np.zeros(J, np.int64), np.empty((J, 3, 3)), np.empty((J, 3)),
-                      np.empty(J, np.int64), np.empty((J, 3)))
+    scratch = structref.new(SCRATCH)
+    scratch.tot, scratch.cnt, scratch.M = np.zeros(J), np.zeros(J, np.int64), np.empty((J, 3, 3))
+    scratch.B, scratch.nv, scratch.skel = np.empty((J, 3)), np.empty(J, np.int64), np.empty((J, 3))
     pairs = pair_rows(n, pi, pk, pcost)
     n_edges, touched = _join_seeds(seed_edges, groups, edges)
     slots = _make_slots(groups.owner)
@@ -675,14 +732,14 @@ def algorithm1(*, cam: np.ndarray, num_cameras: int, centers: np.ndarray, dirs: 
     edges : (E, 2) int64, the accepted associations in order
     stats : (3,) int64, accepted, rejected and deferred candidates
     """
-    cam = np.ascontiguousarray(cam, dtype=np.int64)
-    centers, dirs, valid = np.asarray(centers, dtype=float), np.asarray(dirs, dtype=float), np.asarray(valid, bool)
-    poses = Poses(cam, centers, dirs, valid, np.asarray(conf, dtype=float), np.asarray(uv, dtype=float),
-                  np.asarray(flip, dtype=np.int64), pose_cones(centers, dirs, valid))
+    c_array = np.ascontiguousarray  # the layout of the fields of POSES
+    centers, dirs, valid = c_array(centers, dtype=float), c_array(dirs, dtype=float), c_array(valid, dtype=bool)
     rules = Rules(int(num_cameras), float(tau), int(min_shared), float(alpha), float(beta), bool(check_implied),
                   bool(split_rule), float(eps_px), float(cap), float(min_agreement), float(agreement_m),
                   bool(confirm_seeds), bool(points_mode))
     seed_edges = np.zeros((0, 2), np.int64) if seeds is None else np.asarray(seeds, dtype=np.int64).reshape(-1, 2)
-    return _run(poses, np.asarray(pairs_i, dtype=np.int64), np.asarray(pairs_k, dtype=np.int64),
-                np.ascontiguousarray(pair_costs, dtype=float), np.asarray(pair_shared, dtype=np.int64), rules,
-                seed_edges)
+    return _run(cam=c_array(cam, dtype=np.int64), centers=centers, dirs=dirs, valid=valid,
+                conf=c_array(conf, dtype=float), uv=c_array(uv, dtype=float), flip=c_array(flip, dtype=np.int64),
+                cones=pose_cones(centers, dirs, valid), pi=np.asarray(pairs_i, dtype=np.int64),
+                pk=np.asarray(pairs_k, dtype=np.int64), pcost=np.ascontiguousarray(pair_costs, dtype=float),
+                pshared=np.asarray(pair_shared, dtype=np.int64), rules=rules, seed_edges=seed_edges)
