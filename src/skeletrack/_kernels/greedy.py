@@ -119,7 +119,8 @@ def _solve_skeleton(M, B, nv, out):
         if nv[j] < 2:
             out[j, 0] = out[j, 1] = out[j, 2] = np.nan
         else:
-            m, b = M[j], B[j]
+            m = M[j]
+            b = B[j]
             _, out[j, 0], out[j, 1], out[j, 2] = solve_sym3(m[0, 0], m[0, 1], m[0, 2], m[1, 1], m[1, 2], m[2, 2],
                                                             b[0], b[1], b[2])
 
@@ -128,7 +129,10 @@ def _solve_skeleton(M, B, nv, out):
 def _initial_groups(poses, num_cameras):
     """Every pose a group of its own, with its share of the normal equations,
     ``w (I - d d^T)`` and ``w (I - d d^T) o``, and its rays as lone rays."""
-    centers, dirs, valid, conf = poses.centers, poses.dirs, poses.valid, poses.conf
+    centers = poses.centers
+    dirs = poses.dirs
+    valid = poses.valid
+    conf = poses.conf
     n, J = valid.shape
     M = np.zeros((n, J, 3, 3))
     B = np.zeros((n, J, 3))
@@ -152,9 +156,18 @@ def _initial_groups(poses, num_cameras):
     for p in range(n):
         cam_in[p, poses.cam[p]] = True
     groups = structref.new(GROUPS)
-    groups.owner, groups.head, groups.tail, groups.nxt = np.arange(n), np.arange(n), np.arange(n), np.full(n, -1)
-    groups.size, groups.cam_in, groups.M, groups.B, groups.nv = np.ones(n, np.int64), cam_in, M, B, nv
-    groups.skel, groups.lone_o, groups.lone_d = np.full((n, J, 3), np.nan), lone_o, lone_d
+    groups.owner = np.arange(n)
+    groups.head = np.arange(n)
+    groups.tail = np.arange(n)
+    groups.nxt = np.full(n, -1)
+    groups.size = np.ones(n, np.int64)
+    groups.cam_in = cam_in
+    groups.M = M
+    groups.B = B
+    groups.nv = nv
+    groups.skel = np.full((n, J, 3), np.nan)
+    groups.lone_o = lone_o
+    groups.lone_d = lone_d
     groups.gmask = valid_masks(valid)
     return groups
 
@@ -162,8 +175,13 @@ def _initial_groups(poses, num_cameras):
 @njit(cache=True, forceinline=True)
 def _join(groups, root, other):
     """Make group ``other`` part of group ``root``: members, cameras, joint masks, normal equations."""
-    owner, head, tail, nxt = groups.owner, groups.head, groups.tail, groups.nxt
-    M, B, nv = groups.M, groups.B, groups.nv
+    owner = groups.owner
+    head = groups.head
+    tail = groups.tail
+    nxt = groups.nxt
+    M = groups.M
+    B = groups.B
+    nv = groups.nv
     m = head[other]
     while m >= 0:
         owner[m] = root
@@ -186,7 +204,9 @@ def _join(groups, root, other):
 @njit(cache=True)
 def _lone_rays(groups, root, other):
     """A merged group's lone rays: a joint seen by one member keeps that member's ray."""
-    nv, lone_o, lone_d = groups.nv, groups.lone_o, groups.lone_d
+    nv = groups.nv
+    lone_o = groups.lone_o
+    lone_d = groups.lone_d
     for j in range(nv.shape[1]):
         if nv[root, j] == 1:
             if not np.isfinite(lone_d[root, j, 0]):
@@ -252,7 +272,8 @@ def _measure(root, r, skel, lone_o, lone_d, size, head, nxt, centers, dirs, vali
                 cnt[j] = 1
     elif points_mode:
         for j in range(J):  # Eq. 3
-            p, q = skel[root, j], skel[r, j]
+            p = skel[root, j]
+            q = skel[r, j]
             if np.isfinite(p[0]) and np.isfinite(q[0]):
                 tot[j] = point_point(p[0], p[1], p[2], q[0], q[1], q[2])
                 cnt[j] = 1
@@ -300,11 +321,26 @@ def _refresh(sroot, slots, groups, poses, rules, scratch):
     arguments costs reference counts that, per slot, made the loop 30 % slower.
     """
     # The arrays once, out of the records (each extraction is a reference count), then keywords.
-    roots, near, cost, rank = slots.root, slots.near, slots.cost, slots.rank
-    owner, size, head, nxt, gmask = groups.owner, groups.size, groups.head, groups.nxt, groups.gmask
-    skel, lone_o, lone_d = groups.skel, groups.lone_o, groups.lone_d
-    centers, dirs, valid, cones = poses.centers, poses.dirs, poses.valid, poses.cones
-    tot, cnt, cap, points_mode = scratch.tot, scratch.cnt, rules.cap, rules.points_mode
+    roots = slots.root
+    near = slots.near
+    cost = slots.cost
+    rank = slots.rank
+    owner = groups.owner
+    size = groups.size
+    head = groups.head
+    nxt = groups.nxt
+    gmask = groups.gmask
+    skel = groups.skel
+    lone_o = groups.lone_o
+    lone_d = groups.lone_d
+    centers = poses.centers
+    dirs = poses.dirs
+    valid = poses.valid
+    cones = poses.cones
+    tot = scratch.tot
+    cnt = scratch.cnt
+    cap = rules.cap
+    points_mode = rules.points_mode
     root = roots[sroot]
     J = valid.shape[1]
     use_cones = J <= 63 and np.isfinite(cap)
@@ -356,7 +392,8 @@ def _clear(m, slots):
     clearing whole columns costs a cache miss per row, and in a guided frame most entries are
     inf already.
     """
-    cost, rank = slots.cost, slots.rank
+    cost = slots.cost
+    rank = slots.rank
     for c in range(cost.shape[1]):
         if cost[m, c] < np.inf:
             cost[m, c] = cost[c, m] = np.inf
@@ -367,11 +404,14 @@ def _clear(m, slots):
 def _merge(sa, sb, slots, groups, poses, rules, scratch):
     """Merge the groups of slots sa and sb (the root stays the smaller index) and refresh its costs."""
     sroot, sother = (sa, sb) if sa < sb else (sb, sa)
-    root, other = slots.root[sroot], slots.root[sother]
+    root = slots.root[sroot]
+    other = slots.root[sother]
     _join(groups, root, other)
     _solve_skeleton(groups.M[root], groups.B[root], groups.nv[root], groups.skel[root])
     _lone_rays(groups, root, other)
-    near, cost, reach = slots.near, slots.cost, REFRESH_REACH * rules.tau
+    near = slots.near
+    cost = slots.cost
+    reach = REFRESH_REACH * rules.tau
     for s in range(near.shape[0]):
         near[s] = min(cost[sroot, s], cost[sother, s]) < reach
     _clear(sother, slots)
@@ -398,10 +438,12 @@ def _join_seeds(seed_edges, groups, edges):
     n_edges = 0
     touched = np.zeros(n, np.bool_)
     for e in range(seed_edges.shape[0]):
-        a, b = seed_edges[e, 0], seed_edges[e, 1]
+        a = seed_edges[e, 0]
+        b = seed_edges[e, 1]
         if owner[a] == owner[b]:
             continue
-        ra, rb = owner[a], owner[b]
+        ra = owner[a]
+        rb = owner[b]
         root, other = (ra, rb) if ra < rb else (rb, ra)
         _join(groups, root, other)
         _lone_rays(groups, root, other)
@@ -431,9 +473,14 @@ def _make_slots(owner):
         if slot_of[p] >= 0:
             root[slot_of[p]] = p
     slots = structref.new(SLOTS)
-    slots.root, slots.of, slots.cost, slots.rank = root, slot_of, np.full((G, G), np.inf), np.full((G, G), np.inf)
-    slots.checked, slots.near, slots.rowmin, slots.rowarg = np.zeros((G, G), np.bool_), np.zeros(G, np.bool_), \
-        np.full(G, np.inf), np.full(G, -1)
+    slots.root = root
+    slots.of = slot_of
+    slots.cost = np.full((G, G), np.inf)
+    slots.rank = np.full((G, G), np.inf)
+    slots.checked = np.zeros((G, G), np.bool_)
+    slots.near = np.zeros(G, np.bool_)
+    slots.rowmin = np.full(G, np.inf)
+    slots.rowarg = np.full(G, -1)
     return slots
 
 
@@ -446,16 +493,28 @@ def _seed_costs(pi, pk, pcost, pshared, pairs, touched, slots, groups, poses, ru
     order (a later group's measure of an earlier one is the one kept).
     """
     J = poses.valid.shape[1]
-    size, owner, head, nxt = groups.size, groups.owner, groups.head, groups.nxt
-    roots, slot_of, cost, rank, near = slots.root, slots.of, slots.cost, slots.rank, slots.near
-    indptr, nbr, val = pairs.indptr, pairs.nbr, pairs.val
+    size = groups.size
+    owner = groups.owner
+    head = groups.head
+    nxt = groups.nxt
+    roots = slots.root
+    slot_of = slots.of
+    cost = slots.cost
+    rank = slots.rank
+    near = slots.near
+    indptr = pairs.indptr
+    nbr = pairs.nbr
+    val = pairs.val
     reach = REFRESH_REACH * rules.tau
     for p in range(pi.shape[0]):
-        a, b = pi[p], pk[p]
-        sa, sb = slot_of[a], slot_of[b]
+        a = pi[p]
+        b = pk[p]
+        sa = slot_of[a]
+        sb = slot_of[b]
         if sa >= 0 and sb >= 0 and size[a] == 1 and size[b] == 1:
             cost[sa, sb] = cost[sb, sa] = pcost[p]
-            rank[sa, sb] = rank[sb, sa] = _rank(pcost[p], pshared[p], 0, J, rules)
+            # nu = 0, as an int64 like the other call's: one compilation of _rank, not one per literal
+            rank[sa, sb] = rank[sb, sa] = _rank(pcost[p], pshared[p], np.int64(0), J, rules)
     for sroot in range(roots.shape[0]):
         root = roots[sroot]
         if not touched[root]:
@@ -477,11 +536,12 @@ def _row_min(rank, rowmin, rowarg, r):
     best, arg = np.inf, -1
     for c in range(rank.shape[1]):
         if rank[r, c] < best:
-            best, arg = rank[r, c], c
+            best = rank[r, c]
+            arg = c
     rowmin[r], rowarg[r] = best, arg
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rows_changed(slots, a, b):
     """Keep the row minima right after rows and columns a and b of the rank table changed.
 
@@ -489,7 +549,9 @@ def _rows_changed(slots, a, b):
     entries (G slots), and picks the same one: the first least entry in row-major order (as
     ``np.argmin``).
     """
-    rank, rowmin, rowarg = slots.rank, slots.rowmin, slots.rowarg
+    rank = slots.rank
+    rowmin = slots.rowmin
+    rowarg = slots.rowarg
     _row_min(rank, rowmin, rowarg, a)
     _row_min(rank, rowmin, rowarg, b)
     for r in range(rank.shape[0]):
@@ -504,17 +566,17 @@ def _rows_changed(slots, a, b):
                 rowmin[r], rowarg[r] = v, c
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _best(slots):
     """The best candidate (a, b) over slots, or (-1, -1) when none is left."""
     rowmin = slots.rowmin
     best, a = np.inf, -1
     for r in range(rowmin.shape[0]):
         if rowmin[r] < best:
-            best, a = rowmin[r], r
-    if a < 0:
-        return -1, -1
-    return a, slots.rowarg[a]
+            best = rowmin[r]
+            a = r
+    b = slots.rowarg[a] if a >= 0 else -1  # one return: (-1, -1) typed as the other (int64, int64)
+    return a, b
 
 
 @njit(cache=True)
@@ -540,11 +602,18 @@ def _split_compatible(pa, pb, ha, hb, nxt, uv, valid, cam, indptr, nbr, val, tau
 @njit(cache=True)
 def _agrees(group, pose, groups, poses, rules):
     """Share of a single pose's joints near the group's joints or their mirror images (fused poses)."""
-    skel, lone_o, lone_d = groups.skel, groups.lone_o, groups.lone_d
-    centers, dirs, valid, flip = poses.centers, poses.dirs, poses.valid, poses.flip
+    skel = groups.skel
+    lone_o = groups.lone_o
+    lone_d = groups.lone_d
+    centers = poses.centers
+    dirs = poses.dirs
+    valid = poses.valid
+    flip = poses.flip
     J = valid.shape[1]
     shared, agree = 0, 0
-    ox, oy, oz = centers[pose, 0], centers[pose, 1], centers[pose, 2]
+    ox = centers[pose, 0]
+    oy = centers[pose, 1]
+    oz = centers[pose, 2]
     for j in range(J):
         if not valid[pose, j]:
             continue
@@ -571,8 +640,15 @@ def _agrees(group, pose, groups, poses, rules):
 def _valid(a, b, groups, poses, pairs, rules):
     """May groups a and b be associated? One pose per camera (unless split parts, paper 3.2), the
     implied associations' mean 2D-2D cost below tau, and a single pose agreeing with the group."""
-    head, nxt, size, cam_in, cam = groups.head, groups.nxt, groups.size, groups.cam_in, poses.cam
-    indptr, nbr, val, tau = pairs.indptr, pairs.nbr, pairs.val, rules.tau
+    head = groups.head
+    nxt = groups.nxt
+    size = groups.size
+    cam_in = groups.cam_in
+    cam = poses.cam
+    indptr = pairs.indptr
+    nbr = pairs.nbr
+    val = pairs.val
+    tau = rules.tau
     conflict = False
     for c in range(cam_in.shape[1]):
         if cam_in[a, c] and cam_in[b, c]:
@@ -620,11 +696,20 @@ def _confirmed(a, b, groups, poses, rules, scratch):
     has every joint at the cap, a mean of ``cap`` > ``tau``: it is skipped unmeasured (a crowd seen
     by many cameras has hundreds of such poses per candidate).
     """
-    cam, centers, dirs, valid, cones = poses.cam, poses.centers, poses.dirs, poses.valid, poses.cones
-    M, B, nv = groups.M, groups.B, groups.nv
+    cam = poses.cam
+    centers = poses.centers
+    dirs = poses.dirs
+    valid = poses.valid
+    cones = poses.cones
+    M = groups.M
+    B = groups.B
+    nv = groups.nv
     n, J = valid.shape
     cap, tau = rules.cap, rules.tau
-    M2, B2, nv2, tmp = scratch.M, scratch.B, scratch.nv, scratch.skel
+    M2 = scratch.M
+    B2 = scratch.B
+    nv2 = scratch.nv
+    tmp = scratch.skel
     for j in range(J):
         for r in range(3):
             for c in range(3):
@@ -659,17 +744,25 @@ def _run(cam, centers, dirs, valid, conf, uv, flip, cones, pi, pk, pcost, pshare
     """Algorithm 1: while a valid association exists, accept the best-ranked one (see
     :func:`algorithm1`, which calls it with keywords)."""
     poses = structref.new(POSES)
-    poses.cam, poses.centers, poses.dirs, poses.valid = cam, centers, dirs, valid
-    poses.conf, poses.uv, poses.flip, poses.cones = conf, uv, flip, cones
+    poses.cam = cam
+    poses.centers = centers
+    poses.dirs = dirs
+    poses.valid = valid
+    poses.conf = conf
+    poses.uv = uv
+    poses.flip = flip
+    poses.cones = cones
     n, J = valid.shape
     edges = np.zeros((max(n - 1, 1), 2), np.int64)
     stats = np.zeros(3, np.int64)
-    if n < 2:
-        return edges[:0], stats
     groups = _initial_groups(poses, rules.num_cameras)
     scratch = structref.new(SCRATCH)
-    scratch.tot, scratch.cnt, scratch.M = np.zeros(J), np.zeros(J, np.int64), np.empty((J, 3, 3))
-    scratch.B, scratch.nv, scratch.skel = np.empty((J, 3)), np.empty(J, np.int64), np.empty((J, 3))
+    scratch.tot = np.zeros(J)
+    scratch.cnt = np.zeros(J, np.int64)
+    scratch.M = np.empty((J, 3, 3))
+    scratch.B = np.empty((J, 3))
+    scratch.nv = np.empty(J, np.int64)
+    scratch.skel = np.empty((J, 3))
     pairs = pair_rows(n, pi, pk, pcost)
     n_edges, touched = _join_seeds(seed_edges, groups, edges)
     slots = _make_slots(groups.owner)
@@ -681,7 +774,8 @@ def _run(cam, centers, dirs, valid, conf, uv, flip, cones, pi, pk, pcost, pshare
         sa, sb = _best(slots)
         if sa < 0:
             break
-        a, b = slots.root[sa], slots.root[sb]
+        a = slots.root[sa]
+        b = slots.root[sb]
         if not _valid(a, b, groups, poses, pairs, rules):
             slots.rank[sa, sb] = slots.rank[sb, sa] = np.inf
             _rows_changed(slots, sa, sb)

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections import namedtuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from .geometry import ray_ray
 
@@ -90,7 +90,7 @@ def _sort_ints(buf, n):
         buf[f + 1] = x
 
 
-@njit(cache=True)
+@njit(cache=True, locals={"nb": types.int64})  # not Literal[int](0) at first: _sort_ints compiles once
 def guided_pairs(people, cam, limit, table, near):
     """The pose pairs a guided frame compares (see ``costs.PoseViews.only_pairs_within``), listed
     directly rather than by filtering all n^2 pairs.
