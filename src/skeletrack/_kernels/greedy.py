@@ -2,15 +2,17 @@
 
 The loop is sequential by nature: every accepted association changes the costs that pick the next
 one, so NumPy cannot batch it. It runs here in one compiled call over flat arrays, grouped into
-records (named tuples, which numba passes without copying the arrays they hold):
+records: structrefs of arrays, one pointer between compiled functions (a named tuple of arrays is
+passed and reference-counted array by array, which made the loop's compilation a fifth slower),
+and a named tuple of scalars:
 
-- :class:`Poses`, the frame's poses as rays (read only);
+- :data:`POSES`, the frame's poses as rays (read only);
 - :class:`Rules`, the association's parameters (scalars);
-- :class:`Groups`, the growing groups: members as linked lists (``head``, ``nxt``, ``tail``), the
+- :data:`GROUPS`, the growing groups: members as linked lists (``head``, ``nxt``, ``tail``), the
   cameras and joints they hold, and each group's skeleton as the least-squares intersection of
   its rays, kept as summed normal equations so that a merge is one addition and one 3x3 solve per
   joint. Per-group arrays are valid at a group's root (its smallest pose index);
-- :class:`Slots`, the cost and rank tables. They are dense but over *slots*: the groups left once
+- :data:`SLOTS`, the cost and rank tables. They are dense but over *slots*: the groups left once
   the track seeds are merged, in root order; in a guided frame these are the tracked people and
   the few poses no track took, not every pose.
 
@@ -22,7 +24,8 @@ from __future__ import annotations
 from collections import namedtuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.experimental import structref
 
 from .geometry import (
     CONE_MARGIN,
@@ -44,17 +47,60 @@ DEFERRED = 1e6
 # skeleton lies near both parts, so a group farther than that from both cannot come within tau.
 REFRESH_REACH = 3.0
 
-#: The frame's poses: camera (N,), centre (N, 3), rays (N, J, 3), joints seen (N, J), confidences
-#: (N, J), pixels (N, J, 2), each joint's mirror (J,), and the cone holding each pose's rays (N, 4).
-Poses = namedtuple("Poses", "cam centers dirs valid conf uv flip cones")
 #: The association's parameters (:class:`skeletrack.association.AssociationParams`).
 Rules = namedtuple("Rules", "num_cameras tau min_shared alpha beta check_implied split_rule eps_px cap "
                             "min_agreement agreement_m confirm_seeds points_mode")
-#: The groups, indexed by pose; valid at roots (``owner[r] == r``).
-Groups = namedtuple("Groups", "owner head tail nxt size cam_in M B nv skel lone_o lone_d gmask")
-#: The cost and rank tables over slots, the row minima of ``rank``, and scratch space.
-Slots = namedtuple("Slots", "root of cost rank checked near rowmin rowarg")
-Scratch = namedtuple("Scratch", "tot cnt M B nv skel")
+
+
+@structref.register
+class PosesType(types.StructRef):
+    """The numba type class of :data:`POSES`."""
+
+
+@structref.register
+class GroupsType(types.StructRef):
+    """The numba type class of :data:`GROUPS`."""
+
+
+@structref.register
+class SlotsType(types.StructRef):
+    """The numba type class of :data:`SLOTS`."""
+
+
+@structref.register
+class ScratchType(types.StructRef):
+    """The numba type class of :data:`SCRATCH`."""
+
+
+_i1, _i2, _b1, _b2 = types.int64[::1], types.int64[:, ::1], types.bool_[::1], types.bool_[:, ::1]
+_f1, _f2, _f3, _f4 = types.float64[::1], types.float64[:, ::1], types.float64[:, :, ::1], types.float64[:, :, :, ::1]
+_ro = dict(readonly=True)
+#: The frame's poses (read only): camera (N,), centre (N, 3), rays (N, J, 3), joints seen (N, J),
+#: confidences (N, J), pixels (N, J, 2), each joint's mirror (J,), and the cone holding each pose's
+#: rays (N, 4).
+POSES = PosesType([("cam", types.Array(types.int64, 1, "C", **_ro)),
+                   ("centers", types.Array(types.float64, 2, "C", **_ro)),
+                   ("dirs", types.Array(types.float64, 3, "C", **_ro)),
+                   ("valid", types.Array(types.bool_, 2, "C", **_ro)),
+                   ("conf", types.Array(types.float64, 2, "C", **_ro)),
+                   ("uv", types.Array(types.float64, 3, "C", **_ro)),
+                   ("flip", types.Array(types.int64, 1, "C", **_ro)),
+                   ("cones", types.Array(types.float64, 2, "C", **_ro))])
+#: The groups, indexed by pose (N), valid at roots (``owner[r] == r``): each pose's root, the
+#: members as linked lists (``head``, ``tail``, ``nxt``: -1 ends), sizes, the cameras held (N, C),
+#: the summed normal equations M (N, J, 3, 3), B (N, J, 3) and rays nv (N, J), the skeleton
+#: (N, J, 3), the lone rays (origin, direction; N, J, 3) and the joint bit masks (N,).
+GROUPS = GroupsType([("owner", _i1), ("head", _i1), ("tail", _i1), ("nxt", _i1), ("size", _i1), ("cam_in", _b2),
+                     ("M", _f4), ("B", _f3), ("nv", _i2), ("skel", _f3), ("lone_o", _f3), ("lone_d", _f3),
+                     ("gmask", _i1)])
+#: The tables over slots (G): each slot's root, each pose's slot (N,; -1 for none), cost and rank
+#: (G, G), the seed pairs already confirmed (G, G), a mask of slots (G,), the row minima of
+#: ``rank`` and their columns (G,).
+SLOTS = SlotsType([("root", _i1), ("of", _i1), ("cost", _f2), ("rank", _f2), ("checked", _b2), ("near", _b1),
+                   ("rowmin", _f1), ("rowarg", _i1)])
+#: Scratch space over joints: sums and counts (J,), normal equations (J, 3, 3), (J, 3), (J,) and a
+#: skeleton (J, 3).
+SCRATCH = ScratchType([("tot", _f1), ("cnt", _i1), ("M", _f3), ("B", _f2), ("nv", _i1), ("skel", _f2)])
 
 
 @njit(cache=True, forceinline=True)
@@ -73,7 +119,8 @@ def _solve_skeleton(M, B, nv, out):
         if nv[j] < 2:
             out[j, 0] = out[j, 1] = out[j, 2] = np.nan
         else:
-            m, b = M[j], B[j]
+            m = M[j]
+            b = B[j]
             _, out[j, 0], out[j, 1], out[j, 2] = solve_sym3(m[0, 0], m[0, 1], m[0, 2], m[1, 1], m[1, 2], m[2, 2],
                                                             b[0], b[1], b[2])
 
@@ -82,7 +129,10 @@ def _solve_skeleton(M, B, nv, out):
 def _initial_groups(poses, num_cameras):
     """Every pose a group of its own, with its share of the normal equations,
     ``w (I - d d^T)`` and ``w (I - d d^T) o``, and its rays as lone rays."""
-    centers, dirs, valid, conf = poses.centers, poses.dirs, poses.valid, poses.conf
+    centers = poses.centers
+    dirs = poses.dirs
+    valid = poses.valid
+    conf = poses.conf
     n, J = valid.shape
     M = np.zeros((n, J, 3, 3))
     B = np.zeros((n, J, 3))
@@ -105,15 +155,33 @@ def _initial_groups(poses, num_cameras):
     cam_in = np.zeros((n, num_cameras), np.bool_)
     for p in range(n):
         cam_in[p, poses.cam[p]] = True
-    return Groups(np.arange(n), np.arange(n), np.arange(n), np.full(n, -1), np.ones(n, np.int64), cam_in, M, B, nv,
-                  np.full((n, J, 3), np.nan), lone_o, lone_d, valid_masks(valid))
+    groups = structref.new(GROUPS)
+    groups.owner = np.arange(n)
+    groups.head = np.arange(n)
+    groups.tail = np.arange(n)
+    groups.nxt = np.full(n, -1)
+    groups.size = np.ones(n, np.int64)
+    groups.cam_in = cam_in
+    groups.M = M
+    groups.B = B
+    groups.nv = nv
+    groups.skel = np.full((n, J, 3), np.nan)
+    groups.lone_o = lone_o
+    groups.lone_d = lone_d
+    groups.gmask = valid_masks(valid)
+    return groups
 
 
 @njit(cache=True, forceinline=True)
 def _join(groups, root, other):
     """Make group ``other`` part of group ``root``: members, cameras, joint masks, normal equations."""
-    owner, head, tail, nxt = groups.owner, groups.head, groups.tail, groups.nxt
-    M, B, nv = groups.M, groups.B, groups.nv
+    owner = groups.owner
+    head = groups.head
+    tail = groups.tail
+    nxt = groups.nxt
+    M = groups.M
+    B = groups.B
+    nv = groups.nv
     m = head[other]
     while m >= 0:
         owner[m] = root
@@ -136,7 +204,9 @@ def _join(groups, root, other):
 @njit(cache=True)
 def _lone_rays(groups, root, other):
     """A merged group's lone rays: a joint seen by one member keeps that member's ray."""
-    nv, lone_o, lone_d = groups.nv, groups.lone_o, groups.lone_d
+    nv = groups.nv
+    lone_o = groups.lone_o
+    lone_d = groups.lone_d
     for j in range(nv.shape[1]):
         if nv[root, j] == 1:
             if not np.isfinite(lone_d[root, j, 0]):
@@ -202,7 +272,8 @@ def _measure(root, r, skel, lone_o, lone_d, size, head, nxt, centers, dirs, vali
                 cnt[j] = 1
     elif points_mode:
         for j in range(J):  # Eq. 3
-            p, q = skel[root, j], skel[r, j]
+            p = skel[root, j]
+            q = skel[r, j]
             if np.isfinite(p[0]) and np.isfinite(q[0]):
                 tot[j] = point_point(p[0], p[1], p[2], q[0], q[1], q[2])
                 cnt[j] = 1
@@ -250,11 +321,26 @@ def _refresh(sroot, slots, groups, poses, rules, scratch):
     arguments costs reference counts that, per slot, made the loop 30 % slower.
     """
     # The arrays once, out of the records (each extraction is a reference count), then keywords.
-    roots, near, cost, rank = slots.root, slots.near, slots.cost, slots.rank
-    owner, size, head, nxt, gmask = groups.owner, groups.size, groups.head, groups.nxt, groups.gmask
-    skel, lone_o, lone_d = groups.skel, groups.lone_o, groups.lone_d
-    centers, dirs, valid, cones = poses.centers, poses.dirs, poses.valid, poses.cones
-    tot, cnt, cap, points_mode = scratch.tot, scratch.cnt, rules.cap, rules.points_mode
+    roots = slots.root
+    near = slots.near
+    cost = slots.cost
+    rank = slots.rank
+    owner = groups.owner
+    size = groups.size
+    head = groups.head
+    nxt = groups.nxt
+    gmask = groups.gmask
+    skel = groups.skel
+    lone_o = groups.lone_o
+    lone_d = groups.lone_d
+    centers = poses.centers
+    dirs = poses.dirs
+    valid = poses.valid
+    cones = poses.cones
+    tot = scratch.tot
+    cnt = scratch.cnt
+    cap = rules.cap
+    points_mode = rules.points_mode
     root = roots[sroot]
     J = valid.shape[1]
     use_cones = J <= 63 and np.isfinite(cap)
@@ -306,7 +392,8 @@ def _clear(m, slots):
     clearing whole columns costs a cache miss per row, and in a guided frame most entries are
     inf already.
     """
-    cost, rank = slots.cost, slots.rank
+    cost = slots.cost
+    rank = slots.rank
     for c in range(cost.shape[1]):
         if cost[m, c] < np.inf:
             cost[m, c] = cost[c, m] = np.inf
@@ -317,11 +404,14 @@ def _clear(m, slots):
 def _merge(sa, sb, slots, groups, poses, rules, scratch):
     """Merge the groups of slots sa and sb (the root stays the smaller index) and refresh its costs."""
     sroot, sother = (sa, sb) if sa < sb else (sb, sa)
-    root, other = slots.root[sroot], slots.root[sother]
+    root = slots.root[sroot]
+    other = slots.root[sother]
     _join(groups, root, other)
     _solve_skeleton(groups.M[root], groups.B[root], groups.nv[root], groups.skel[root])
     _lone_rays(groups, root, other)
-    near, cost, reach = slots.near, slots.cost, REFRESH_REACH * rules.tau
+    near = slots.near
+    cost = slots.cost
+    reach = REFRESH_REACH * rules.tau
     for s in range(near.shape[0]):
         near[s] = min(cost[sroot, s], cost[sother, s]) < reach
     _clear(sother, slots)
@@ -348,10 +438,12 @@ def _join_seeds(seed_edges, groups, edges):
     n_edges = 0
     touched = np.zeros(n, np.bool_)
     for e in range(seed_edges.shape[0]):
-        a, b = seed_edges[e, 0], seed_edges[e, 1]
+        a = seed_edges[e, 0]
+        b = seed_edges[e, 1]
         if owner[a] == owner[b]:
             continue
-        ra, rb = owner[a], owner[b]
+        ra = owner[a]
+        rb = owner[b]
         root, other = (ra, rb) if ra < rb else (rb, ra)
         _join(groups, root, other)
         _lone_rays(groups, root, other)
@@ -380,8 +472,16 @@ def _make_slots(owner):
     for p in range(n):
         if slot_of[p] >= 0:
             root[slot_of[p]] = p
-    return Slots(root, slot_of, np.full((G, G), np.inf), np.full((G, G), np.inf), np.zeros((G, G), np.bool_),
-                 np.zeros(G, np.bool_), np.full(G, np.inf), np.full(G, -1))
+    slots = structref.new(SLOTS)
+    slots.root = root
+    slots.of = slot_of
+    slots.cost = np.full((G, G), np.inf)
+    slots.rank = np.full((G, G), np.inf)
+    slots.checked = np.zeros((G, G), np.bool_)
+    slots.near = np.zeros(G, np.bool_)
+    slots.rowmin = np.full(G, np.inf)
+    slots.rowarg = np.full(G, -1)
+    return slots
 
 
 @njit(cache=True, inline="always")
@@ -393,16 +493,28 @@ def _seed_costs(pi, pk, pcost, pshared, pairs, touched, slots, groups, poses, ru
     order (a later group's measure of an earlier one is the one kept).
     """
     J = poses.valid.shape[1]
-    size, owner, head, nxt = groups.size, groups.owner, groups.head, groups.nxt
-    roots, slot_of, cost, rank, near = slots.root, slots.of, slots.cost, slots.rank, slots.near
-    indptr, nbr, val = pairs.indptr, pairs.nbr, pairs.val
+    size = groups.size
+    owner = groups.owner
+    head = groups.head
+    nxt = groups.nxt
+    roots = slots.root
+    slot_of = slots.of
+    cost = slots.cost
+    rank = slots.rank
+    near = slots.near
+    indptr = pairs.indptr
+    nbr = pairs.nbr
+    val = pairs.val
     reach = REFRESH_REACH * rules.tau
     for p in range(pi.shape[0]):
-        a, b = pi[p], pk[p]
-        sa, sb = slot_of[a], slot_of[b]
+        a = pi[p]
+        b = pk[p]
+        sa = slot_of[a]
+        sb = slot_of[b]
         if sa >= 0 and sb >= 0 and size[a] == 1 and size[b] == 1:
             cost[sa, sb] = cost[sb, sa] = pcost[p]
-            rank[sa, sb] = rank[sb, sa] = _rank(pcost[p], pshared[p], 0, J, rules)
+            # nu = 0, as an int64 like the other call's: one compilation of _rank, not one per literal
+            rank[sa, sb] = rank[sb, sa] = _rank(pcost[p], pshared[p], np.int64(0), J, rules)
     for sroot in range(roots.shape[0]):
         root = roots[sroot]
         if not touched[root]:
@@ -424,11 +536,12 @@ def _row_min(rank, rowmin, rowarg, r):
     best, arg = np.inf, -1
     for c in range(rank.shape[1]):
         if rank[r, c] < best:
-            best, arg = rank[r, c], c
+            best = rank[r, c]
+            arg = c
     rowmin[r], rowarg[r] = best, arg
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rows_changed(slots, a, b):
     """Keep the row minima right after rows and columns a and b of the rank table changed.
 
@@ -436,7 +549,9 @@ def _rows_changed(slots, a, b):
     entries (G slots), and picks the same one: the first least entry in row-major order (as
     ``np.argmin``).
     """
-    rank, rowmin, rowarg = slots.rank, slots.rowmin, slots.rowarg
+    rank = slots.rank
+    rowmin = slots.rowmin
+    rowarg = slots.rowarg
     _row_min(rank, rowmin, rowarg, a)
     _row_min(rank, rowmin, rowarg, b)
     for r in range(rank.shape[0]):
@@ -451,17 +566,17 @@ def _rows_changed(slots, a, b):
                 rowmin[r], rowarg[r] = v, c
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _best(slots):
     """The best candidate (a, b) over slots, or (-1, -1) when none is left."""
     rowmin = slots.rowmin
     best, a = np.inf, -1
     for r in range(rowmin.shape[0]):
         if rowmin[r] < best:
-            best, a = rowmin[r], r
-    if a < 0:
-        return -1, -1
-    return a, slots.rowarg[a]
+            best = rowmin[r]
+            a = r
+    b = slots.rowarg[a] if a >= 0 else -1  # one return: (-1, -1) typed as the other (int64, int64)
+    return a, b
 
 
 @njit(cache=True)
@@ -487,11 +602,18 @@ def _split_compatible(pa, pb, ha, hb, nxt, uv, valid, cam, indptr, nbr, val, tau
 @njit(cache=True)
 def _agrees(group, pose, groups, poses, rules):
     """Share of a single pose's joints near the group's joints or their mirror images (fused poses)."""
-    skel, lone_o, lone_d = groups.skel, groups.lone_o, groups.lone_d
-    centers, dirs, valid, flip = poses.centers, poses.dirs, poses.valid, poses.flip
+    skel = groups.skel
+    lone_o = groups.lone_o
+    lone_d = groups.lone_d
+    centers = poses.centers
+    dirs = poses.dirs
+    valid = poses.valid
+    flip = poses.flip
     J = valid.shape[1]
     shared, agree = 0, 0
-    ox, oy, oz = centers[pose, 0], centers[pose, 1], centers[pose, 2]
+    ox = centers[pose, 0]
+    oy = centers[pose, 1]
+    oz = centers[pose, 2]
     for j in range(J):
         if not valid[pose, j]:
             continue
@@ -518,8 +640,15 @@ def _agrees(group, pose, groups, poses, rules):
 def _valid(a, b, groups, poses, pairs, rules):
     """May groups a and b be associated? One pose per camera (unless split parts, paper 3.2), the
     implied associations' mean 2D-2D cost below tau, and a single pose agreeing with the group."""
-    head, nxt, size, cam_in, cam = groups.head, groups.nxt, groups.size, groups.cam_in, poses.cam
-    indptr, nbr, val, tau = pairs.indptr, pairs.nbr, pairs.val, rules.tau
+    head = groups.head
+    nxt = groups.nxt
+    size = groups.size
+    cam_in = groups.cam_in
+    cam = poses.cam
+    indptr = pairs.indptr
+    nbr = pairs.nbr
+    val = pairs.val
+    tau = rules.tau
     conflict = False
     for c in range(cam_in.shape[1]):
         if cam_in[a, c] and cam_in[b, c]:
@@ -567,11 +696,20 @@ def _confirmed(a, b, groups, poses, rules, scratch):
     has every joint at the cap, a mean of ``cap`` > ``tau``: it is skipped unmeasured (a crowd seen
     by many cameras has hundreds of such poses per candidate).
     """
-    cam, centers, dirs, valid, cones = poses.cam, poses.centers, poses.dirs, poses.valid, poses.cones
-    M, B, nv = groups.M, groups.B, groups.nv
+    cam = poses.cam
+    centers = poses.centers
+    dirs = poses.dirs
+    valid = poses.valid
+    cones = poses.cones
+    M = groups.M
+    B = groups.B
+    nv = groups.nv
     n, J = valid.shape
     cap, tau = rules.cap, rules.tau
-    M2, B2, nv2, tmp = scratch.M, scratch.B, scratch.nv, scratch.skel
+    M2 = scratch.M
+    B2 = scratch.B
+    nv2 = scratch.nv
+    tmp = scratch.skel
     for j in range(J):
         for r in range(3):
             for c in range(3):
@@ -602,17 +740,29 @@ def _confirmed(a, b, groups, poses, rules, scratch):
 
 
 @njit(cache=True)
-def _run(poses, pi, pk, pcost, pshared, rules, seed_edges):
+def _run(cam, centers, dirs, valid, conf, uv, flip, cones, pi, pk, pcost, pshared, rules, seed_edges):
     """Algorithm 1: while a valid association exists, accept the best-ranked one (see
-    :func:`algorithm1`)."""
-    n, J = poses.valid.shape
+    :func:`algorithm1`, which calls it with keywords)."""
+    poses = structref.new(POSES)
+    poses.cam = cam
+    poses.centers = centers
+    poses.dirs = dirs
+    poses.valid = valid
+    poses.conf = conf
+    poses.uv = uv
+    poses.flip = flip
+    poses.cones = cones
+    n, J = valid.shape
     edges = np.zeros((max(n - 1, 1), 2), np.int64)
     stats = np.zeros(3, np.int64)
-    if n < 2:
-        return edges[:0], stats
     groups = _initial_groups(poses, rules.num_cameras)
-    scratch = Scratch(np.zeros(J), np.zeros(J, np.int64), np.empty((J, 3, 3)), np.empty((J, 3)),
-                      np.empty(J, np.int64), np.empty((J, 3)))
+    scratch = structref.new(SCRATCH)
+    scratch.tot = np.zeros(J)
+    scratch.cnt = np.zeros(J, np.int64)
+    scratch.M = np.empty((J, 3, 3))
+    scratch.B = np.empty((J, 3))
+    scratch.nv = np.empty(J, np.int64)
+    scratch.skel = np.empty((J, 3))
     pairs = pair_rows(n, pi, pk, pcost)
     n_edges, touched = _join_seeds(seed_edges, groups, edges)
     slots = _make_slots(groups.owner)
@@ -624,7 +774,8 @@ def _run(poses, pi, pk, pcost, pshared, rules, seed_edges):
         sa, sb = _best(slots)
         if sa < 0:
             break
-        a, b = slots.root[sa], slots.root[sb]
+        a = slots.root[sa]
+        b = slots.root[sb]
         if not _valid(a, b, groups, poses, pairs, rules):
             slots.rank[sa, sb] = slots.rank[sb, sa] = np.inf
             _rows_changed(slots, sa, sb)
@@ -675,14 +826,14 @@ def algorithm1(*, cam: np.ndarray, num_cameras: int, centers: np.ndarray, dirs: 
     edges : (E, 2) int64, the accepted associations in order
     stats : (3,) int64, accepted, rejected and deferred candidates
     """
-    cam = np.ascontiguousarray(cam, dtype=np.int64)
-    centers, dirs, valid = np.asarray(centers, dtype=float), np.asarray(dirs, dtype=float), np.asarray(valid, bool)
-    poses = Poses(cam, centers, dirs, valid, np.asarray(conf, dtype=float), np.asarray(uv, dtype=float),
-                  np.asarray(flip, dtype=np.int64), pose_cones(centers, dirs, valid))
+    c_array = np.ascontiguousarray  # the layout of the fields of POSES
+    centers, dirs, valid = c_array(centers, dtype=float), c_array(dirs, dtype=float), c_array(valid, dtype=bool)
     rules = Rules(int(num_cameras), float(tau), int(min_shared), float(alpha), float(beta), bool(check_implied),
                   bool(split_rule), float(eps_px), float(cap), float(min_agreement), float(agreement_m),
                   bool(confirm_seeds), bool(points_mode))
     seed_edges = np.zeros((0, 2), np.int64) if seeds is None else np.asarray(seeds, dtype=np.int64).reshape(-1, 2)
-    return _run(poses, np.asarray(pairs_i, dtype=np.int64), np.asarray(pairs_k, dtype=np.int64),
-                np.ascontiguousarray(pair_costs, dtype=float), np.asarray(pair_shared, dtype=np.int64), rules,
-                seed_edges)
+    return _run(cam=c_array(cam, dtype=np.int64), centers=centers, dirs=dirs, valid=valid,
+                conf=c_array(conf, dtype=float), uv=c_array(uv, dtype=float), flip=c_array(flip, dtype=np.int64),
+                cones=pose_cones(centers, dirs, valid), pi=np.asarray(pairs_i, dtype=np.int64),
+                pk=np.asarray(pairs_k, dtype=np.int64), pcost=np.ascontiguousarray(pair_costs, dtype=float),
+                pshared=np.asarray(pair_shared, dtype=np.int64), rules=rules, seed_edges=seed_edges)
