@@ -46,6 +46,7 @@ def main(argv=None) -> int:
     print(f"# {machine()}; {source_state()}")
     with tempfile.TemporaryDirectory(prefix="skeletrack-first-run-") as tmp:
         base = args.keep or Path(tmp)
+        base.mkdir(parents=True, exist_ok=True)
         venv = base / "venv"
         t_venv, _ = _run([sys.executable, "-m", "venv", str(venv)], base)
         py = venv / "bin" / "python"
