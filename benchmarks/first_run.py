@@ -4,17 +4,19 @@ process; and the import time of ``skeletrack.pipeline`` there.
 
 Usage::
 
-    python benchmarks/first_run.py [--keep DIR] [--runs 2]
+    python benchmarks/first_run.py [--keep DIR] [--runs 2] [--compile-jobs N]
 
 The virtual environment is made in a temporary folder (or DIR with ``--keep``) from this checkout;
 pip takes its packages from its cache or the index. The figures: wall seconds of each demo run
 (the first includes numba's one-time compilation, which the demo's summary reports), and the
 ``python -X importtime`` total of ``import skeletrack.pipeline`` (median of five).
+``--compile-jobs 1`` compiles in one process (``SKELETRACK_COMPILE_JOBS``), as on a one-core machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import statistics
 import subprocess
@@ -42,8 +44,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--keep", type=Path, help="make the environment here and keep it")
     ap.add_argument("--runs", type=int, default=2, help="demo runs (the first compiles)")
+    ap.add_argument("--compile-jobs", type=int, help="SKELETRACK_COMPILE_JOBS for the demo runs (default: the package's)")
     args = ap.parse_args(argv)
-    print(f"# {machine()}; {source_state()}")
+    print(f"# {machine()}; {source_state()}" + (f"; SKELETRACK_COMPILE_JOBS={args.compile_jobs}" if args.compile_jobs else ""))
+    env = dict(os.environ)
+    if args.compile_jobs:
+        env["SKELETRACK_COMPILE_JOBS"] = str(args.compile_jobs)
     with tempfile.TemporaryDirectory(prefix="skeletrack-first-run-") as tmp:
         base = args.keep or Path(tmp)
         base.mkdir(parents=True, exist_ok=True)
@@ -56,7 +62,7 @@ def main(argv=None) -> int:
         work.mkdir(exist_ok=True)
         for i in range(args.runs):
             out = work / f"demo-{i}"
-            seconds, text = _run([str(venv / "bin" / "skeletrack"), "demo", "--out", str(out), "-q"], work)
+            seconds, text = _run([str(venv / "bin" / "skeletrack"), "demo", "--out", str(out), "-q"], work, env)
             compile_s = re.search(r"compilation of the kernels: ([\d.]+) s", text)
             print(f"skeletrack demo run {i + 1}: {seconds:.1f} s"
                   + (f" (of which compilation {compile_s.group(1)} s)" if compile_s else ""))
