@@ -62,7 +62,7 @@ def warm_up(parallel: bool = True) -> None:
     """Compile every kernel for the argument types the pipeline passes (a few milliseconds once
     cached).
 
-    The first run on a machine compiles them: about 16 s of CPU on the project's 2-core machine.
+    The first run on a machine compiles them: about 17 s of CPU on the project's 2-core machine.
     With ``parallel`` and two cores or more, the greedy loop is compiled here while a second
     Python process compiles the other kernels into the same cache, which halves the wait; should
     that process fail, everything is compiled here. ``SKELETRACK_COMPILE_JOBS=1`` keeps it to this
