@@ -163,16 +163,18 @@ def _link_into(succ: dict, pred: dict, motion: dict, points: dict, f: int, param
     # frame's skeleton at gap 1 from the track it broke, whose gap-2 link is the better one.
     for moving in ((True, False) if params.predicted else (None,)):
         for s, gap in earlier:
-            free_a = np.array([(s, k) not in succ and (moving is None or (m is not None) == moving)
-                               for k, m in enumerate(motions[s])], dtype=bool)
-            if not np.any(free_a):
+            # Plain lists for the tests: most frames have nothing left to link, and NumPy's any() on
+            # a handful of booleans costs more than the list.
+            free_a = [(s, k) not in succ and (moving is None or (m is not None) == moving)
+                      for k, m in enumerate(motions[s])]
+            if not any(free_a):
                 continue
-            free_b = np.array([(f, k) not in pred for k in range(len(B))], dtype=bool)
-            if not np.any(free_b):
+            free_b = [(f, k) not in pred for k in range(len(B))]
+            if not any(free_b):
                 break
             if s not in candidates:
                 candidates[s] = _candidates(points[s], motions[s], B, gap, params, fps)
-            for a, b in _link_pair(*candidates[s], free_a, free_b):
+            for a, b in _link_pair(*candidates[s], np.array(free_a, dtype=bool), np.array(free_b, dtype=bool)):
                 succ[(s, a)] = (f, b)
                 pred[(f, b)] = (s, a)
     if params.predicted:
