@@ -100,6 +100,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     # wrong association they run away along the focal-distance ambiguity (the pitch: 50 %).
     focal_on = False
     groups: list[list[int]] = []
+    seen: set = set()  # the associations of the rounds since the focal lengths joined (or since the start)
     for r in range(params.max_rounds + 1):
         t1 = clock()
         if sync and r == 0:  # the tracklet scores, under the given rig
@@ -127,14 +128,16 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
                 raise InputError("nothing could be associated: no person followed in one camera matched one in "
                                  "another (check that the cameras overlap and the calibration is roughly right)")
             break
-        if prev is not None and _agree(groups, prev, params.association_tolerance):
-            if free.any() and not focal_on:
-                focal_on = True
-            else:
-                converged = True
-                break
+        state = frozenset(frozenset(g) for g in groups)
+        if prev is not None and free.any() and not focal_on and _agree(groups, prev, params.focal_tolerance):
+            focal_on = True  # the association has nearly settled: the focal lengths join
+            seen = set()
+        elif prev is not None and (_agree(groups, prev, params.association_tolerance) or state in seen):
+            converged = True  # settled, or back to an association of an earlier round (a tracklet or two flipping)
+            break
         elif r == params.max_rounds:
             break
+        seen.add(state)
         prev = groups
         rounds += 1
         problem, _, held_out = person_frames(index, groups, d, C, params.ba_person_frames)

@@ -87,8 +87,14 @@ class SelfCalParams:
         The refined calibration replaces the input only if it lowers the held-out median
         reprojection error by at least this share.
     association_tolerance : float
-        Association and calibration agree (the rounds stop, or the focal lengths join) when the
-        tracklet pairs put together differ from the previous round's by at most this share.
+        Association and calibration agree (the rounds stop) when the tracklet pairs put together
+        differ from the previous round's by at most this share.
+    focal_tolerance : float
+        The focal lengths join the adjustment once the association differs from the previous
+        round's by at most this share (looser than ``association_tolerance``: with every focal
+        length 3 % off and held, the association keeps 7-9 % of its pairs moving between rounds,
+        which only the focal lengths settle; from a grossly wrong association, 25-30 % of the
+        pairs move, and focal lengths fitted to it run away).
     max_rounds : int
         Association and calibration alternate until the association no longer changes, at most
         this many times.
@@ -134,6 +140,7 @@ class SelfCalParams:
     misfit_min_px: float = 3.0
     min_improvement: float = 0.01
     association_tolerance: float = 0.05
+    focal_tolerance: float = 0.12
     max_rounds: int = 4
     lm_iterations: int = 50
     lm_relative_tol: float = 1e-3
@@ -159,7 +166,8 @@ class SelfCalParams:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or v < 0 or (v == 0 and not zero_ok):
                 raise ValueError(f"SelfCalParams.{f.name} must be a finite number > 0; got {v!r}")
-        for name in ("min_confidence", "link_ambiguity", "match_ratio", "min_improvement", "association_tolerance"):
+        for name in ("min_confidence", "link_ambiguity", "match_ratio", "min_improvement", "association_tolerance",
+                     "focal_tolerance"):
             if getattr(self, name) >= 1:
                 raise ValueError(f"SelfCalParams.{name} must be < 1; got {getattr(self, name)!r}")
         if self.tau_min_px > self.tau_max_px:
