@@ -7,16 +7,17 @@ switches come from ``reconstruct`` run with that aligned rig (``evaluate_scene``
 run with the true rig.
 
 Criteria: 1 lab 3 deg / 15 cm; 2 lab 2 deg / 10 cm / 3 % focal; 3 pitch 1 deg / 50 cm; 4 lab out
-of step by up to +-12 frames at 2 deg / 10 cm (``4s``: its offsets alone over ``--sync-seeds``
-seeds); 5 Shelf (needs DATA_DIR), the published calibration
+of step by up to +-12 frames at 2 deg / 10 cm; 5 Shelf (needs DATA_DIR), the published calibration
 moved by 2 deg / 10 cm, and the published calibration refined itself; 6 the breakdown curves
 against rotation and translation error beside today's (the perturbed rig handed to reconstruct);
 7 calibrate's time against reconstruct's (alternating runs, medians; 1-4 print single runs too).
+``1s``-``4s``: criteria 1-4's scenes over ``--seed-count`` seeds, calibrate only (camera errors,
+offsets): one seed per cell hides how often a scene fails.
 
 Usage::
 
-    python benchmarks/selfcal.py [DATA_DIR] [--only 1,2,3,4,4s,5,6,7] [--repeats 3] [--seed 0] [--json out.json]
-        [--sync-seeds 8]
+    python benchmarks/selfcal.py [DATA_DIR] [--only 1,2,3,4,5,6,7,1s,2s,3s,4s] [--repeats 3] [--seed 0]
+        [--seed-count 8] [--json out.json]
         [--curve-presets lab,pitch] [--curve-frames lab=150,pitch=100] [--plot PNG]
     python benchmarks/selfcal.py --replot out.json --plot docs/images/selfcal_curves.png
 """
@@ -116,28 +117,46 @@ def synthetic_case(name: str, preset: str, seed: int, frames: int, rot: float, t
     return out
 
 
-def sync_seeds(count: int) -> dict:
-    """Criterion 4's scene (lab, 300 frames, 2 deg / 10 cm, offsets up to +-12, focal free) at seeds
-    0..count-1: the offsets found against the true ones."""
-    print(f"\n## criterion 4, offsets only: lab, 300 frames, 2 deg / 10 cm, offsets up to +-12, seeds 0..{count - 1}")
+SEED_CASES = {  # criterion -> (preset, frames, deg, metres, focal, offsets)
+    "1": ("lab", 300, 3.0, 0.15, 0.0, 0), "2": ("lab", 300, 2.0, 0.10, 0.03, 0),
+    "3": ("pitch", 250, 1.0, 0.50, 0.0, 0), "4": ("lab", 300, 2.0, 0.10, 0.0, 12)}
+
+
+def seed_table(crit: str, count: int) -> dict:
+    """Criterion ``crit``'s scene at seeds 0..count-1, calibrate only (focal free, the default): the
+    camera errors, and the offsets for criterion 4."""
+    preset, frames, rot, trans, focal, offsets = SEED_CASES[crit]
+    print(f"\n## criterion {crit} over seeds 0..{count - 1}: {preset}, {frames} frames, {rot:g} deg / {100 * trans:g} cm"
+          + (f" / {100 * focal:g} % focal" if focal else "") + (f", offsets up to +-{offsets}" if offsets else "")
+          + ", focal free; calibrate only")
     rows = []
     for seed in range(count):
-        scene = make_scene("lab", seed=seed, frames=300, rotation_error_deg=2.0, translation_error_m=0.1,
-                           time_offset_max_frames=12)
+        scene = make_scene(preset, seed=seed, frames=frames, rotation_error_deg=rot, translation_error_m=trans,
+                           focal_error=focal, time_offset_max_frames=offsets)
         t0 = time.perf_counter()
-        est = calibrate(scene.detections, sync=True).time_offsets_frames
-        true = scene.truth.time_offsets_frames
-        rows.append({"seed": seed, "true": true.tolist(), "estimated": np.round(est, 3).tolist(),
-                     "exact": bool(np.array_equal(np.rint(est), true)),
-                     "whole_frames_off_max": int(np.abs(np.rint(est) - true).max()),
-                     "subframe_err_max": float(np.abs(est - true).max()), "calibrate_s": time.perf_counter() - t0})
-        r = rows[-1]
-        print(f"seed {seed}: true {[int(v) for v in true]}, estimated {np.round(est, 2).tolist()} -> "
-              f"{'exact' if r['exact'] else 'WRONG by up to %d frames' % r['whole_frames_off_max']}, "
-              f"error max {r['subframe_err_max']:.2f} frame, calibrate {r['calibrate_s']:.1f} s", flush=True)
-    exact = sum(r["exact"] for r in rows)
-    print(f"exact in whole frames: {exact} of {count}; sub-frame error max {max(r['subframe_err_max'] for r in rows):.2f}")
-    return {"case": "4s", "rows": rows, "exact": exact}
+        result = calibrate(scene.detections, sync=offsets > 0)
+        row = {"seed": seed, **camera_errors(result.rig, scene.truth.rig), "calibrate_s": time.perf_counter() - t0,
+               "rounds": result.rounds, "notes": list(result.notes)}
+        text = (f"seed {seed}: rot max {row['rot_max_deg']:.3f} deg, centre max {row['centre_max_cm']:.2f} cm, "
+                f"focal max {row['focal_max_pct']:.2f} %")
+        if offsets:
+            est, true = result.time_offsets_frames, scene.truth.time_offsets_frames
+            row.update(true=true.tolist(), estimated=np.round(est, 3).tolist(),
+                       exact=bool(np.array_equal(np.rint(est), true)),
+                       whole_frames_off_max=int(np.abs(np.rint(est) - true).max()),
+                       subframe_err_max=float(np.abs(est - true).max()))
+            text += (f"; offsets true {[int(v) for v in true]}, estimated {np.round(est, 2).tolist()} -> "
+                     f"{'exact' if row['exact'] else 'WRONG by up to %d frames' % row['whole_frames_off_max']}, "
+                     f"error max {row['subframe_err_max']:.2f} frame")
+        print(text + f"; calibrate {row['calibrate_s']:.1f} s, {row['rounds']} rounds"
+              + (f"; notes: {'; '.join(row['notes'])}" if row["notes"] else ""), flush=True)
+        rows.append(row)
+    summary = (f"rotation max over seeds {max(r['rot_max_deg'] for r in rows):.3f} deg, centre max "
+               f"{max(r['centre_max_cm'] for r in rows):.2f} cm, focal max {max(r['focal_max_pct'] for r in rows):.2f} %")
+    if offsets:
+        summary += f"; offsets exact in whole frames for {sum(r['exact'] for r in rows)} of {count}"
+    print(summary)
+    return {"case": f"{crit}s", "rows": rows}
 
 
 def truth_recon(scene):
@@ -280,9 +299,9 @@ def timing(seed: int, repeats: int) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("data_dir", nargs="?", help="the shared data folder (for Shelf, criterion 5)")
-    ap.add_argument("--only", default="1,2,3,4,5,6,7", help="criteria, comma-separated (4s: criterion 4's offsets "
-                    "over --sync-seeds seeds; not in the default)")
-    ap.add_argument("--sync-seeds", type=int, default=8)
+    ap.add_argument("--only", default="1,2,3,4,5,6,7", help="criteria, comma-separated (1s, 2s, 3s, 4s: that "
+                    "criterion's scene over --seed-count seeds, calibrate only; not in the default)")
+    ap.add_argument("--seed-count", type=int, default=8)
     ap.add_argument("--repeats", type=int, default=3, help="runs of each for criterion 7")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--curve-presets", default="lab", help="comma-separated: lab, pitch")
@@ -309,8 +328,9 @@ def main(argv=None) -> int:
     if "4" in only:
         report["cases"].append(synthetic_case("4", "lab", s, 300, 2.0, 0.10, 0.0, 12, fix=False))
         report["cases"].append(synthetic_case("4", "lab", s, 300, 2.0, 0.10, 0.0, 12, fix=True))
-    if "4s" in only:
-        report["cases"].append(sync_seeds(args.sync_seeds))
+    for crit in "1234":
+        if f"{crit}s" in only:
+            report["cases"].append(seed_table(crit, args.seed_count))
     if "3" in only:
         report["cases"].append(synthetic_case("3", "pitch", s, 250, 1.0, 0.50, 0.0, 0, fix=False))
     if "5" in only:
