@@ -17,7 +17,7 @@ offsets): one seed per cell hides how often a scene fails.
 Usage::
 
     python benchmarks/selfcal.py [DATA_DIR] [--only 1,2,3,4,5,6,7,1s,2s,3s,4s] [--repeats 3] [--seed 0]
-        [--seed-count 8] [--json out.json]
+        [--seed-count 8] [--seed-fix-intrinsics] [--json out.json]
         [--curve-presets lab,pitch] [--curve-frames lab=150,pitch=100] [--plot PNG]
     python benchmarks/selfcal.py --replot out.json --plot docs/images/selfcal_curves.png
 """
@@ -122,20 +122,20 @@ SEED_CASES = {  # criterion -> (preset, frames, deg, metres, focal, offsets)
     "3": ("pitch", 250, 1.0, 0.50, 0.0, 0), "4": ("lab", 300, 2.0, 0.10, 0.0, 12)}
 
 
-def seed_table(crit: str, count: int) -> dict:
-    """Criterion ``crit``'s scene at seeds 0..count-1, calibrate only (focal free, the default): the
-    camera errors, and the offsets for criterion 4."""
+def seed_table(crit: str, count: int, fix: bool = False) -> dict:
+    """Criterion ``crit``'s scene at seeds 0..count-1, calibrate only (focal free, the default, or
+    ``fix``): the camera errors, and the offsets for criterion 4."""
     preset, frames, rot, trans, focal, offsets = SEED_CASES[crit]
     print(f"\n## criterion {crit} over seeds 0..{count - 1}: {preset}, {frames} frames, {rot:g} deg / {100 * trans:g} cm"
           + (f" / {100 * focal:g} % focal" if focal else "") + (f", offsets up to +-{offsets}" if offsets else "")
-          + ", focal free; calibrate only")
+          + (", --fix-intrinsics" if fix else ", focal free") + "; calibrate only")
     rows = []
     for seed in range(count):
         scene = make_scene(preset, seed=seed, frames=frames, rotation_error_deg=rot, translation_error_m=trans,
                            focal_error=focal, time_offset_max_frames=offsets)
         t0 = time.perf_counter()
-        result = calibrate(scene.detections, sync=offsets > 0)
-        row = {"seed": seed, **camera_errors(result.rig, scene.truth.rig), "calibrate_s": time.perf_counter() - t0,
+        result = calibrate(scene.detections, sync=offsets > 0, fix_intrinsics=fix)
+        row = {"seed": seed, "fix_intrinsics": fix, **camera_errors(result.rig, scene.truth.rig), "calibrate_s": time.perf_counter() - t0,
                "rounds": result.rounds, "notes": list(result.notes)}
         text = (f"seed {seed}: rot max {row['rot_max_deg']:.3f} deg, centre max {row['centre_max_cm']:.2f} cm, "
                 f"focal max {row['focal_max_pct']:.2f} %")
@@ -302,6 +302,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="1,2,3,4,5,6,7", help="criteria, comma-separated (1s, 2s, 3s, 4s: that "
                     "criterion's scene over --seed-count seeds, calibrate only; not in the default)")
     ap.add_argument("--seed-count", type=int, default=8)
+    ap.add_argument("--seed-fix-intrinsics", action="store_true", help="the seed tables with fix_intrinsics=True")
     ap.add_argument("--repeats", type=int, default=3, help="runs of each for criterion 7")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--curve-presets", default="lab", help="comma-separated: lab, pitch")
@@ -330,7 +331,7 @@ def main(argv=None) -> int:
         report["cases"].append(synthetic_case("4", "lab", s, 300, 2.0, 0.10, 0.0, 12, fix=True))
     for crit in "1234":
         if f"{crit}s" in only:
-            report["cases"].append(seed_table(crit, args.seed_count))
+            report["cases"].append(seed_table(crit, args.seed_count, args.seed_fix_intrinsics))
     if "3" in only:
         report["cases"].append(synthetic_case("3", "pitch", s, 250, 1.0, 0.50, 0.0, 0, fix=False))
     if "5" in only:
