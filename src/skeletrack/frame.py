@@ -205,11 +205,10 @@ def frames(detections: Iterable[FrameDetections], numbers: Sequence[int], rig: R
     """
     clock = time.perf_counter
     t0 = clock()
-    fresh = timings is not None and not _kernels.cached()
-    _kernels.warm_up()
+    compiled = _kernels.warm_up()
     # The first run compiles the kernels, once; later runs load them (0.5-0.8 s, numba's own start
     # mostly), which is not reported as compilation. A stale cache (other sources) compiles again.
-    if timings is not None and (fresh or clock() - t0 > 3.0):
+    if timings is not None and (compiled or clock() - t0 > 3.0):
         timings["compile"] = clock() - t0
     numbers = list(numbers)
     guided = guided and tracker is not None

@@ -58,9 +58,10 @@ def cached() -> bool:
         return False
 
 
-def warm_up(parallel: bool = True) -> None:
+def warm_up(parallel: bool = True) -> bool:
     """Compile every kernel for the argument types the pipeline passes (a few milliseconds once
-    cached).
+    cached, plus numba's own start); True when the cache did not hold them all (:func:`cached`),
+    i.e. when this compiled.
 
     The first run on a machine compiles them: about 17 s of CPU on the project's 2-core machine.
     With ``parallel`` and two cores or more, the greedy loop is compiled here while a second
@@ -68,7 +69,8 @@ def warm_up(parallel: bool = True) -> None:
     that process fail, everything is compiled here. ``SKELETRACK_COMPILE_JOBS=1`` keeps it to this
     process.
     """
-    if parallel and _jobs() > 1 and not cached():
+    fresh = not cached()
+    if parallel and _jobs() > 1 and fresh:
         helper = _start_helper()
         try:
             _compile("greedy")
@@ -77,6 +79,7 @@ def warm_up(parallel: bool = True) -> None:
                 log.debug("the kernel compilation helper failed (status %s); compiling here", helper.returncode)
     _compile("greedy")  # from the cache, or compiled here
     _compile("rest")
+    return fresh
 
 
 def _jobs() -> int:

@@ -95,11 +95,6 @@ def _motion(key: tuple[int, int], pred: dict, points: dict, window: int) -> Moti
     return None
 
 
-def predict_points(X: np.ndarray, motion: Motion | None, frames_ahead: int) -> np.ndarray:
-    """(J, 3) skeleton ``X`` moved on at its velocity for ``frames_ahead`` frames (as it is without one)."""
-    return X if motion is None else X + motion.velocity * frames_ahead
-
-
 def _candidates(A: np.ndarray, motions: list, B: np.ndarray, gap: int, params: TrackingParams,
                 fps: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq. 12 cost, IoU and tolerance (K, L) of linking each skeleton of ``A`` to each of ``B``,
@@ -111,7 +106,7 @@ def _candidates(A: np.ndarray, motions: list, B: np.ndarray, gap: int, params: T
     moving = np.array([m is not None for m in motions])
     velocity = np.array([m.velocity if m is not None else np.zeros(3) for m in motions]).reshape(len(A), 3)
     span_s = np.array([m.span if m is not None else 0 for m in motions], dtype=float) / rate
-    cost, iou = skeleton_cost(A + velocity[:, None] * gap, B)  # predict_points for each skeleton
+    cost, iou = skeleton_cost(A + velocity[:, None] * gap, B)  # each skeleton moved on at its velocity
     gap_s = gap / rate
     tol = np.where(moving, params.motion_tolerance_m(gap_s, np.linalg.norm(velocity, axis=1) * rate,
                                                      gap_s * (gap_s + span_s)),
