@@ -43,7 +43,7 @@ def run_reconstruct(seq, config, quiet: bool, args=None):
     from ..pipeline import reconstruct
 
     if not quiet and not _kernel_cached():
-        print("skeletrack: compiling the kernels (first run only: about 10 s on 2 cores, then cached)",
+        print("skeletrack: compiling the kernels (first run only: about 11 s on 2 cores, then cached)",
               file=sys.stderr)
     bar = progress(len(seq), "associate", quiet)
     bars = [bar]
