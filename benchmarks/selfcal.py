@@ -17,7 +17,7 @@ offsets): one seed per cell hides how often a scene fails.
 Usage::
 
     python benchmarks/selfcal.py [DATA_DIR] [--only 1,2,3,4,5,6,7,1s,2s,3s,4s] [--repeats 3] [--seed 0]
-        [--seed-count 8] [--seed-fix-intrinsics] [--json out.json]
+        [--seed-count 8] [--seed-fix-intrinsics] [--numpy-ray-distance] [--json out.json]
         [--curve-presets lab,pitch] [--curve-frames lab=150,pitch=100] [--plot PNG]
     python benchmarks/selfcal.py --replot out.json --plot docs/images/selfcal_curves.png
 """
@@ -296,6 +296,33 @@ def timing(seed: int, repeats: int) -> dict:
     return out
 
 
+def numpy_ray_distance(o1, d1, o2, d2):
+    """Eq. 1 (half-line rays) in NumPy, as skeletrack computed it before its compiled kernels
+    (commit 4c05007): the same distances to about 1e-15 m. ``--numpy-ray-distance`` puts it in the
+    self-calibration's tracklet costs, to see how much a rounding difference moves a run."""
+    def dot(a, b):
+        return np.einsum("...i,...i->...", a, b)
+
+    w0 = o1 - o2
+    b, d, e = dot(d1, d2), dot(d1, w0), dot(d2, w0)
+    denom = 1.0 - b * b
+    parallel = denom < 1e-12
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv = 1.0 / np.where(parallel, 1.0, denom)
+        s = np.where(parallel, 0.0, (b * e - d) * inv)
+        t = np.where(parallel, e, (e - b * d) * inv)
+    inside = (s >= 0) & (t >= 0)
+    r = w0 + s[..., None] * d1 - t[..., None] * d2
+    free = np.sqrt(dot(r, r))
+    if np.all(inside | np.isnan(b)):
+        return free
+    r = w0 - np.maximum(e, 0.0)[..., None] * d2
+    at_s0 = dot(r, r)
+    r = w0 + np.maximum(-d, 0.0)[..., None] * d1
+    at_t0 = dot(r, r)
+    return np.where(inside, free, np.sqrt(np.minimum(at_s0, at_t0)))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("data_dir", nargs="?", help="the shared data folder (for Shelf, criterion 5)")
@@ -303,6 +330,8 @@ def main(argv=None) -> int:
                     "criterion's scene over --seed-count seeds, calibrate only; not in the default)")
     ap.add_argument("--seed-count", type=int, default=8)
     ap.add_argument("--seed-fix-intrinsics", action="store_true", help="the seed tables with fix_intrinsics=True")
+    ap.add_argument("--numpy-ray-distance", action="store_true",
+                    help="the tracklet costs with the NumPy Eq. 1 of commit 4c05007 (differs by ~1e-15 m)")
     ap.add_argument("--repeats", type=int, default=3, help="runs of each for criterion 7")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--curve-presets", default="lab", help="comma-separated: lab, pitch")
@@ -317,7 +346,11 @@ def main(argv=None) -> int:
         return 0
     logging.basicConfig(level=logging.WARNING)
     only = set(args.only.split(","))
-    print(f"# {machine()}; {source_state()}")
+    if args.numpy_ray_distance:
+        import skeletrack.selfcal.matching as matching
+
+        matching.ray_ray_distance = numpy_ray_distance
+    print(f"# {machine()}; {source_state()}" + ("; NumPy ray distance in the tracklet costs" if args.numpy_ray_distance else ""))
     t0 = time.perf_counter()
     report = {"machine": machine(), "source": source_state(), "cases": []}
     s = args.seed
