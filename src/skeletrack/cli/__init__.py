@@ -16,16 +16,18 @@ pipeline with progress bars, the summary). The library is imported inside the co
 from __future__ import annotations
 
 import argparse
+import atexit
 import logging
 import os
 import sys
+import threading
 
 from .. import __version__
 from ..errors import InputError
 from . import calibrate, evaluate, outputs, reconstruct
 from .flags import Parser, parents
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "run", "build_parser"]
 
 # The subcommands, in the order of --help.
 _SUBCOMMANDS = (reconstruct.add_reconstruct, calibrate.add_calibrate, reconstruct.add_compare, evaluate.add_evaluate,
@@ -64,3 +66,27 @@ def main(argv: list[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 1
+
+
+def run() -> None:
+    """The ``skeletrack`` command (and ``python -m skeletrack``): :func:`main`, then the end of the
+    process without the interpreter's teardown.
+
+    Tearing down the modules a run imported (numba's compiled code, the 10^5 objects of numpy,
+    networkx, OpenCV...) takes a quarter of a second, longer than a short run's frames; nothing of
+    it reaches a file. So once :func:`main` has returned, every output file is closed (they are
+    written whole, then moved into place), and the exit handlers have run (``logging``'s flush,
+    Dask's and the process pools' shut-downs), the process ends with ``os._exit``. Where another
+    thread still runs, or a profiler or tracer (cProfile, coverage) waits to write its report at
+    exit, it ends as any Python program does.
+    """
+    code = main()
+    if threading.active_count() > 1 or sys.getprofile() is not None or sys.gettrace() is not None:
+        sys.exit(code)
+    atexit._run_exitfuncs()  # noqa: SLF001 - what the normal exit would run first, in its order
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed or broken pipe: nothing left to say on it
+            code = code or 1
+    os._exit(code)
