@@ -299,3 +299,44 @@ def test_overrides_are_checked_against_the_configuration_they_change():
     # Values are converted as a file's would be.
     c = apply_overrides(Config(), ["association.tau_m=1", "triangulation.bone_ratio=[0.4, 1.7]"])
     assert isinstance(c.association.tau_m, float) and c.triangulation.bone_ratio == (0.4, 1.7)
+
+
+def test_the_command_ends_without_teardown_yet_loses_nothing(tmp_path, capsys):
+    """``python -m skeletrack`` ends with os._exit after main(): its piped (block-buffered) output
+    is whole, its exit status kept, and a profiler still writes its report."""
+    assert main(["config"]) == 0
+    expected = capsys.readouterr().out
+    done = run("config")
+    assert done.returncode == 0 and done.stdout == expected
+    bad = run("reconstruct", str(tmp_path / "absent"))
+    assert bad.returncode == 2 and "not found" in bad.stderr
+    stats = tmp_path / "profile.out"
+    done = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(stats), "-m", "skeletrack", "config"],
+                          capture_output=True, text=True)
+    assert done.returncode == 0 and stats.stat().st_size > 0
+
+
+def test_a_plain_reconstruction_loads_only_what_it_needs(tmp_path):
+    """``reconstruct --no-refine`` of a distortion-free rig: no GTSAM, OpenCV, Dask, matplotlib or
+    scipy.optimize (each costs tenths of a second at start-up)."""
+    from skeletrack.project import write_scene
+    from skeletrack.synthetic import make_scene
+
+    write_scene(make_scene("demo", seed=2, frames=8, people=2, cameras=3, distorted_fraction=0.0), tmp_path / "p")
+    script = ("import sys; from skeletrack.cli import main; "
+              f"code = main(['reconstruct', '-q', '--no-refine', {str(tmp_path / 'p')!r}]); "
+              "print(sorted(m for m in ('gtsam', 'cv2', 'dask', 'matplotlib', 'scipy.optimize') if m in sys.modules)); "
+              "sys.exit(code)")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_rotation_vectors_read_as_opencv_reads_them():
+    import cv2
+
+    from skeletrack.camera import rotation_from_vector
+
+    rng = np.random.default_rng(5)
+    for r in [np.zeros(3), np.array([1e-20, 0, 0]), np.array([np.pi, 0, 0])] + list(rng.normal(size=(500, 3)) * 1.5):
+        assert rotation_from_vector(r).tobytes() == cv2.Rodrigues(np.asarray(r, float).reshape(3, 1))[0].tobytes()

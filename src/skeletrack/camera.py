@@ -8,16 +8,36 @@ model ``(k1, k2, k3, k4)`` of ``cv2.fisheye``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Iterable, Iterator, Sequence
 
-import cv2
 import numpy as np
 
-__all__ = ["Camera", "Rig", "check_rotation"]
+__all__ = ["Camera", "Rig", "check_rotation", "rotation_from_vector"]
 
-_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+# OpenCV is imported where a lens has distortion (its point undistortion), not before: importing
+# it takes 0.06 s, a twentieth of a short run on a distortion-free rig.
+_UNDISTORT_STOP = (50, 1e-12)  # iterations, epsilon of cv2's TERM_CRITERIA_COUNT | TERM_CRITERIA_EPS
+
+
+def rotation_from_vector(rvec) -> np.ndarray:
+    """(3, 3) rotation of a Rodrigues (axis-angle) vector of 3 values, radians.
+
+    The arithmetic of ``cv2.Rodrigues``, operation for operation (the unit axis as the vector times
+    the reciprocal of its norm, then ``cos I + (1 - cos) k k^T + sin [k]x``), so that a calibration
+    reads bit for bit as it did through OpenCV, without importing it.
+    """
+    r = np.asarray(rvec, dtype=float).reshape(3)
+    theta = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+    if theta < np.finfo(float).eps:
+        return np.eye(3)
+    c, s = math.cos(theta), math.sin(theta)
+    x, y, z = r * (1.0 / theta)
+    k = np.array([x, y, z])
+    skew = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return c * np.eye(3) + (1.0 - c) * np.outer(k, k) + s * skew
 
 
 def check_rotation(R: np.ndarray, name: str = "R", tol: float = 1e-3) -> np.ndarray:
@@ -238,9 +258,12 @@ class Camera:
         """(M, 2) distorted normalised coordinates (finite) to undistorted ones."""
         if not self.has_distortion:
             return xd
+        import cv2
+
         pts = np.ascontiguousarray(xd).reshape(-1, 1, 2)
         undistort = cv2.fisheye.undistortPoints if self.fisheye else cv2.undistortPoints
-        return undistort(pts, np.eye(3), self.dist, criteria=_UNDISTORT_CRITERIA).reshape(-1, 2)
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, *_UNDISTORT_STOP)
+        return undistort(pts, np.eye(3), self.dist, criteria=criteria).reshape(-1, 2)
 
     def undistort(self, uv: np.ndarray) -> np.ndarray:
         """(..., 2) distorted pixels to undistorted pixels of the same ``K``."""

@@ -35,18 +35,20 @@ import os
 import re
 import tomllib
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
-import cv2
 import numpy as np
 
-from ..camera import Camera, Rig, check_rotation
+from ..camera import Camera, Rig, check_rotation, rotation_from_vector
 from ..errors import InputError
 from ._util import atomic_write_text, load_json, numeric_array, read_text, short_repr
 
 __all__ = ["CALIBRATION_FORMATS", "read_calibration", "write_calibration_toml"]
 
 logger = logging.getLogger(__name__)
+
+if TYPE_CHECKING:  # OpenCV is imported by the readers and writers that use it (0.06 s)
+    import cv2
 
 CALIBRATION_FORMATS: tuple[str, ...] = ("toml", "opencv", "pmat", "4da", "voxelpose", "panoptic")
 
@@ -106,7 +108,7 @@ def _rotation(value: Any, what: str, path: Path) -> np.ndarray:
     """A rotation given as a Rodrigues vector (3 values) or a 3x3 matrix."""
     arr = numeric_array(value, what, path)
     if arr.size == 3 and sum(1 for n in arr.shape if n != 1) <= 1:
-        return cv2.Rodrigues(arr.reshape(3, 1))[0]
+        return rotation_from_vector(arr)
     if arr.shape == (3, 3):
         return arr
     raise InputError(f"{what} must be a Rodrigues vector (3 numbers) or a 3x3 matrix; got shape {arr.shape}", path)
@@ -290,6 +292,8 @@ def _time_offset(table: dict, where: str, path: Path) -> float:
 
 
 def _fs_open(path: Path) -> cv2.FileStorage:
+    import cv2
+
     read_text(path)  # missing file, non-UTF-8 and empty file get their own messages
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
@@ -307,6 +311,8 @@ def _fs_open(path: Path) -> cv2.FileStorage:
 
 def _fs_matrix(fs: cv2.FileStorage, key: str, path: Path, required: bool = True,
                camera: str | None = None) -> np.ndarray | None:
+    import cv2
+
     node = fs.getNode(key)
     if node.isNone():
         if required:
@@ -659,7 +665,7 @@ def write_calibration_toml(rig: Rig, path: str | os.PathLike) -> Path:
             key = f"cam_{i:02d}" if key == cam.name else key + "_"
         used.add(key)
         key = key if _BARE_KEY.match(key) else _toml_string(key)
-        rvec = cv2.Rodrigues(np.ascontiguousarray(cam.R))[0].reshape(3)
+        rvec = _rotation_vector(cam.R)
         lines += [
             f"[{key}]",
             f"name = {_toml_string(cam.name)}",
@@ -677,3 +683,10 @@ def write_calibration_toml(rig: Rig, path: str | os.PathLike) -> Path:
     out = atomic_write_text(path, "\n".join(lines))
     logger.debug("wrote %d cameras to %s", len(rig), out)
     return out
+
+
+def _rotation_vector(R: np.ndarray) -> np.ndarray:
+    """(3,) Rodrigues vector of a rotation (OpenCV's, imported here: only writers need it)."""
+    import cv2
+
+    return cv2.Rodrigues(np.ascontiguousarray(R))[0].reshape(3)
