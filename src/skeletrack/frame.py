@@ -36,6 +36,7 @@ from .camera import Rig
 from .correction import CorrectionParams, correct_swaps
 from .costs import PoseViews
 from .guidance import guide_from_tracks
+from .io.read_ahead import read_ahead, worth_reading_ahead
 from .skeleton import Skeleton
 from .structures import SWAP_BITS, FrameDetections, FrameResult
 from .triangulation import TriangulationParams, adopt_lone_poses, measured_skeletons, triangulate_people
@@ -204,16 +205,28 @@ def frames(detections: Iterable[FrameDetections], numbers: Sequence[int], rig: R
         released), None without a tracker.
     """
     clock = time.perf_counter
+    numbers = list(numbers)
+    # Files read in a second process while the kernels load and the frames are associated here.
+    reader = read_ahead(detections) if worth_reading_ahead(detections, len(numbers)) else None
+    try:
+        yield from _frames(reader if reader is not None else iter(detections), numbers, rig, skeleton, params,
+                           tracker, guided, timings)
+    finally:
+        if reader is not None:
+            reader.close()
+
+
+def _frames(it: Iterator[FrameDetections], numbers: list[int], rig: Rig, skeleton: Skeleton, params: FrameParams,
+            tracker, guided: bool, timings: dict[str, float] | None) -> Iterator[tuple[FrameResult, object]]:
+    clock = time.perf_counter
     t0 = clock()
     compiled = _kernels.warm_up()
     # The first run compiles the kernels, once; later runs load them (0.5-0.8 s, numba's own start
     # mostly), which is not reported as compilation. A stale cache (other sources) compiles again.
     if timings is not None and (compiled or clock() - t0 > 3.0):
         timings["compile"] = clock() - t0
-    numbers = list(numbers)
     guided = guided and tracker is not None
     predicted = tracker.predict(numbers[0])[1] if guided and numbers else None
-    it = iter(detections)
     for i in range(len(numbers)):
         t0 = clock()
         try:

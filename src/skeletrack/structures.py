@@ -196,16 +196,20 @@ class DetectionSequence:
         Where the detections come from (for messages).
     fps : float or None
         Frame rate, when the input states it.
+    from_files : bool
+        ``loader`` reads files on each call (per-frame JSON files): the per-frame step then reads
+        ahead in a second process (:mod:`skeletrack.io.read_ahead`).
     """
 
     def __init__(self, rig: Rig, skeleton: Skeleton, frames: Sequence[int], loader, source: str = "",
-                 fps: float | None = None):
+                 fps: float | None = None, from_files: bool = False):
         self.rig = rig
         self.skeleton = skeleton
         self.frames = [int(f) for f in frames]
         self._loader = loader
         self.source = source
         self.fps = fps
+        self.from_files = from_files
 
     @classmethod
     def from_frames(cls, rig: Rig, skeleton: Skeleton, frames: Iterable[FrameDetections],
@@ -241,7 +245,7 @@ class DetectionSequence:
         """The same sequence restricted to some frame numbers (kept in ascending order)."""
         wanted = set(int(f) for f in frames)
         return DetectionSequence(self.rig, self.skeleton, [f for f in self.frames if f in wanted],
-                                 self._loader, self.source, self.fps)
+                                 self._loader, self.source, self.fps, self.from_files)
 
 
 class JointStatus(IntEnum):

@@ -594,4 +594,5 @@ def read_coco(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | None
             cam.sequence = {f: _Instances([], inst.path, "") for f, inst in cam.sequence.items()}  # free the raw JSON
     provisional = _Loader(root, cameras, skel, frames)
     skel = settle_layout(lambda f: provisional(f).poses, frames, skel, asked=skeleton is not None, where=root)
-    return DetectionSequence(sub_rig, skel, frames, _Loader(root, cameras, skel, frames), source=str(root))
+    return DetectionSequence(sub_rig, skel, frames, _Loader(root, cameras, skel, frames), source=str(root),
+                             from_files=any(cam.sequence is None for cam in cameras))

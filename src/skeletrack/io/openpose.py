@@ -273,7 +273,8 @@ def read_openpose(path: str | os.PathLike, rig: Rig, skeleton: Skeleton | str | 
     skel = resolve_skeleton(skeleton, root, lambda: _guess(files, frames, root))
     provisional = _Loader(root, files, skel, frames)
     skel = settle_layout(lambda f: provisional(f).poses, frames, skel, asked=skeleton is not None, where=root)
-    return DetectionSequence(sub_rig, skel, frames, _Loader(root, files, skel, frames), source=str(root))
+    return DetectionSequence(sub_rig, skel, frames, _Loader(root, files, skel, frames), source=str(root),
+                             from_files=True)
 
 
 def _flat_keypoints(pose: np.ndarray, num_keypoints: int, decimals: int | None) -> list[float]:

@@ -323,7 +323,7 @@ def apply_time_offsets(detections: DetectionSequence, offsets=None) -> Detection
         if zero_rig is rig:
             return detections
         return DetectionSequence(zero_rig, detections.skeleton, detections.frames, detections._loader,
-                                 detections.source, detections.fps)
+                                 detections.source, detections.fps, detections.from_files)
     available = set(detections.frames)
     J = detections.skeleton.num_joints
     empty = np.zeros((0, J, 3))
@@ -345,7 +345,8 @@ def apply_time_offsets(detections: DetectionSequence, offsets=None) -> Detection
         return FrameDetections(g, tuple(poses))
 
     return DetectionSequence(zero_rig, detections.skeleton, detections.frames, load,
-                             f"{detections.source} (time offsets {whole.tolist()})", detections.fps)
+                             f"{detections.source} (time offsets {whole.tolist()})", detections.fps,
+                             detections.from_files)
 
 
 
@@ -360,7 +361,7 @@ def with_rig(detections: DetectionSequence, rig: Rig) -> DetectionSequence:
     if tuple(rig.names) != tuple(detections.rig.names):
         raise ValueError(f"the rig's cameras {list(rig.names)} are not the detections' {list(detections.rig.names)}")
     return DetectionSequence(rig, detections.skeleton, detections.frames, detections._loader, detections.source,
-                             detections.fps)
+                             detections.fps, detections.from_files)
 
 
 def assignments_in_first_timeline(assignments: np.ndarray, offsets, frames=None) -> np.ndarray:
