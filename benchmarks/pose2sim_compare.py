@@ -319,7 +319,8 @@ def main(argv=None) -> int:
                 w = run["whole_process"]
                 print(f"  whole process (median of {args.whole_process}): skeletrack reconstruct --no-refine "
                       f"{w['skeletrack_s']:.2f} s, Pose2Sim personAssociation + triangulation {w['pose2sim_s']:.2f} s: "
-                      f"{w['pose2sim_s'] / w['skeletrack_s']:.1f}x", flush=True)
+                      f"{w['pose2sim_s'] / w['skeletrack_s']:.1f}x (run by run {min(w['ratio_pairs']):.1f}-"
+                      f"{max(w['ratio_pairs']):.1f}x)", flush=True)
             report["runs"].append(run)
     finally:
         if tmp is not None:
@@ -378,7 +379,13 @@ def main(argv=None) -> int:
 
 def whole_process(project: Path, pose2sim_python: str, env: dict, runs: int) -> dict:
     """Median wall seconds of each tool run as a whole process on ``project`` (skeletrack on a copy,
-    so that the two never read each other's outputs)."""
+    so that the two never read each other's outputs).
+
+    Both run from compiled bytecode, as ``pip install`` leaves a package: Pose2Sim's environment
+    has its ``.pyc`` files, and skeletrack's are compiled here first, since an editable install
+    under ``PYTHONDONTWRITEBYTECODE`` would otherwise compile its sources on every run (0.07 s).
+    One untimed run of each loads the files into the page cache (and, for skeletrack, makes sure
+    numba's kernel cache is in place); then the two alternate, run by run."""
     copy = project.with_name(project.name + "_skeletrack")
     if copy.exists():
         shutil.rmtree(copy)
@@ -392,10 +399,17 @@ def whole_process(project: Path, pose2sim_python: str, env: dict, runs: int) -> 
         subprocess.run(cmd, cwd=cwd, env=env, check=True, capture_output=True)
         return time.perf_counter() - t0
 
-    sk = [timed(sk_cmd, copy) for _ in range(runs)]
-    p2s = [timed(p2s_cmd, project) for _ in range(runs)]
+    import skeletrack
+
+    subprocess.run([sys.executable, "-m", "compileall", "-q", str(Path(skeletrack.__file__).parent)], check=True)
+    timed(sk_cmd, copy)
+    timed(p2s_cmd, project)
+    sk, p2s = [], []
+    for _ in range(runs):  # alternating: a shared machine's speed drifts between runs
+        sk.append(timed(sk_cmd, copy))
+        p2s.append(timed(p2s_cmd, project))
     return {"skeletrack_s": statistics.median(sk), "pose2sim_s": statistics.median(p2s), "skeletrack_runs": sk,
-            "pose2sim_runs": p2s}
+            "pose2sim_runs": p2s, "ratio_pairs": [b / a for a, b in zip(sk, p2s)]}
 
 
 def import_time(runs: int) -> list[float]:
