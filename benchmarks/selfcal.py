@@ -17,7 +17,8 @@ offsets): one seed per cell hides how often a scene fails.
 Usage::
 
     python benchmarks/selfcal.py [DATA_DIR] [--only 1,2,3,4,5,6,7,1s,2s,3s,4s] [--repeats 3] [--seed 0]
-        [--seed-count 8] [--seed-fix-intrinsics] [--numpy-ray-distance] [--json out.json]
+        [--seed-count 8] [--seed-fix-intrinsics] [--epipolar-iterations N] [--numpy-ray-distance]
+        [--json out.json]
         [--curve-presets lab,pitch] [--curve-frames lab=150,pitch=100] [--plot PNG]
     python benchmarks/selfcal.py --replot out.json --plot docs/images/selfcal_curves.png
 """
@@ -37,7 +38,7 @@ from _common import machine, read_shelf, shelf_root, source_state
 from skeletrack.evaluation import evaluate_scene, evaluate_shelf
 from skeletrack.pipeline import reconstruct
 from skeletrack.project import truth_reconstruction
-from skeletrack.selfcal import align_rig, calibrate, rig_errors, with_rig
+from skeletrack.selfcal import SelfCalParams, align_rig, calibrate, rig_errors, with_rig
 from skeletrack.structures import Rig
 from skeletrack.synthetic import make_scene, perturb_rig
 
@@ -122,7 +123,7 @@ SEED_CASES = {  # criterion -> (preset, frames, deg, metres, focal, offsets)
     "3": ("pitch", 250, 1.0, 0.50, 0.0, 0), "4": ("lab", 300, 2.0, 0.10, 0.0, 12)}
 
 
-def seed_table(crit: str, count: int, fix: bool = False) -> dict:
+def seed_table(crit: str, count: int, fix: bool = False, params: SelfCalParams = SelfCalParams()) -> dict:
     """Criterion ``crit``'s scene at seeds 0..count-1, calibrate only (focal free, the default, or
     ``fix``): the camera errors, and the offsets for criterion 4."""
     preset, frames, rot, trans, focal, offsets = SEED_CASES[crit]
@@ -134,7 +135,7 @@ def seed_table(crit: str, count: int, fix: bool = False) -> dict:
         scene = make_scene(preset, seed=seed, frames=frames, rotation_error_deg=rot, translation_error_m=trans,
                            focal_error=focal, time_offset_max_frames=offsets)
         t0 = time.perf_counter()
-        result = calibrate(scene.detections, sync=offsets > 0, fix_intrinsics=fix)
+        result = calibrate(scene.detections, params, sync=offsets > 0, fix_intrinsics=fix)
         row = {"seed": seed, "fix_intrinsics": fix, **camera_errors(result.rig, scene.truth.rig), "calibrate_s": time.perf_counter() - t0,
                "rounds": result.rounds, "notes": list(result.notes)}
         text = (f"seed {seed}: rot max {row['rot_max_deg']:.3f} deg, centre max {row['centre_max_cm']:.2f} cm, "
@@ -330,6 +331,8 @@ def main(argv=None) -> int:
                     "criterion's scene over --seed-count seeds, calibrate only; not in the default)")
     ap.add_argument("--seed-count", type=int, default=8)
     ap.add_argument("--seed-fix-intrinsics", action="store_true", help="the seed tables with fix_intrinsics=True")
+    ap.add_argument("--epipolar-iterations", type=int, default=SelfCalParams().epipolar_iterations,
+                    help="the seed tables with SelfCalParams.epipolar_iterations = N (RANSAC's cap per essential matrix)")
     ap.add_argument("--numpy-ray-distance", action="store_true",
                     help="the tracklet costs with the NumPy Eq. 1 of commit 4c05007 (differs by ~1e-15 m)")
     ap.add_argument("--repeats", type=int, default=3, help="runs of each for criterion 7")
@@ -364,7 +367,8 @@ def main(argv=None) -> int:
         report["cases"].append(synthetic_case("4", "lab", s, 300, 2.0, 0.10, 0.0, 12, fix=True))
     for crit in "1234":
         if f"{crit}s" in only:
-            report["cases"].append(seed_table(crit, args.seed_count, args.seed_fix_intrinsics))
+            report["cases"].append(seed_table(crit, args.seed_count, args.seed_fix_intrinsics,
+                                              SelfCalParams(epipolar_iterations=args.epipolar_iterations)))
     if "3" in only:
         report["cases"].append(synthetic_case("3", "pitch", s, 250, 1.0, 0.50, 0.0, 0, fix=False))
     if "5" in only:

@@ -34,10 +34,11 @@ def normalised_points(rig: Rig, index: TrackletIndex) -> list[np.ndarray]:
 
 
 def fit_essential(x1: np.ndarray, x2: np.ndarray, threshold: float, rng: np.random.Generator,
-                  max_points: int = 4000) -> tuple[np.ndarray | None, float]:
+                  max_points: int = 4000, iterations: int = 1000) -> tuple[np.ndarray | None, float]:
     """Essential matrix of normalised correspondences (M, 2) by RANSAC: ``(E, inlier share)``.
 
-    None when there are fewer than 30 correspondences or RANSAC finds no model.
+    None when there are fewer than 30 correspondences or RANSAC finds no model. ``iterations``:
+    RANSAC's cap (OpenCV's default, 1000; ``SelfCalParams.epipolar_iterations``).
     """
     if len(x1) < 30:
         return None, 0.0
@@ -45,7 +46,7 @@ def fit_essential(x1: np.ndarray, x2: np.ndarray, threshold: float, rng: np.rand
         pick = rng.choice(len(x1), max_points, replace=False)
         x1, x2 = x1[pick], x2[pick]
     E, mask = cv2.findEssentialMat(np.ascontiguousarray(x1), np.ascontiguousarray(x2), np.eye(3),
-                                   method=cv2.RANSAC, prob=0.999, threshold=threshold)
+                                   method=cv2.RANSAC, prob=0.999, threshold=threshold, maxIters=iterations)
     if E is None or E.shape != (3, 3):
         return None, 0.0  # several solutions stacked (a degenerate sample): not trusted
     return E, float(mask.mean())
@@ -96,7 +97,7 @@ def epipolar_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, costs3d:
             both = np.all(np.isfinite(p1), axis=-1) & np.all(np.isfinite(p2), axis=-1)
             f = 0.5 * (rig[c1].focal_px + rig[c2].focal_px)
             thr_px = max(params.epipolar_min_px, params.epipolar_threshold * 0.5 * (size[c1] + size[c2]))
-            E, share = fit_essential(p1[both], p2[both], thr_px / f, rng)
+            E, share = fit_essential(p1[both], p2[both], thr_px / f, rng, iterations=params.epipolar_iterations)
             quality[(c1, c2)] = share
             if E is None:
                 continue

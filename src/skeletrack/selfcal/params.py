@@ -43,6 +43,10 @@ class SelfCalParams:
         person (1.5 % of a 550 px lab person is 8 px).
     epipolar_min_px : float
         Floor of that threshold, px.
+    epipolar_iterations : int
+        RANSAC iterations of each essential matrix, at most (OpenCV's default). On the pitch the
+        candidate pairs' inlier shares are 0.1-0.5 and RANSAC often stops short of the best model
+        (BENCHMARKS, ``benchmarks/selfcal_epipolar.py``).
     match_ratio : float
         Ratio test of the tracklet matching: a pair is a candidate when its cost is at most this
         share of every simultaneous alternative's, on both sides.
@@ -119,6 +123,7 @@ class SelfCalParams:
     min_overlap_samples: int = 5
     epipolar_threshold: float = 0.015
     epipolar_min_px: float = 1.5
+    epipolar_iterations: int = 1000
     match_ratio: float = 0.6
     tau_factor: float = 3.0
     tau_min_m: float = 0.05
@@ -151,7 +156,7 @@ class SelfCalParams:
     def __post_init__(self) -> None:
         whole = {"min_joints": 1, "max_gap_frames": 0, "min_tracklet_frames": 2, "cost_frame_step": 1,
                  "min_shared_joints": 1, "min_overlap_samples": 1, "max_offset_frames": 0, "ba_person_frames": 10,
-                 "max_rounds": 1, "lm_iterations": 1}
+                 "max_rounds": 1, "lm_iterations": 1, "epipolar_iterations": 1}
         for name, low in whole.items():
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
