@@ -108,3 +108,37 @@ def test_only_where_it_pays(project):
     finally:
         stop.set()
         other.join()
+
+
+def test_the_reader_does_not_outlive_a_killed_parent(project, tmp_path):
+    """A parent killed while the child waits on a full queue: the child ends within seconds."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    pid_file = tmp_path / "child.pid"
+    script = ("import sys, time; sys.path[:0] = []; import skeletrack.io.read_ahead as m; m.DEPTH = 1; m.BATCH = 1; "
+              "from skeletrack.io import read_calibration, read_openpose; from pathlib import Path; "
+              f"root = Path({str(project)!r}); rig = read_calibration(next((root / 'calibration').glob('*.toml'))); "
+              "r = m.read_ahead(read_openpose(root / 'pose', rig)); next(r); "
+              f"Path({str(pid_file)!r}).write_text(str(r._child.pid)); time.sleep(60)")
+    parent = subprocess.Popen([sys.executable, "-c", script])
+    try:
+        for _ in range(200):
+            if pid_file.exists() and pid_file.read_text():
+                break
+            time.sleep(0.05)
+        child = int(pid_file.read_text())
+    finally:
+        parent.send_signal(signal.SIGKILL)
+        parent.wait()
+    for _ in range(100):  # its queue is full: it notices the orphaning at its next timeout (1 s)
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            return
+        if open(f"/proc/{child}/stat").read().split()[2] == "Z":  # a zombie, reaped by init later
+            return
+        time.sleep(0.1)
+    pytest.fail(f"the read-ahead process {child} outlived its killed parent by 10 s")

@@ -58,8 +58,8 @@ class read_ahead:
     def __init__(self, detections: Iterable[FrameDetections]):
         ctx = multiprocessing.get_context("fork")
         self._messages = ctx.Queue(DEPTH)
-        self._child = ctx.Process(target=_read, args=(detections, self._messages), name="skeletrack-read-ahead",
-                                  daemon=True)
+        self._child = ctx.Process(target=_read, args=(detections, self._messages, os.getpid()),
+                                  name="skeletrack-read-ahead", daemon=True)
         self._child.start()
         self._frames: Iterator[FrameDetections] = iter(())
         self._done = False
@@ -113,23 +113,33 @@ class read_ahead:
             pass
 
 
-def _read(detections: Iterable[FrameDetections], messages) -> None:
+def _read(detections: Iterable[FrameDetections], messages, parent: int) -> None:
     """The child: every frame, BATCH at a time, then ("end", None); or ("error", exception)."""
+
+    def put(item) -> None:
+        while True:
+            try:
+                messages.put(item, timeout=1.0)
+                return
+            except queue.Full:  # the parent is busy, or gone (killed): then so is this process
+                if os.getppid() != parent:
+                    os._exit(0)
+
     batch: list[FrameDetections] = []
     try:
         for frame in detections:
             batch.append(frame)
             if len(batch) == BATCH:
-                messages.put(("frames", batch))
+                put(("frames", batch))
                 batch = []
     except BaseException as exc:  # noqa: BLE001 - handed to the parent, which raises it
         if batch:  # the frames before the failing one arrive first, as a plain iteration gives them
-            messages.put(("frames", batch))
-        messages.put(("error", _portable(exc)))
+            put(("frames", batch))
+        put(("error", _portable(exc)))
         return
     if batch:
-        messages.put(("frames", batch))
-    messages.put(("end", None))
+        put(("frames", batch))
+    put(("end", None))
 
 
 def _portable(exc: BaseException) -> BaseException:
