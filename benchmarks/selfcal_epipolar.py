@@ -35,6 +35,7 @@ import time
 import numpy as np
 
 from skeletrack.selfcal import SelfCalParams
+from skeletrack.selfcal.report import rotation_angle_deg
 from skeletrack.selfcal import epipolar as ep
 from skeletrack.selfcal.matching import TrackletIndex, tracklet_costs
 from skeletrack.selfcal.tracklets import camera_poses, link_tracklets, pixels_to_normalised
@@ -52,15 +53,11 @@ def essential(cam1, cam2):
     return np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ R
 
 
-def angle_deg(R):
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
-
-
 def model_rotation_error(E, R_true):
     U, _, Vt = np.linalg.svd(E)
     U, Vt = U * np.sign(np.linalg.det(U)), Vt * np.sign(np.linalg.det(Vt))
     W = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])
-    return min(angle_deg(R @ R_true.T) for R in (U @ W @ Vt, U @ W.T @ Vt))
+    return min(rotation_angle_deg(R, R_true) for R in (U @ W @ Vt, U @ W.T @ Vt))
 
 
 def correspondences(scene, c1, c2, same: bool, step: int = 3, min_conf: float = 0.2):
@@ -109,7 +106,7 @@ def run_seed(args, seed: int) -> dict:
     for (c1, c2), (E, x1, x2, thr) in zip(quality, fits.values()):
         R_true, _ = relative(truth[c1], truth[c2])
         R_given, _ = relative(rig[c1], rig[c2])
-        row = {"pair": [c1, c2], "given_rot_deg": angle_deg(R_given @ R_true.T), "candidates": len(x1)}
+        row = {"pair": [c1, c2], "given_rot_deg": rotation_angle_deg(R_given, R_true), "candidates": len(x1)}
         if E is not None:
             E_true, E_given = essential(truth[c1], truth[c2]), essential(rig[c1], rig[c2])
             f = 0.5 * (rig[c1].focal_px + rig[c2].focal_px)

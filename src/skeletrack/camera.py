@@ -34,8 +34,8 @@ def rotation_from_vector(rvec) -> np.ndarray:
     if theta < np.finfo(float).eps:
         return np.eye(3)
     c, s = math.cos(theta), math.sin(theta)
-    x, y, z = r * (1.0 / theta)
-    k = np.array([x, y, z])
+    k = r * (1.0 / theta)
+    x, y, z = k
     skew = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
     return c * np.eye(3) + (1.0 - c) * np.outer(k, k) + s * skew
 

@@ -195,8 +195,9 @@ def frames(detections: Iterable[FrameDetections], numbers: Sequence[int], rig: R
         The tracker's predictions guide the frames (a tracker that already holds tracks guides the
         first frame too).
     timings : dict, optional
-        Accumulates seconds in ``"read"``, ``"associate"`` and ``"track"`` (and ``"compile"``, the
-        first run's compilation of the kernels).
+        Accumulates seconds in ``"read"`` (when the files are read ahead, the wait for them),
+        ``"associate"`` and ``"track"`` (and ``"compile"``, the first run's compilation of the
+        kernels).
 
     Yields
     ------
@@ -204,7 +205,6 @@ def frames(detections: Iterable[FrameDetections], numbers: Sequence[int], rig: R
         ``pushed`` is what ``tracker.push`` returned for it (the frames an incremental tracker
         released), None without a tracker.
     """
-    clock = time.perf_counter
     numbers = list(numbers)
     # Files read in a second process while the kernels load and the frames are associated here.
     reader = read_ahead(detections) if worth_reading_ahead(detections, len(numbers)) else None

@@ -16,7 +16,6 @@ fork copies locks as they are). ``SKELETRACK_READ_AHEAD=0`` turns it off.
 
 from __future__ import annotations
 
-import logging
 import multiprocessing
 import os
 import queue
@@ -27,8 +26,6 @@ from typing import Iterable, Iterator
 from ..structures import FrameDetections
 
 __all__ = ["worth_reading_ahead", "read_ahead"]
-
-log = logging.getLogger(__name__)
 
 #: Frames per message: fewer, larger messages than one per frame (each costs a lock and a pipe write).
 BATCH = 16
@@ -43,8 +40,7 @@ def worth_reading_ahead(detections: object, num_frames: int) -> bool:
     if os.environ.get("SKELETRACK_READ_AHEAD", "") == "0":
         return False
     return (bool(getattr(detections, "from_files", False)) and num_frames >= MIN_FRAMES
-            and (os.cpu_count() or 1) >= 2 and sys.platform.startswith("linux")
-            and "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1)
+            and (os.cpu_count() or 1) >= 2 and sys.platform.startswith("linux") and threading.active_count() == 1)
 
 
 class read_ahead:
