@@ -383,7 +383,7 @@ def whole_process(project: Path, pose2sim_python: str, env: dict, runs: int) -> 
 
     Both run from compiled bytecode, as ``pip install`` leaves a package: Pose2Sim's environment
     has its ``.pyc`` files, and skeletrack's are compiled here first, since an editable install
-    under ``PYTHONDONTWRITEBYTECODE`` would otherwise compile its sources on every run (0.07 s).
+    under ``PYTHONDONTWRITEBYTECODE`` would otherwise compile its sources on every run.
     One untimed run of each loads the files into the page cache (and, for skeletrack, makes sure
     numba's kernel cache is in place); then the two alternate, run by run."""
     copy = project.with_name(project.name + "_skeletrack")
