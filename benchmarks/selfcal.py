@@ -17,7 +17,8 @@ offsets): one seed per cell hides how often a scene fails.
 Usage::
 
     python benchmarks/selfcal.py [DATA_DIR] [--only 1,2,3,4,5,6,7,1s,2s,3s,4s] [--repeats 3] [--seed 0]
-        [--seed-count 8] [--seed-fix-intrinsics] [--epipolar-iterations N] [--numpy-ray-distance]
+        [--seed-count 8] [--first-seed 0] [--seed-fix-intrinsics] [--epipolar-iterations N] [--param NAME=VALUE]
+        [--numpy-ray-distance]
         [--json out.json]
         [--curve-presets lab,pitch] [--curve-frames lab=150,pitch=100] [--plot PNG]
     python benchmarks/selfcal.py --replot out.json --plot docs/images/selfcal_curves.png
@@ -123,15 +124,16 @@ SEED_CASES = {  # criterion -> (preset, frames, deg, metres, focal, offsets)
     "3": ("pitch", 250, 1.0, 0.50, 0.0, 0), "4": ("lab", 300, 2.0, 0.10, 0.0, 12)}
 
 
-def seed_table(crit: str, count: int, fix: bool = False, params: SelfCalParams = SelfCalParams()) -> dict:
-    """Criterion ``crit``'s scene at seeds 0..count-1, calibrate only (focal free, the default, or
+def seed_table(crit: str, count: int, fix: bool = False, params: SelfCalParams = SelfCalParams(),
+               first: int = 0) -> dict:
+    """Criterion ``crit``'s scene at seeds first..first+count-1, calibrate only (focal free, the default, or
     ``fix``): the camera errors, and the offsets for criterion 4."""
     preset, frames, rot, trans, focal, offsets = SEED_CASES[crit]
-    print(f"\n## criterion {crit} over seeds 0..{count - 1}: {preset}, {frames} frames, {rot:g} deg / {100 * trans:g} cm"
+    print(f"\n## criterion {crit} over seeds {first}..{first + count - 1}: {preset}, {frames} frames, {rot:g} deg / {100 * trans:g} cm"
           + (f" / {100 * focal:g} % focal" if focal else "") + (f", offsets up to +-{offsets}" if offsets else "")
           + (", --fix-intrinsics" if fix else ", focal free") + "; calibrate only")
     rows = []
-    for seed in range(count):
+    for seed in range(first, first + count):
         scene = make_scene(preset, seed=seed, frames=frames, rotation_error_deg=rot, translation_error_m=trans,
                            focal_error=focal, time_offset_max_frames=offsets)
         t0 = time.perf_counter()
@@ -158,6 +160,15 @@ def seed_table(crit: str, count: int, fix: bool = False, params: SelfCalParams =
         summary += f"; offsets exact in whole frames for {sum(r['exact'] for r in rows)} of {count}"
     print(summary)
     return {"case": f"{crit}s", "rows": rows}
+
+
+def _param(text: str) -> tuple[str, object]:
+    """``NAME=VALUE`` of a SelfCalParams field, VALUE parsed as the field's type."""
+    name, _, value = text.partition("=")
+    kinds = {f.name: type(getattr(SelfCalParams(), f.name)) for f in dataclasses.fields(SelfCalParams)}
+    if name not in kinds or not value:
+        raise SystemExit(f"--param {text!r}: expected NAME=VALUE with NAME one of {', '.join(sorted(kinds))}")
+    return name, kinds[name](value)
 
 
 def truth_recon(scene):
@@ -330,9 +341,12 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="1,2,3,4,5,6,7", help="criteria, comma-separated (1s, 2s, 3s, 4s: that "
                     "criterion's scene over --seed-count seeds, calibrate only; not in the default)")
     ap.add_argument("--seed-count", type=int, default=8)
+    ap.add_argument("--first-seed", type=int, default=0, help="the seed tables start at this seed")
     ap.add_argument("--seed-fix-intrinsics", action="store_true", help="the seed tables with fix_intrinsics=True")
     ap.add_argument("--epipolar-iterations", type=int, default=SelfCalParams().epipolar_iterations,
                     help="the seed tables with SelfCalParams.epipolar_iterations = N (RANSAC's cap per essential matrix)")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="the seed tables with this SelfCalParams field changed (repeatable), e.g. ba_person_frames=1200")
     ap.add_argument("--numpy-ray-distance", action="store_true",
                     help="the tracklet costs with the NumPy Eq. 1 of commit 4c05007 (differs by ~1e-15 m)")
     ap.add_argument("--repeats", type=int, default=3, help="runs of each for criterion 7")
@@ -357,6 +371,10 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     report = {"machine": machine(), "source": source_state(), "cases": []}
     s = args.seed
+    seed_params = dataclasses.replace(SelfCalParams(epipolar_iterations=args.epipolar_iterations),
+                                      **dict(_param(a) for a in args.param))
+    if args.param:
+        print(f"# seed tables with {', '.join(args.param)}")
     if "1" in only:
         report["cases"].append(synthetic_case("1", "lab", s, 300, 3.0, 0.15, 0.0, 0, fix=False))
         report["cases"].append(synthetic_case("1", "lab", s, 300, 3.0, 0.15, 0.0, 0, fix=True))
@@ -367,8 +385,8 @@ def main(argv=None) -> int:
         report["cases"].append(synthetic_case("4", "lab", s, 300, 2.0, 0.10, 0.0, 12, fix=True))
     for crit in "1234":
         if f"{crit}s" in only:
-            report["cases"].append(seed_table(crit, args.seed_count, args.seed_fix_intrinsics,
-                                              SelfCalParams(epipolar_iterations=args.epipolar_iterations)))
+            report["cases"].append(seed_table(crit, args.seed_count, args.seed_fix_intrinsics, seed_params,
+                                              args.first_seed))
     if "3" in only:
         report["cases"].append(synthetic_case("3", "pitch", s, 250, 1.0, 0.50, 0.0, 0, fix=False))
     if "5" in only:

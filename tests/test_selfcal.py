@@ -183,7 +183,7 @@ def test_one_person_standing_still_is_unobservable_and_held():
     if len(held) == len(result.cameras):  # nothing left to refine: no gain, the input is kept
         assert result.kept_input and result.rig is scene.rig
     for c in held:
-        assert c.std_rotation_deg > 0.3 or c.std_centre_m > 0.05 or c.std_focal > 0.02
+        assert c.std_rotation_deg > 0.3 or c.std_centre_m > 0.045 or c.std_focal > 0.02  # 1 % of >= 4.5 m
         if "pose" in c.held:
             assert c.rotation_deg < 1e-3 and c.centre_cm < 1e-3
 

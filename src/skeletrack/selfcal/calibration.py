@@ -20,10 +20,12 @@ import numpy as np
 
 from ..camera import Camera, Rig
 from ..errors import InputError
+from ..skeleton import Skeleton
 from ..structures import DetectionSequence
 from .bundle import bundle_adjust
 from .epipolar import epipolar_costs
-from .matching import TrackletIndex, cluster_tracklets, person_frames, tracklet_costs
+from .ground import ground_costs
+from .matching import PairCosts, TrackletIndex, cluster_tracklets, person_frames, tracklet_costs
 from .params import SelfCalParams
 from .bundle import BundleProblem, project, triangulate_problem
 from .report import CameraReport, SelfCalResult, reprojection_by_camera, rotation_angle_deg
@@ -118,8 +120,8 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         t1 = clock()
         costs = tracklet_costs(index, rig, d, params)
         if r == 0:
-            epi, _ = epipolar_costs(index, rig, d, costs, params, np.random.default_rng(0))
-            groups, _ = cluster_tracklets(index, epi, d, params, (params.tau_min_px, params.tau_max_px))
+            first, bounds = _first_round_costs(index, rig, d, costs, detections.skeleton, params)
+            groups, _ = cluster_tracklets(index, first, d, params, bounds)
         else:
             groups, _ = cluster_tracklets(index, costs, d, params)
         timings["match"] = timings.get("match", 0.0) + clock() - t1
@@ -159,7 +161,8 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
                      "refined (held)")
         free[:] = False
     std = ba.gauge_free_std()
-    unobs_pose = (std["rotation_deg"] > params.max_rotation_std_deg) | (std["centre_m"] > params.max_centre_std_m)
+    centre_bound = params.max_centre_std * _distance_to_people(problem, rig)
+    unobs_pose = (std["rotation_deg"] > params.max_rotation_std_deg) | ~(std["centre_m"] <= centre_bound)
     unobs_focal = free & (np.nan_to_num(std["focal"], nan=0.0) > params.max_focal_std)
     if unobs_pose.any() or unobs_focal.any():
         for c in np.flatnonzero(unobs_pose):
@@ -217,6 +220,38 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     log.info("self-calibration %s in %.1f s: held-out reprojection %.2f -> %.2f px", result.status,
              timings["total"], before, after)
     return result
+
+
+def _first_round_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, costs: PairCosts, skeleton: Skeleton,
+                       params: SelfCalParams) -> tuple[PairCosts, tuple[float, float]]:
+    """The first round's tracklet costs, which do not trust the starting extrinsics, and the bounds of
+    their clustering thresholds: ground-plane transfer of the feet where a camera pair sees enough
+    of them together, epipolar distances (as shares of the pose size) for the other camera pairs;
+    or epipolar distances (px) everywhere with ``first_round = "epipolar"``."""
+    rng = np.random.default_rng(0)
+    if params.first_round == "epipolar":
+        epi, _ = epipolar_costs(index, rig, offsets, costs, params, rng)
+        return epi, (params.tau_min_px, params.tau_max_px)
+    ground, quality = ground_costs(index, rig, offsets, costs, skeleton, params)
+    C = len(rig)
+    rest = {(a, b) for a in range(C) for b in range(a + 1, C) if quality.get((a, b), 0.0) == 0.0}
+    if rest:
+        log.info("first round: %d camera pairs see too few feet together for a ground homography: "
+                 "epipolar costs there", len(rest))
+        epi, _ = epipolar_costs(index, rig, offsets, costs, params, rng, camera_pairs=rest, per_size=True)
+        ground = PairCosts(*(np.concatenate([getattr(ground, f), getattr(epi, f)]) for f in ("a", "b", "cost", "count")))
+    return ground, (params.tau_min_share, params.tau_max_share)
+
+
+def _distance_to_people(problem: BundleProblem, rig: Rig) -> np.ndarray:
+    """(C,) distance of each camera's centre to the centroid of the joints of the adjustment's rows, m
+    (inf when nothing triangulates)."""
+    X, _ = triangulate_problem(rig, problem.obs_px[problem.use], problem.obs_conf[problem.use])
+    X = X.reshape(-1, 3)
+    X = X[np.all(np.isfinite(X), axis=1)]
+    if not len(X):
+        return np.full(len(rig), np.inf)
+    return np.linalg.norm(rig.centers - X.mean(axis=0), axis=1)
 
 
 def _agree(a: list[list[int]], b: list[list[int]], tolerance: float) -> bool:

@@ -64,7 +64,8 @@ def _epipolar_distance(E: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndar
 
 
 def epipolar_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, costs3d: PairCosts,
-                   params: SelfCalParams, rng: np.random.Generator) -> tuple[PairCosts, dict]:
+                   params: SelfCalParams, rng: np.random.Generator, *, camera_pairs: set | None = None,
+                   per_size: bool = False) -> tuple[PairCosts, dict]:
     """Tracklet pair costs as median epipolar distances (px) under per-pair fitted essential matrices.
 
     For each camera pair, the joints of its :func:`distinctive_pairs` under ``costs3d`` (the
@@ -73,9 +74,13 @@ def epipolar_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, costs3d:
     poses' median epipolar distance over shared joints, in pixels of the two cameras' mean focal
     length. Camera pairs without a model keep no cost.
 
+    ``camera_pairs``: only these ``(c1, c2)``, ``c1 < c2`` (default: all). ``per_size``: the costs
+    as shares of the two cameras' mean median pose size instead of pixels (the unit of
+    :func:`skeletrack.selfcal.ground.ground_costs`).
+
     Returns
     -------
-    PairCosts (px), and per camera pair ``(c1, c2)`` the inlier share of its model (or 0).
+    PairCosts (px, or shares of the pose size with ``per_size``), and per camera pair ``(c1, c2)`` the inlier share of its model (or 0).
     """
     d = np.asarray(offsets, dtype=np.int64)
     ref = index.reference_frames(d)[:: params.cost_frame_step]
@@ -87,6 +92,8 @@ def epipolar_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, costs3d:
     size = [np.median(_sizes(p.uv)) if len(p) else np.nan for p in index.poses]
     for c1 in range(len(rig)):
         for c2 in range(c1 + 1, len(rig)):
+            if camera_pairs is not None and (c1, c2) not in camera_pairs:
+                continue
             r1, r2 = pose_pairs(index, c1, c2, ref - d[c1], int(d[c1] - d[c2]))
             if r1.size == 0:
                 continue
@@ -108,7 +115,7 @@ def epipolar_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, costs3d:
                 warnings.simplefilter("ignore", RuntimeWarning)
                 cost = np.nanmedian(dist[ok], axis=1)
             keys.append(lo[ok] * K + hi[ok])
-            vals.append(cost)
+            vals.append(cost / (0.5 * (size[c1] + size[c2])) if per_size else cost)
     keys = np.concatenate(keys) if keys else np.zeros(0, np.int64)
     vals = np.concatenate(vals) if vals else np.zeros(0)
     uniq, med, count = group_medians(keys, vals)

@@ -47,6 +47,19 @@ class SelfCalParams:
         RANSAC iterations of each essential matrix, at most (OpenCV's default). On the pitch the
         candidate pairs' inlier shares are 0.1-0.5 and RANSAC often stops short of the best model
         (BENCHMARKS, ``benchmarks/selfcal_epipolar.py``).
+    first_round : str
+        Costs of the first round's matching, which cannot trust the starting extrinsics:
+        ``"ground"`` (the feet transferred by a ground-plane homography per camera pair, falling
+        back to epipolar distances for camera pairs that see too few feet together) or
+        ``"epipolar"`` (essential matrices for every camera pair: the first round before the ground
+        costs, kept for comparison).
+    ground_threshold : float
+        RANSAC threshold of the ground homographies, as a share of the median pose size in the two
+        cameras (a foot lifted 0.3 m by a stride is off the plane by more: the median over the
+        frames absorbs it).
+    ground_passes : int
+        Fits of the ground homographies, each on the likely matches of the previous one's costs
+        (the first on the ray-to-ray costs of the starting rig).
     match_ratio : float
         Ratio test of the tracklet matching: a pair is a candidate when its cost is at most this
         share of every simultaneous alternative's, on both sides.
@@ -54,8 +67,9 @@ class SelfCalParams:
         Threshold of the tracklet clustering, per camera pair: this times the median cost of its
         candidate pairs (adaptive: costs under a wrong calibration are systematically larger),
         clipped to ``[tau_min_m, tau_max_m]`` for ray-to-ray costs and to
-        ``[tau_min_px, tau_max_px]`` for epipolar ones.
-    tau_min_m, tau_max_m, tau_min_px, tau_max_px : float
+        ``[tau_min_px, tau_max_px]`` for epipolar ones and to ``[tau_min_share, tau_max_share]``
+        for the first round's (shares of the pose size).
+    tau_min_m, tau_max_m, tau_min_px, tau_max_px, tau_min_share, tau_max_share : float
     max_offset_frames : int
         With ``sync``: the largest time offset searched, frames.
     sync_cost_scale : float
@@ -106,9 +120,12 @@ class SelfCalParams:
         Levenberg-Marquardt iterations per bundle adjustment, at most.
     lm_relative_tol : float
         It stops when an iteration lowers the error by less than this share.
-    max_rotation_std_deg, max_centre_std_m, max_focal_std : float
+    max_rotation_std_deg, max_centre_std, max_focal_std : float
         A camera parameter whose gauge-free standard deviation (from the reduced camera system of
         the data factors) exceeds this is unobservable: it is reported and held at its start.
+        ``max_centre_std`` is a share of the camera's distance to the people (the centroid of the
+        joints the adjustment used): 5 cm in a lab, 40-65 cm for the pitch's cameras 40-65 m away,
+        whose well-observed centres have stds of 5-18 cm.
     """
 
     min_confidence: float = 0.2
@@ -124,12 +141,17 @@ class SelfCalParams:
     epipolar_threshold: float = 0.015
     epipolar_min_px: float = 1.5
     epipolar_iterations: int = 1000
+    first_round: str = "ground"
+    ground_threshold: float = 0.03
+    ground_passes: int = 2
     match_ratio: float = 0.6
     tau_factor: float = 3.0
     tau_min_m: float = 0.05
     tau_max_m: float = 2.0
     tau_min_px: float = 4.0
     tau_max_px: float = 30.0
+    tau_min_share: float = 0.02
+    tau_max_share: float = 0.3
     max_offset_frames: int = 15
     sync_cost_scale: float = 0.02
     ba_person_frames: int = 400
@@ -150,21 +172,23 @@ class SelfCalParams:
     lm_iterations: int = 50
     lm_relative_tol: float = 1e-3
     max_rotation_std_deg: float = 0.3
-    max_centre_std_m: float = 0.05
+    max_centre_std: float = 0.01
     max_focal_std: float = 0.02
 
     def __post_init__(self) -> None:
         whole = {"min_joints": 1, "max_gap_frames": 0, "min_tracklet_frames": 2, "cost_frame_step": 1,
                  "min_shared_joints": 1, "min_overlap_samples": 1, "max_offset_frames": 0, "ba_person_frames": 10,
-                 "max_rounds": 1, "lm_iterations": 1, "epipolar_iterations": 1}
+                 "max_rounds": 1, "lm_iterations": 1, "epipolar_iterations": 1, "ground_passes": 1}
         for name, low in whole.items():
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ValueError(f"SelfCalParams.{name} must be a whole number >= {low}; got {v!r}")
         if self.kernel not in ("huber", "cauchy", "tukey", "geman_mcclure"):
             raise ValueError(f"SelfCalParams.kernel must be huber, cauchy, tukey or geman_mcclure; got {self.kernel!r}")
+        if self.first_round not in ("ground", "epipolar"):
+            raise ValueError(f"SelfCalParams.first_round must be ground or epipolar; got {self.first_round!r}")
         for f in fields(self):
-            if f.name in whole or f.name == "kernel":
+            if f.name in whole or f.name in ("kernel", "first_round"):
                 continue
             v = getattr(self, f.name)
             zero_ok = f.name in ("min_confidence", "bone_sigma_m")
@@ -178,6 +202,9 @@ class SelfCalParams:
         if self.tau_min_px > self.tau_max_px:
             raise ValueError(f"SelfCalParams: tau_min_px ({self.tau_min_px}) must not exceed "
                              f"tau_max_px ({self.tau_max_px})")
+        if self.tau_min_share > self.tau_max_share:
+            raise ValueError(f"SelfCalParams: tau_min_share ({self.tau_min_share}) must not exceed "
+                             f"tau_max_share ({self.tau_max_share})")
         if self.tau_min_m > self.tau_max_m:
             raise ValueError(f"SelfCalParams: tau_min_m ({self.tau_min_m}) must not exceed "
                              f"tau_max_m ({self.tau_max_m})")

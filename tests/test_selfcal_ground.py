@@ -1,0 +1,139 @@
+"""The first round's ground-plane costs (skeletrack.selfcal.ground): homography fit, foot points, the
+costs telling true tracklet pairs from wrong ones under a wrong rig, and the epipolar fallback for
+camera pairs that see no feet. Seeded, small scenes."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from skeletrack.selfcal import SelfCalParams, calibrate, rig_errors
+from skeletrack.selfcal import calibration as calibrate_module
+from skeletrack.selfcal.ground import fit_homography, foot_joints, foot_points, ground_costs, transfer_error
+from skeletrack.selfcal.matching import TrackletIndex, cluster_tracklets, tracklet_costs
+from skeletrack.selfcal.tracklets import camera_poses, link_tracklets
+from skeletrack.skeleton import get_skeleton
+from skeletrack.structures import DetectionSequence, FrameDetections
+from skeletrack.synthetic import make_scene
+
+
+def _apply(H, x):
+    h = np.c_[x, np.ones(len(x))] @ H.T
+    return h[:, :2] / h[:, 2:]
+
+
+def test_fit_homography_recovers_a_plane_through_outliers():
+    rng = np.random.default_rng(0)
+    H = np.array([[0.9, 0.1, 40.0], [-0.05, 1.1, -20.0], [1e-4, 2e-4, 1.0]])
+    x1 = rng.uniform(0, 1000, (400, 2))
+    x2 = _apply(H, x1) + rng.normal(0, 1.0, (400, 2))
+    wrong = rng.random(400) < 0.4
+    x2[wrong] = rng.uniform(0, 1000, (int(wrong.sum()), 2))
+    est, share = fit_homography(x1, x2, threshold_px=4.0)
+    assert est is not None and 0.5 < share < 0.7
+    right = ~wrong
+    err = transfer_error(est, x1[right], x2[right], 100.0, 100.0)  # share of a 100 px pose
+    assert np.median(err) < 0.015
+    assert np.median(transfer_error(est, x1[wrong], x2[wrong], 100.0, 100.0)) > 1.0
+    assert fit_homography(x1[:10], x2[:10], 4.0) == (None, 0.0)  # too few points: no model
+
+
+def test_foot_points_need_enough_foot_joints():
+    body25, shelf = get_skeleton("body25"), get_skeleton("shelf14")
+    assert [body25.joints[j] for j in foot_joints(body25)] == ["RAnkle", "LAnkle", "LBigToe", "LSmallToe", "LHeel",
+                                                               "RBigToe", "RSmallToe", "RHeel"]
+    assert len(foot_joints(shelf)) == 2 and len(foot_joints(get_skeleton("coco17"))) == 2
+    scene = make_scene("lab", seed=0, frames=20)
+    params = SelfCalParams()
+    poses = camera_poses(scene.detections, params)
+    index = TrackletIndex(poses, [t for c, p in enumerate(poses) for t in link_tracklets(p, c, params)])
+    feet = foot_points(index, scene.detections.skeleton)
+    J = foot_joints(scene.detections.skeleton)
+    for p, f in zip(poses, feet):
+        seen = np.isfinite(p.uv[:, J, 0]).sum(axis=1)
+        assert np.all(np.isnan(f[seen < 2])) and np.all(np.isfinite(f[seen >= 2]))
+        ok = seen >= 2
+        np.testing.assert_allclose(f[ok], np.nanmean(p.uv[ok][:, J], axis=1))
+
+
+def _tracklet_truth(scene, index):
+    lab = {int(ft.frame): ft for ft in scene.truth.per_frame}
+    out = []
+    for t in index.tracklets:
+        p = index.poses[t.camera]
+        labels = [int(lab[int(p.frame[r])].cameras[t.camera].labels[int(p.det[r])]) for r in t.poses]
+        out.append(Counter(labels).most_common(1)[0][0])
+    return np.array(out)
+
+
+def _wrong_share(groups, index, truth):
+    """Share of the grouped tracklet poses whose person is not their group's majority."""
+    wrong = total = 0
+    for g in groups:
+        major = Counter(truth[k] for k in g).most_common(1)[0][0]
+        for k in g:
+            n = len(index.tracklets[k].poses)
+            total += n
+            wrong += n * (truth[k] != major)
+    return wrong / total
+
+
+def test_ground_costs_group_the_pitch_better_than_essential_matrices():
+    # The pitch at 1 deg / 50 cm: the given rig's rays confuse neighbours, and the essential
+    # matrices of its near-planar scene are poor (BENCHMARKS: at 250 frames 9-19 % of the grouped poses
+    # are another person's under essential matrices, 1-3 % under the ground homographies).
+    scene = make_scene("pitch", seed=0, frames=100, rotation_error_deg=1.0, translation_error_m=0.5)
+    params = SelfCalParams()
+    poses = camera_poses(scene.detections, params)
+    index = TrackletIndex(poses, [t for c, p in enumerate(poses) for t in link_tracklets(p, c, params)])
+    truth = _tracklet_truth(scene, index)
+    d = np.zeros(len(scene.rig), np.int64)
+    rays = tracklet_costs(index, scene.rig, d, params)
+    ground, quality = ground_costs(index, scene.rig, d, rays, scene.detections.skeleton, params)
+    shares = np.array(list(quality.values()))
+    assert np.all(shares <= 1.0) and np.mean(shares > 0) > 0.7
+    wrong = {}
+    for mode in ("ground", "epipolar"):
+        p = SelfCalParams(first_round=mode)
+        costs, bounds = calibrate_module._first_round_costs(index, scene.rig, d, rays, scene.detections.skeleton, p)
+        groups, _ = cluster_tracklets(index, costs, d, p, bounds)
+        wrong[mode] = _wrong_share(groups, index, truth)
+    assert wrong["ground"] < 0.1 and wrong["ground"] < 0.75 * wrong["epipolar"], wrong  # 8.3 %, 12.5 %
+
+
+def test_first_round_falls_back_to_epipolar_costs_without_feet(monkeypatch):
+    scene = make_scene("lab", seed=1, frames=90, rotation_error_deg=1.5, translation_error_m=0.08)
+    J = foot_joints(scene.detections.skeleton)
+
+    def no_feet(f):
+        poses = []
+        for p in f.poses:
+            p = p.copy()
+            p[:, J] = 0.0  # undetected: zero confidence
+            poses.append(p)
+        return FrameDetections(f.frame, tuple(poses))
+
+    det = DetectionSequence.from_frames(scene.rig, scene.detections.skeleton, [no_feet(f) for f in scene.detections])
+    used = []
+    real = calibrate_module.epipolar_costs
+
+    def spy(*args, **kwargs):
+        used.append(kwargs.get("camera_pairs"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(calibrate_module, "epipolar_costs", spy)
+    result = calibrate(det, fix_intrinsics=True)
+    assert used and len(used[0]) == 10  # every camera pair of the 5 falls back
+    after = rig_errors(result.rig, scene.truth.rig)
+    assert result.status == "refined" and after["rotation_deg"].max() < 0.2
+
+
+def test_first_round_is_validated():
+    with pytest.raises(ValueError, match="first_round"):
+        SelfCalParams(first_round="homography")
+    with pytest.raises(ValueError, match="ground_passes"):
+        SelfCalParams(ground_passes=0)
+    with pytest.raises(ValueError, match="tau_min_share"):
+        SelfCalParams(tau_min_share=0.5, tau_max_share=0.1)
