@@ -25,7 +25,7 @@ from ..structures import DetectionSequence
 from .bundle import bundle_adjust
 from .epipolar import epipolar_costs
 from .ground import ground_costs
-from .matching import PairCosts, TrackletIndex, cluster_tracklets, person_frames, tracklet_costs
+from .matching import PairCosts, TrackletIndex, cluster_tracklets, distinctive_pairs, person_frames, tracklet_costs
 from .params import SelfCalParams
 from .bundle import BundleProblem, project, triangulate_problem
 from .report import CameraReport, SelfCalResult, reprojection_by_camera, rotation_angle_deg
@@ -225,22 +225,49 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
 def _first_round_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, costs: PairCosts, skeleton: Skeleton,
                        params: SelfCalParams) -> tuple[PairCosts, tuple[float, float]]:
     """The first round's tracklet costs, which do not trust the starting extrinsics, and the bounds of
-    their clustering thresholds: ground-plane transfer of the feet where a camera pair sees enough
-    of them together, epipolar distances (as shares of the pose size) for the other camera pairs;
-    or epipolar distances (px) everywhere with ``first_round = "epipolar"``."""
+    their clustering thresholds.
+
+    ``first_round = "ground"``: per camera pair, the feet's transfer under a ground homography
+    (:func:`.ground.ground_costs`, its candidates from the given rig's ray costs ``costs``) and
+    the epipolar distance under an essential matrix fitted to the likely matches of those transfer
+    costs, both as shares of the pose size; a tracklet pair's cost is the larger of the transfer
+    and ``k`` times the epipolar distance, ``k`` the ratio of their medians over the likely matches
+    of all camera pairs (4-5 on the pitch: a stride lifts the feet off the plane by more than the
+    detector's noise moves a joint off its epipolar line). Both cues must hold: a wrong pair whose
+    feet happen to transfer well lies off the epipolar lines with its head, and two people on one
+    epipolar line stand apart on the ground. A camera with no ground homography at all (no feet
+    seen together with any other camera) keeps epipolar distances alone to the others.
+    ``first_round = "epipolar"``: epipolar distances (px) everywhere, under essential matrices
+    fitted to the likely matches of ``costs``.
+    """
     rng = np.random.default_rng(0)
     if params.first_round == "epipolar":
         epi, _ = epipolar_costs(index, rig, offsets, costs, params, rng)
         return epi, (params.tau_min_px, params.tau_max_px)
     ground, quality = ground_costs(index, rig, offsets, costs, skeleton, params)
     C = len(rig)
-    rest = {(a, b) for a in range(C) for b in range(a + 1, C) if quality.get((a, b), 0.0) == 0.0}
-    if rest:
-        log.info("first round: %d camera pairs see too few feet together for a ground homography: "
-                 "epipolar costs there", len(rest))
-        epi, _ = epipolar_costs(index, rig, offsets, costs, params, rng, camera_pairs=rest, per_size=True)
-        ground = PairCosts(*(np.concatenate([getattr(ground, f), getattr(epi, f)]) for f in ("a", "b", "cost", "count")))
-    return ground, (params.tau_min_share, params.tau_max_share)
+    with_ground = {p for p, q in quality.items() if q > 0.0}
+    epi, _ = epipolar_costs(index, rig, offsets, ground, params, rng, camera_pairs=with_ground, per_size=True)
+    K = max(len(index.tracklets), 1)
+    _, gi, ei = np.intersect1d(ground.a * K + ground.b, epi.a * K + epi.b, return_indices=True)
+    likely = distinctive_pairs(index, ground, offsets, params.match_ratio)[gi]
+    if not likely.any():
+        log.info("first round: no camera pair sees enough feet together for a ground homography: epipolar costs")
+        epi, _ = epipolar_costs(index, rig, offsets, costs, params, rng)
+        return epi, (params.tau_min_px, params.tau_max_px)
+    k = float(np.median(ground.cost[gi][likely])) / max(float(np.median(epi.cost[ei][likely])), 1e-12)
+    parts = [PairCosts(ground.a[gi], ground.b[gi], np.maximum(ground.cost[gi], k * epi.cost[ei]),
+                       np.minimum(ground.count[gi], epi.count[ei]))]
+    covered = {c for p in with_ground for c in p}
+    alone = {(a, b) for a in range(C) for b in range(a + 1, C) if a not in covered or b not in covered}
+    if alone:
+        log.info("first round: %s see no feet together with any other camera: epipolar costs alone there",
+                 ", ".join(rig.names[c] for c in range(C) if c not in covered))
+        rest, _ = epipolar_costs(index, rig, offsets, costs, params, rng, camera_pairs=alone, per_size=True)
+        parts.append(PairCosts(rest.a, rest.b, k * rest.cost, rest.count))
+    log.debug("first round: ground and epipolar costs of %d tracklet pairs, epipolar weight %.2f", len(gi), k)
+    both = PairCosts(*(np.concatenate([getattr(x, f) for x in parts]) for f in ("a", "b", "cost", "count")))
+    return both, (params.tau_min_share, params.tau_max_share)
 
 
 def _distance_to_people(problem: BundleProblem, rig: Rig) -> np.ndarray:
