@@ -103,15 +103,17 @@ def test_ground_costs_group_the_pitch_better_than_essential_matrices():
     assert wrong["ground"] < 0.1 and wrong["ground"] < 0.75 * wrong["epipolar"], wrong  # 8.3 %, 12.5 %
 
 
-def test_first_round_falls_back_to_epipolar_costs_without_feet(monkeypatch):
+@pytest.mark.parametrize("without", ["all", "cam0"])
+def test_first_round_falls_back_to_epipolar_costs_without_feet(monkeypatch, without):
     scene = make_scene("lab", seed=1, frames=90, rotation_error_deg=1.5, translation_error_m=0.08)
     J = foot_joints(scene.detections.skeleton)
 
     def no_feet(f):
         poses = []
-        for p in f.poses:
+        for c, p in enumerate(f.poses):
             p = p.copy()
-            p[:, J] = 0.0  # undetected: zero confidence
+            if without == "all" or c == 0:
+                p[:, J] = 0.0  # undetected: zero confidence
             poses.append(p)
         return FrameDetections(f.frame, tuple(poses))
 
@@ -125,7 +127,11 @@ def test_first_round_falls_back_to_epipolar_costs_without_feet(monkeypatch):
 
     monkeypatch.setattr(calibrate_module, "epipolar_costs", spy)
     result = calibrate(det, fix_intrinsics=True)
-    assert used and len(used[0]) == 10  # every camera pair of the 5 falls back
+    if without == "all":
+        assert used == [None]  # no homography anywhere: epipolar costs for every camera pair
+    else:  # the four other cameras' pairs have both cues; camera 0's pairs the epipolar one alone
+        assert len(used) == 2 and used[0] and all(0 not in p for p in used[0])
+        assert used[1] == {(0, b) for b in range(1, 5)}
     after = rig_errors(result.rig, scene.truth.rig)
     assert result.status == "refined" and after["rotation_deg"].max() < 0.2
 

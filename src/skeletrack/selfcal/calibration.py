@@ -247,11 +247,12 @@ def _first_round_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, cost
     ground, quality = ground_costs(index, rig, offsets, costs, skeleton, params)
     C = len(rig)
     with_ground = {p for p, q in quality.items() if q > 0.0}
-    epi, _ = epipolar_costs(index, rig, offsets, ground, params, rng, camera_pairs=with_ground, per_size=True)
-    K = max(len(index.tracklets), 1)
-    _, gi, ei = np.intersect1d(ground.a * K + ground.b, epi.a * K + epi.b, return_indices=True)
-    likely = distinctive_pairs(index, ground, offsets, params.match_ratio)[gi]
-    if not likely.any():
+    if with_ground:
+        epi, _ = epipolar_costs(index, rig, offsets, ground, params, rng, camera_pairs=with_ground, per_size=True)
+        K = max(len(index.tracklets), 1)
+        _, gi, ei = np.intersect1d(ground.a * K + ground.b, epi.a * K + epi.b, return_indices=True)
+        likely = distinctive_pairs(index, ground, offsets, params.match_ratio)[gi]
+    if not with_ground or not likely.any():
         log.info("first round: no camera pair sees enough feet together for a ground homography: epipolar costs")
         epi, _ = epipolar_costs(index, rig, offsets, costs, params, rng)
         return epi, (params.tau_min_px, params.tau_max_px)
