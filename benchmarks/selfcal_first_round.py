@@ -27,7 +27,6 @@ import dataclasses
 import json
 import sys
 import time
-from collections import Counter
 
 import numpy as np
 
@@ -35,35 +34,11 @@ from _common import machine, source_state
 from skeletrack.selfcal import SelfCalParams
 from skeletrack.selfcal import calibration as selfcal_calibration
 from skeletrack.selfcal.matching import TrackletIndex, cluster_tracklets, tracklet_costs
+from skeletrack.selfcal.report import grouping_errors, tracklet_people
 from skeletrack.selfcal.tracklets import camera_poses, link_tracklets
 from skeletrack.synthetic import make_scene
 
 MODES = ("ground", "epipolar", "rays")
-
-
-def tracklet_people(scene, index) -> np.ndarray:
-    """(K,) the true person of each tracklet: the majority label of its poses."""
-    frames = {int(ft.frame): ft for ft in scene.truth.per_frame}
-    out = []
-    for t in index.tracklets:
-        p = index.poses[t.camera]
-        labels = [int(frames[int(p.frame[r])].cameras[t.camera].labels[int(p.det[r])]) for r in t.poses]
-        out.append(Counter(labels).most_common(1)[0][0])
-    return np.array(out)
-
-
-def grouping_quality(groups, index, people, cameras: int) -> dict:
-    wrong, grouped = np.zeros(cameras), np.zeros(cameras)
-    for g in groups:
-        major = Counter(people[k] for k in g).most_common(1)[0][0]
-        for k in g:
-            c, n = index.tracklets[k].camera, len(index.tracklets[k].poses)
-            grouped[c] += n
-            wrong[c] += n * (people[k] != major)
-    total = sum(len(t.poses) for t in index.tracklets)
-    return {"wrong": float(wrong.sum() / max(grouped.sum(), 1)), "grouped": float(grouped.sum() / max(total, 1)),
-            "groups": len(groups),
-            "wrong_by_camera": [round(float(w / g), 4) if g else None for w, g in zip(wrong, grouped)]}
 
 
 def run_seed(args, seed: int) -> dict:
@@ -73,7 +48,7 @@ def run_seed(args, seed: int) -> dict:
     rig = scene.detections.rig
     poses = camera_poses(scene.detections, params)
     index = TrackletIndex(poses, [t for c, p in enumerate(poses) for t in link_tracklets(p, c, params)])
-    people = tracklet_people(scene, index)
+    people = tracklet_people(index, scene.truth.per_frame)
     d = np.zeros(len(rig), np.int64)
     rays = tracklet_costs(index, rig, d, params)
     out = {"seed": seed, "tracklets": len(index.tracklets)}
@@ -85,7 +60,7 @@ def run_seed(args, seed: int) -> dict:
             p = dataclasses.replace(params, first_round=mode)
             costs, bounds = selfcal_calibration._first_round_costs(index, rig, d, rays, scene.detections.skeleton, p)
             groups, _ = cluster_tracklets(index, costs, d, p, bounds)
-        q = grouping_quality(groups, index, people, len(rig))
+        q = grouping_errors(groups, index, people)
         q["seconds"] = time.perf_counter() - t0
         out[mode] = q
         line = (f"seed {seed} {mode:9s}: wrong {100 * q['wrong']:5.1f} % of the grouped poses, grouped "

@@ -4,8 +4,6 @@ camera pairs that see no feet. Seeded, small scenes."""
 
 from __future__ import annotations
 
-from collections import Counter
-
 import numpy as np
 import pytest
 
@@ -13,6 +11,7 @@ from skeletrack.selfcal import SelfCalParams, calibrate, rig_errors
 from skeletrack.selfcal import calibration as calibrate_module
 from skeletrack.selfcal.ground import fit_homography, foot_joints, foot_points, ground_costs, transfer_error
 from skeletrack.selfcal.matching import TrackletIndex, cluster_tracklets, tracklet_costs
+from skeletrack.selfcal.report import grouping_errors, tracklet_people
 from skeletrack.selfcal.tracklets import camera_poses, link_tracklets
 from skeletrack.skeleton import get_skeleton
 from skeletrack.structures import DetectionSequence, FrameDetections
@@ -58,28 +57,6 @@ def test_foot_points_need_enough_foot_joints():
         np.testing.assert_allclose(f[ok], np.nanmean(p.uv[ok][:, J], axis=1))
 
 
-def _tracklet_truth(scene, index):
-    lab = {int(ft.frame): ft for ft in scene.truth.per_frame}
-    out = []
-    for t in index.tracklets:
-        p = index.poses[t.camera]
-        labels = [int(lab[int(p.frame[r])].cameras[t.camera].labels[int(p.det[r])]) for r in t.poses]
-        out.append(Counter(labels).most_common(1)[0][0])
-    return np.array(out)
-
-
-def _wrong_share(groups, index, truth):
-    """Share of the grouped tracklet poses whose person is not their group's majority."""
-    wrong = total = 0
-    for g in groups:
-        major = Counter(truth[k] for k in g).most_common(1)[0][0]
-        for k in g:
-            n = len(index.tracklets[k].poses)
-            total += n
-            wrong += n * (truth[k] != major)
-    return wrong / total
-
-
 def test_ground_costs_group_the_pitch_better_than_essential_matrices():
     # The pitch at 1 deg / 50 cm: the given rig's rays confuse neighbours, and the essential
     # matrices of its near-planar scene are poor (BENCHMARKS: at 250 frames 9-19 % of the grouped poses
@@ -88,7 +65,7 @@ def test_ground_costs_group_the_pitch_better_than_essential_matrices():
     params = SelfCalParams()
     poses = camera_poses(scene.detections, params)
     index = TrackletIndex(poses, [t for c, p in enumerate(poses) for t in link_tracklets(p, c, params)])
-    truth = _tracklet_truth(scene, index)
+    truth = tracklet_people(index, scene.truth.per_frame)
     d = np.zeros(len(scene.rig), np.int64)
     rays = tracklet_costs(index, scene.rig, d, params)
     ground, quality = ground_costs(index, scene.rig, d, rays, scene.detections.skeleton, params)
@@ -99,7 +76,7 @@ def test_ground_costs_group_the_pitch_better_than_essential_matrices():
         p = SelfCalParams(first_round=mode)
         costs, bounds = calibrate_module._first_round_costs(index, scene.rig, d, rays, scene.detections.skeleton, p)
         groups, _ = cluster_tracklets(index, costs, d, p, bounds)
-        wrong[mode] = _wrong_share(groups, index, truth)
+        wrong[mode] = grouping_errors(groups, index, truth)["wrong"]
     assert wrong["ground"] < 0.1 and wrong["ground"] < 0.75 * wrong["epipolar"], wrong  # 8.3 %, 12.5 %
 
 

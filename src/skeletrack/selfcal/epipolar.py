@@ -21,7 +21,7 @@ import numpy as np
 from ..camera import Rig
 from .matching import PairCosts, TrackletIndex, distinctive_pairs, group_medians, pose_pairs
 from .params import SelfCalParams
-from .tracklets import _sizes, pixels_to_normalised
+from .tracklets import pixels_to_normalised
 
 __all__ = ["normalised_points", "fit_essential", "epipolar_costs"]
 
@@ -89,7 +89,7 @@ def epipolar_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, costs3d:
     good = {(int(a), int(b)) for a, b in zip(costs3d.a[cand], costs3d.b[cand])}
     K = max(len(index.tracklets), 1)
     keys, vals, quality = [], [], {}
-    size = [np.median(_sizes(p.uv)) if len(p) else np.nan for p in index.poses]
+    size = index.median_pose_size
     for c1 in range(len(rig)):
         for c2 in range(c1 + 1, len(rig)):
             if camera_pairs is not None and (c1, c2) not in camera_pairs:

@@ -20,13 +20,13 @@ from __future__ import annotations
 import logging
 import warnings
 
+import cv2
 import numpy as np
 
 from ..camera import Rig
 from ..skeleton import Skeleton
 from .matching import PairCosts, TrackletIndex, distinctive_pairs, group_medians, pose_pairs
 from .params import SelfCalParams
-from .tracklets import _sizes
 
 __all__ = ["foot_joints", "foot_points", "fit_homography", "transfer_error", "ground_costs"]
 
@@ -73,8 +73,6 @@ def fit_homography(x1: np.ndarray, x2: np.ndarray, threshold_px: float, iteratio
     """
     if len(x1) < min_points:
         return None, 0.0
-    import cv2  # lazy: OpenCV costs 0.06 s to import, and only the self-calibration needs this
-
     H, mask = cv2.findHomography(np.ascontiguousarray(x1, dtype=np.float64),
                                  np.ascontiguousarray(x2, dtype=np.float64), cv2.RANSAC, threshold_px,
                                  maxIters=iterations, confidence=0.999)
@@ -116,7 +114,7 @@ def ground_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, candidates
     d = np.asarray(offsets, dtype=np.int64)
     ref = index.reference_frames(d)[:: params.cost_frame_step]
     feet = foot_points(index, skeleton)
-    size = [float(np.median(_sizes(p.uv))) if len(p) else np.nan for p in index.poses]
+    size = index.median_pose_size
     K = max(len(index.tracklets), 1)
     C = len(rig)
     # The pose pairs of each camera pair at the sampled frames: the same for every pass.
@@ -129,14 +127,14 @@ def ground_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, candidates
     costs, quality = candidates, {}
     for _ in range(params.ground_passes):
         cand = distinctive_pairs(index, costs, d, params.match_ratio)
-        good = set(((costs.a[cand]) * K + costs.b[cand]).tolist())
+        good = costs.a[cand] * K + costs.b[cand]  # the likely matches' keys
         keys, vals, quality = [], [], {}
         for (c1, c2), (r1, r2) in rows.items():
             t1, t2 = index.owner[c1][r1], index.owner[c2][r2]
             key = np.minimum(t1, t2) * K + np.maximum(t1, t2)
             p1, p2 = feet[c1][r1], feet[c2][r2]
             seen = np.isfinite(p1[:, 0]) & np.isfinite(p2[:, 0])
-            fit = seen & np.isin(key, np.fromiter(good, dtype=np.int64, count=len(good)))
+            fit = seen & np.isin(key, good)
             thr = params.ground_threshold * 0.5 * (size[c1] + size[c2])
             H, share = fit_homography(p1[fit], p2[fit], thr)
             quality[(c1, c2)] = share

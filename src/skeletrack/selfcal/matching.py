@@ -13,13 +13,14 @@ from __future__ import annotations
 import logging
 import warnings
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from ..camera import Rig
 from ..costs import ray_ray_distance
 from .params import SelfCalParams
-from .tracklets import CameraPoses, Tracklet, pixels_to_normalised
+from .tracklets import CameraPoses, Tracklet, _sizes, pixels_to_normalised
 
 __all__ = ["TrackletIndex", "PairCosts", "pose_rays", "pose_pairs", "sample_pair_costs", "tracklet_costs",
            "cluster_tracklets",
@@ -63,6 +64,11 @@ class TrackletIndex:
             frames, starts = np.unique(p.frame[rows], return_index=True)
             self.by_frame.append(dict(zip(frames.tolist(), np.split(rows, starts[1:]))))
         self.camera = np.array([t.camera for t in tracklets], dtype=np.int64)
+
+    @cached_property
+    def median_pose_size(self) -> list[float]:
+        """Per camera, the median pose size (bounding-box diagonal) of its poses, px (NaN: no pose)."""
+        return [float(np.median(_sizes(p.uv))) if len(p) else np.nan for p in self.poses]
 
     def span(self, offsets: np.ndarray) -> np.ndarray:
         """(K, 2) first and last frame of each tracklet in the first camera's timeline."""

@@ -199,12 +199,7 @@ class SelfCalParams:
                      "focal_tolerance"):
             if getattr(self, name) >= 1:
                 raise ValueError(f"SelfCalParams.{name} must be < 1; got {getattr(self, name)!r}")
-        if self.tau_min_px > self.tau_max_px:
-            raise ValueError(f"SelfCalParams: tau_min_px ({self.tau_min_px}) must not exceed "
-                             f"tau_max_px ({self.tau_max_px})")
-        if self.tau_min_share > self.tau_max_share:
-            raise ValueError(f"SelfCalParams: tau_min_share ({self.tau_min_share}) must not exceed "
-                             f"tau_max_share ({self.tau_max_share})")
-        if self.tau_min_m > self.tau_max_m:
-            raise ValueError(f"SelfCalParams: tau_min_m ({self.tau_min_m}) must not exceed "
-                             f"tau_max_m ({self.tau_max_m})")
+        for unit in ("px", "share", "m"):
+            lo, hi = getattr(self, f"tau_min_{unit}"), getattr(self, f"tau_max_{unit}")
+            if lo > hi:
+                raise ValueError(f"SelfCalParams: tau_min_{unit} ({lo}) must not exceed tau_max_{unit} ({hi})")

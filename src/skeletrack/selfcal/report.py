@@ -7,6 +7,7 @@ benchmarks and the "carry into the published frame" step use.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,7 +16,7 @@ from ..camera import Camera, Rig
 from .bundle import project, triangulate_problem
 
 __all__ = ["CameraReport", "SelfCalResult", "reprojection_by_camera", "rotation_angle_deg", "umeyama",
-           "transform_rig", "align_rig", "rig_errors"]
+           "transform_rig", "align_rig", "rig_errors", "tracklet_people", "grouping_errors"]
 
 #: Status values of a :class:`SelfCalResult`.
 STATUSES = ("refined", "not_improved")
@@ -187,3 +188,39 @@ def rig_errors(estimate: Rig, reference: Rig, align: bool = True) -> dict[str, n
     return {"rotation_deg": np.array([rotation_angle_deg(a.R, b.R) for a, b in zip(est, reference)]),
             "centre_m": np.linalg.norm(est.centers - reference.centers, axis=1),
             "focal": np.abs(est.focal_px / reference.focal_px - 1.0)}
+
+
+def tracklet_people(index, truth_frames) -> np.ndarray:
+    """(K,) the true person of each tracklet of ``index`` (a :class:`.matching.TrackletIndex`): the
+    majority label of its poses in ``truth_frames`` (a synthetic scene's ``truth.per_frame``, whose
+    ``cameras[c].labels[d]`` is the person of detection d)."""
+    frames = {int(ft.frame): ft for ft in truth_frames}
+    out = []
+    for t in index.tracklets:
+        p = index.poses[t.camera]
+        labels = [int(frames[int(p.frame[r])].cameras[t.camera].labels[int(p.det[r])]) for r in t.poses]
+        out.append(Counter(labels).most_common(1)[0][0])
+    return np.array(out, dtype=np.int64)
+
+
+def grouping_errors(groups: list[list[int]], index, people: np.ndarray) -> dict:
+    """How right a grouping of tracklets into people is, against :func:`tracklet_people`'s ``people``.
+
+    Returns
+    -------
+    dict: ``wrong`` (share of the grouped tracklet poses whose person is not their group's
+    majority), ``grouped`` (share of all tracklet poses in a group), ``groups`` (their number) and
+    ``wrong_by_camera`` (per camera the wrong share, None where it has nothing grouped).
+    """
+    C = len(index.poses)
+    wrong, grouped = np.zeros(C), np.zeros(C)
+    for g in groups:
+        major = Counter(people[k] for k in g).most_common(1)[0][0]
+        for k in g:
+            c, n = index.tracklets[k].camera, len(index.tracklets[k].poses)
+            grouped[c] += n
+            wrong[c] += n * (people[k] != major)
+    total = sum(len(t.poses) for t in index.tracklets)
+    return {"wrong": float(wrong.sum() / max(grouped.sum(), 1)), "grouped": float(grouped.sum() / max(total, 1)),
+            "groups": len(groups),
+            "wrong_by_camera": [round(float(w / n), 4) if n else None for w, n in zip(wrong, grouped)]}
