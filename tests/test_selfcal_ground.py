@@ -9,7 +9,9 @@ import pytest
 
 from skeletrack.selfcal import SelfCalParams, calibrate, rig_errors
 from skeletrack.selfcal import calibration as calibrate_module
-from skeletrack.selfcal.ground import fit_homography, foot_joints, foot_points, ground_costs, transfer_error
+from skeletrack.selfcal import ground as ground_module
+from skeletrack.selfcal.ground import (fit_homography, floor_homographies, floor_plane, foot_joints, foot_points,
+                                      ground_costs, transfer_error)
 from skeletrack.selfcal.matching import TrackletIndex, cluster_tracklets, tracklet_costs
 from skeletrack.selfcal.report import grouping_errors, tracklet_people
 from skeletrack.selfcal.tracklets import camera_poses, link_tracklets
@@ -57,10 +59,70 @@ def test_foot_points_need_enough_foot_joints():
         np.testing.assert_allclose(f[ok], np.nanmean(p.uv[ok][:, J], axis=1))
 
 
+def _index(scene, params):
+    poses = camera_poses(scene.detections, params)
+    return TrackletIndex(poses, [t for c, p in enumerate(poses) for t in link_tracklets(p, c, params)])
+
+
+def test_floor_homographies_carry_floor_points_between_views():
+    scene = make_scene("lab", seed=0, frames=2)
+    n = np.array([0.1, -0.2, 1.0])
+    n /= np.linalg.norm(n)
+    G = floor_homographies(scene.rig, (n, 0.3))
+    rng = np.random.default_rng(1)
+    X = rng.uniform(-2, 2, (50, 3))
+    X -= (X @ n - 0.3)[:, None] * n  # onto the plane n . X = 0.3
+    uv = [cam.project(X, distort=False) for cam in scene.rig]
+    for a in range(len(scene.rig)):
+        for b in range(len(scene.rig)):
+            np.testing.assert_allclose(_apply(G[b] @ np.linalg.inv(G[a]), uv[a]), uv[b], atol=1e-6)
+
+
+def test_floor_plane_under_the_true_and_a_wrong_rig():
+    # The lab's feet (ankles, heels, toes) are 0.10 m above its floor on average.
+    params = SelfCalParams()
+    for rot, trans, tilt_deg in ((0.0, 0.0, 1.0), (2.0, 0.1, 2.0)):  # measured: 0.48 and 1.10 deg
+        scene = make_scene("lab", seed=0, frames=60, rotation_error_deg=rot, translation_error_m=trans)
+        index = _index(scene, params)
+        d = np.zeros(len(scene.rig), np.int64)
+        rays = tracklet_costs(index, scene.rig, d, params)
+        n, h = floor_plane(index, scene.rig, d, rays, scene.detections.skeleton, params, np.random.default_rng(0))
+        n, h = (-n, -h) if n[2] < 0 else (n, h)
+        assert np.degrees(np.arccos(n[2])) < tilt_deg and abs(h - 0.1) < 0.05, (n, h)
+    # Fewer than 20 feet: no floor.
+    few = make_scene("lab", seed=0, frames=12)
+    index = _index(few, params)
+    d = np.zeros(len(few.rig), np.int64)
+    empty = tracklet_costs(index, few.rig, d, params)
+    empty = type(empty)(empty.a[:0], empty.b[:0], empty.cost[:0], empty.count[:0])
+    assert floor_plane(index, few.rig, d, empty, few.detections.skeleton, params, np.random.default_rng(0)) is None
+
+
+def test_the_floor_rescues_camera_pairs_whose_ray_costs_mislead(monkeypatch):
+    # Pitch seed 7 at 1 deg / 50 cm: for some camera pairs, 95 % of the ray costs' likely matches are
+    # another person's and RANSAC on their feet locks onto a wrong homography; the starting rig's
+    # floor homographies give likely matches that are right (100 frames: 1.3 % of the grouped poses
+    # wrong with them, 12.6 % without).
+    scene = make_scene("pitch", seed=7, frames=100, rotation_error_deg=1.0, translation_error_m=0.5)
+    params = SelfCalParams()
+    index = _index(scene, params)
+    truth = tracklet_people(index, scene.truth.per_frame)
+    d = np.zeros(len(scene.rig), np.int64)
+    rays = tracklet_costs(index, scene.rig, d, params)
+    wrong = {}
+    for mode in ("floor", "none"):
+        if mode == "none":
+            monkeypatch.setattr(ground_module, "floor_plane", lambda *a, **k: None)
+        costs, bounds = calibrate_module._first_round_costs(index, scene.rig, d, rays, scene.detections.skeleton, params)
+        groups, _ = cluster_tracklets(index, costs, d, params, bounds)
+        wrong[mode] = grouping_errors(groups, index, truth)["wrong"]
+    assert wrong["floor"] < 0.03 and wrong["floor"] < 0.3 * wrong["none"], wrong
+
+
 def test_ground_costs_group_the_pitch_better_than_essential_matrices():
     # The pitch at 1 deg / 50 cm: the given rig's rays confuse neighbours, and the essential
     # matrices of its near-planar scene are poor (BENCHMARKS: at 250 frames 9-19 % of the grouped poses
-    # are another person's under essential matrices, 1-3 % under the ground homographies).
+    # are another person's under essential matrices, 0-2 % under the ground homographies).
     scene = make_scene("pitch", seed=0, frames=100, rotation_error_deg=1.0, translation_error_m=0.5)
     params = SelfCalParams()
     poses = camera_poses(scene.detections, params)
@@ -77,7 +139,7 @@ def test_ground_costs_group_the_pitch_better_than_essential_matrices():
         costs, bounds = calibrate_module._first_round_costs(index, scene.rig, d, rays, scene.detections.skeleton, p)
         groups, _ = cluster_tracklets(index, costs, d, p, bounds)
         wrong[mode] = grouping_errors(groups, index, truth)["wrong"]
-    assert wrong["ground"] < 0.1 and wrong["ground"] < 0.75 * wrong["epipolar"], wrong  # 8.3 %, 12.5 %
+    assert wrong["ground"] < 0.03 and wrong["ground"] < 0.25 * wrong["epipolar"], wrong  # 0.0 %, 12.5 %
 
 
 @pytest.mark.parametrize("without", ["all", "cam0"])
@@ -118,5 +180,9 @@ def test_first_round_is_validated():
         SelfCalParams(first_round="homography")
     with pytest.raises(ValueError, match="ground_passes"):
         SelfCalParams(ground_passes=0)
+    with pytest.raises(ValueError, match="floor_threshold_m"):
+        SelfCalParams(floor_threshold_m=0.0)
+    with pytest.raises(ValueError, match="ground_min_tracklets"):
+        SelfCalParams(ground_min_tracklets=0)
     with pytest.raises(ValueError, match="tau_min_share"):
         SelfCalParams(tau_min_share=0.5, tau_max_share=0.1)

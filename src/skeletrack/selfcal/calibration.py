@@ -228,7 +228,8 @@ def _first_round_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, cost
     their clustering thresholds.
 
     ``first_round = "ground"``: per camera pair, the feet's transfer under a ground homography
-    (:func:`.ground.ground_costs`, its candidates from the given rig's ray costs ``costs``) and
+    (:func:`.ground.ground_costs`, its candidates from the given rig's ray costs ``costs`` and its
+    floor homographies) and
     the epipolar distance under an essential matrix fitted to the likely matches of those transfer
     costs, both as shares of the pose size; a tracklet pair's cost is the larger of the transfer
     and ``k`` times the epipolar distance, ``k`` the ratio of their medians over the likely matches
@@ -244,7 +245,7 @@ def _first_round_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, cost
     if params.first_round == "epipolar":
         epi, _ = epipolar_costs(index, rig, offsets, costs, params, rng)
         return epi, (params.tau_min_px, params.tau_max_px)
-    ground, quality = ground_costs(index, rig, offsets, costs, skeleton, params)
+    ground, quality = ground_costs(index, rig, offsets, costs, skeleton, params, rng)
     C = len(rig)
     with_ground = {p for p, q in quality.items() if q > 0.0}
     if with_ground:

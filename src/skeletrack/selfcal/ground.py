@@ -7,9 +7,13 @@ from a line, a transfer error is a distance between two points: two people on th
 line, common with distant cameras whose epipolar lines are nearly parallel, are told apart. And a
 homography of a near-planar scene is well conditioned where an essential matrix is not: the
 pitch's people occupy a slab 2 m high on a 100 m field, and its per-pair essential matrices are
-2-4 deg from the truth (``benchmarks/selfcal_epipolar.py``). Measured on the pitch at 1 deg /
-50 cm, seeds 0-3: 0.9-2.8 % of the tracklet poses grouped in the first round belong to another
-person, against 8.8-19 % under the essential matrices (BENCHMARKS).
+2-4 deg from the truth (``benchmarks/selfcal_epipolar.py``).
+
+The homographies are fitted, by RANSAC, to the feet of the likely matches of two sources: the
+starting rig's ray costs, and its floor: the plane through the feet it triangulates, which induces
+a homography per camera pair that is off by about the rig's error but keeps true pairs apart from
+wrong ones where the rays do not (the pitch's grazing views). The model that explains the most
+tracklets wins (``benchmarks/selfcal_first_round.py``; BENCHMARKS).
 
 Feet in the air (a running stride lifts them 0.1-0.5 m) break the plane; the RANSAC threshold
 and the median over the frames a tracklet pair shares absorb them.
@@ -27,8 +31,10 @@ from ..camera import Rig
 from ..skeleton import Skeleton
 from .matching import PairCosts, TrackletIndex, distinctive_pairs, group_medians, pose_pairs
 from .params import SelfCalParams
+from .tracklets import pixels_to_normalised
 
-__all__ = ["foot_joints", "foot_points", "fit_homography", "transfer_error", "ground_costs"]
+__all__ = ["foot_joints", "foot_points", "fit_homography", "transfer_error", "floor_plane", "floor_homographies",
+           "ground_costs"]
 
 log = logging.getLogger(__name__)
 
@@ -95,59 +101,189 @@ def transfer_error(H: np.ndarray, x1: np.ndarray, x2: np.ndarray, size1: float, 
     return 0.5 * (e1 + e2)
 
 
+def floor_plane(index: TrackletIndex, rig: Rig, offsets: np.ndarray, candidates: PairCosts, skeleton: Skeleton,
+                params: SelfCalParams, rng: np.random.Generator) -> tuple[np.ndarray, float] | None:
+    """The floor under the starting rig: ``(n, h)`` with unit normal n and ``n . X = h`` (metres).
+
+    The feet (:func:`foot_points`) of the :func:`distinctive_pairs` of ``candidates`` at the sampled
+    frames are triangulated two views at a time (the midpoint of the two rays' closest points) and
+    a plane is fitted to them by RANSAC (threshold ``floor_threshold_m``), then refitted to its
+    inliers. Wrong matches triangulate anywhere; a wrong rig tilts and shifts the plane by about
+    its own error. None when fewer than 20 feet triangulate or no plane holds a tenth of them.
+    """
+    d = np.asarray(offsets, dtype=np.int64)
+    ref = index.reference_frames(d)[:: params.cost_frame_step]
+    feet = foot_points(index, skeleton)
+    K = max(len(index.tracklets), 1)
+    cand = distinctive_pairs(index, candidates, d, params.match_ratio)
+    good = candidates.a[cand] * K + candidates.b[cand]
+    dirs = [_directions(cam, f) for cam, f in zip(rig, feet)]
+    centres = rig.centers
+    points = []
+    for c1 in range(len(rig)):
+        for c2 in range(c1 + 1, len(rig)):
+            r1, r2 = pose_pairs(index, c1, c2, ref - d[c1], int(d[c1] - d[c2]))
+            if not r1.size:
+                continue
+            t1, t2 = index.owner[c1][r1], index.owner[c2][r2]
+            use = np.isin(np.minimum(t1, t2) * K + np.maximum(t1, t2), good)
+            points.append(_midpoints(centres[c1], dirs[c1][r1[use]], centres[c2], dirs[c2][r2[use]]))
+    X = np.concatenate(points) if points else np.zeros((0, 3))
+    X = X[np.all(np.isfinite(X), axis=1)]
+    if len(X) < 20:
+        return None
+    S = X[rng.choice(len(X), min(len(X), 5000), replace=False)]  # scored on a sample: the hypotheses are many
+    best, best_n = None, 0
+    for start in range(0, params.floor_iterations, 250):
+        a, b, c = (S[rng.integers(0, len(S), min(250, params.floor_iterations - start))] for _ in range(3))
+        n = np.cross(b - a, c - a)
+        norm = np.linalg.norm(n, axis=1)
+        n, a = n[norm > 1e-9] / norm[norm > 1e-9, None], a[norm > 1e-9]
+        count = (np.abs(S @ n.T - np.einsum("ij,ij->i", n, a)) < params.floor_threshold_m).sum(axis=0)
+        if count.size and count.max() > best_n:
+            i = int(count.argmax())
+            best, best_n = (n[i], float(n[i] @ a[i])), int(count[i])
+    if best is None or best_n < 0.1 * len(S):
+        return None
+    inl = np.abs(X @ best[0] - best[1]) < params.floor_threshold_m
+    centroid = X[inl].mean(axis=0)
+    n = np.linalg.svd(X[inl] - centroid, full_matrices=False)[2][-1]
+    log.debug("floor under the starting rig: normal %s, %d of %d feet within %.2f m", np.round(n, 3).tolist(),
+              int(inl.sum()), len(X), params.floor_threshold_m)
+    return n, float(n @ centroid)
+
+
+def floor_homographies(rig: Rig, plane: tuple[np.ndarray, float]) -> np.ndarray:
+    """(C, 3, 3) per camera the homography from floor coordinates ``(x, y, 1)`` (metres, in an
+    orthonormal basis of the plane ``n . X = h``) to its undistorted pixels: ``K [R u, R v, R o + t]``;
+    camera a's pixels go to camera b's by ``G_b G_a^-1``."""
+    n, h = plane
+    u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    o = n * h
+    return np.stack([c.K @ np.column_stack([c.R @ u, c.R @ v, c.R @ o + c.t]) for c in rig])
+
+
+def _directions(cam, uv: np.ndarray) -> np.ndarray:
+    """(N, 3) unit world directions of undistorted pixels (N, 2) (NaN rows stay NaN)."""
+    xy = pixels_to_normalised(cam.K, uv)
+    d = np.concatenate([xy, np.ones((len(xy), 1))], axis=1) @ cam.R
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def _midpoints(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray) -> np.ndarray:
+    """(M, 3) midpoints of the closest points of rays ``o + s d`` (unit d); NaN where they meet behind
+    a camera or are parallel."""
+    w = o1 - o2
+    b = np.einsum("ij,ij->i", d1, d2)
+    dd, e = d1 @ w, d2 @ w
+    den = 1.0 - b * b
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s, t = (b * e - dd) / den, (e - b * dd) / den
+        X = 0.5 * (o1 + s[:, None] * d1 + o2 + t[:, None] * d2)
+    X[~((s > 0) & (t > 0) & (den > 1e-9))] = np.nan
+    return X
+
+
+def _support(H: np.ndarray, p1: np.ndarray, p2: np.ndarray, key: np.ndarray, K: int, size1: float, size2: float,
+             threshold: float) -> int:
+    """How many tracklets a homography explains: of the tracklet pairs (``key = a * K + b`` of each
+    pose pair, feet p1, p2) whose median symmetric transfer error is below ``threshold`` (share of
+    the pose size), the number of distinct tracklets on the side with fewer. A chance coincidence
+    of two people's feet lasts a frame or two; a true pair's lasts their whole overlap."""
+    uniq, med, _ = group_medians(key, transfer_error(H, p1, p2, size1, size2))
+    ok = uniq[med < threshold]
+    return min(np.unique(ok // K).size, np.unique(ok % K).size)
+
+
 def ground_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, candidates: PairCosts,
-                 skeleton: Skeleton, params: SelfCalParams) -> tuple[PairCosts, dict]:
+                 skeleton: Skeleton, params: SelfCalParams,
+                 rng: np.random.Generator | None = None) -> tuple[PairCosts, dict]:
     """Tracklet pair costs as median foot transfer errors under per-camera-pair ground homographies.
 
-    For each camera pair, the feet (:func:`foot_points`) of the :func:`distinctive_pairs` of
-    ``candidates`` at the sampled frames feed :func:`fit_homography` (threshold
-    ``ground_threshold`` of the mean pose size); every pair of that camera pair's tracklets then
-    gets the median :func:`transfer_error` over the frames they share. This is done
-    ``ground_passes`` times, each pass taking its candidates from the previous pass's costs.
-    Camera pairs without a model (too few feet seen together) keep no cost.
+    Per camera pair, the candidate models are the homography the starting rig induces through its
+    floor (:func:`floor_plane`, :func:`floor_homographies`) and :func:`fit_homography`
+    (threshold ``ground_threshold`` of the mean pose size) on the feet (:func:`foot_points`) of the
+    :func:`distinctive_pairs` of ``candidates`` (the given rig's ray costs) and of the floor
+    homographies' own costs, at the sampled frames. The model that explains the most tracklets
+    (:func:`_support`: median transfer below ``ground_support``) wins. This is done
+    ``ground_passes`` times, each pass fitting again to the likely matches of the previous pass's
+    models and keeping the previous model where the new one explains fewer. Every pair of a
+    camera pair's tracklets then gets the median :func:`transfer_error` over the frames they share.
+
+    The two sources of candidates fail in different places. On the pitch at 1 deg / 50 cm the ray
+    costs' likely matches of some camera pairs are 95 % another person's, and RANSAC locks onto a
+    wrong model; the floor homographies are off too (true pairs transfer a median 1.4 pose sizes
+    apart) but wrong pairs much more (90 % of them beyond 5), so their likely matches are right.
+    In a lab 2 m off, the floor moves with the rig and the ray costs hold. Scoring by tracklets
+    rather than by feet: a wrong model fitted to many people's feet meets some of them by chance
+    for a frame or two, a right one meets a true pair over their whole overlap.
 
     Returns
     -------
-    PairCosts (share of the pose size), and per camera pair ``(c1, c2)`` the inlier share of its
-    last model (0: none).
+    PairCosts (share of the pose size), and per camera pair ``(c1, c2)`` the share of the
+    tracklets (of the camera with fewer) its model explains (0: no model, too few feet seen
+    together or fewer than ``ground_min_tracklets`` explained).
     """
+    rng = np.random.default_rng(0) if rng is None else rng
     d = np.asarray(offsets, dtype=np.int64)
     ref = index.reference_frames(d)[:: params.cost_frame_step]
     feet = foot_points(index, skeleton)
     size = index.median_pose_size
     K = max(len(index.tracklets), 1)
     C = len(rig)
-    # The pose pairs of each camera pair at the sampled frames: the same for every pass.
+    # The pose pairs (with feet in both views) of each camera pair at the sampled frames.
     rows = {}
     for c1 in range(C):
         for c2 in range(c1 + 1, C):
             r1, r2 = pose_pairs(index, c1, c2, ref - d[c1], int(d[c1] - d[c2]))
-            if r1.size:
-                rows[(c1, c2)] = (r1, r2)
-    costs, quality = candidates, {}
+            seen = np.isfinite(feet[c1][r1, 0]) & np.isfinite(feet[c2][r2, 0]) if r1.size else np.zeros(0, bool)
+            if seen.sum() >= 20:
+                r1, r2 = r1[seen], r2[seen]
+                t1, t2 = index.owner[c1][r1], index.owner[c2][r2]
+                rows[(c1, c2)] = (r1, r2, np.minimum(t1, t2) * K + np.maximum(t1, t2))
+    models: dict[tuple[int, int], np.ndarray] = {}
+    plane = floor_plane(index, rig, d, candidates, skeleton, params, rng) if rows else None
+    if plane is not None:
+        G = floor_homographies(rig, plane)
+        models = {(c1, c2): G[c2] @ np.linalg.inv(G[c1]) for (c1, c2) in rows}
+    sources = [candidates] + ([_model_costs(models, rows, feet, size, K, params)] if models else [])
+    support: dict[tuple[int, int], int] = {}
     for _ in range(params.ground_passes):
-        cand = distinctive_pairs(index, costs, d, params.match_ratio)
-        good = costs.a[cand] * K + costs.b[cand]  # the likely matches' keys
-        keys, vals, quality = [], [], {}
-        for (c1, c2), (r1, r2) in rows.items():
-            t1, t2 = index.owner[c1][r1], index.owner[c2][r2]
-            key = np.minimum(t1, t2) * K + np.maximum(t1, t2)
+        goods = [s.a[m] * K + s.b[m] for s in sources for m in [distinctive_pairs(index, s, d, params.match_ratio)]]
+        for (c1, c2), (r1, r2, key) in rows.items():
             p1, p2 = feet[c1][r1], feet[c2][r2]
-            seen = np.isfinite(p1[:, 0]) & np.isfinite(p2[:, 0])
-            fit = seen & np.isin(key, good)
             thr = params.ground_threshold * 0.5 * (size[c1] + size[c2])
-            H, share = fit_homography(p1[fit], p2[fit], thr)
-            quality[(c1, c2)] = share
-            if H is None:
-                continue
-            keys.append(key[seen])
-            vals.append(transfer_error(H, p1[seen], p2[seen], size[c1], size[c2]))
-        keys = np.concatenate(keys) if keys else np.zeros(0, np.int64)
-        vals = np.concatenate(vals) if vals else np.zeros(0)
-        fin = np.isfinite(vals)
-        uniq, med, count = group_medians(keys[fin], vals[fin])
-        ok = count >= params.min_overlap_samples
-        costs = PairCosts(uniq[ok] // K, uniq[ok] % K, med[ok], count[ok])
-    log.debug("ground homographies of %d camera pairs, inlier shares %s", len(quality),
+            options = [models.get((c1, c2))] + [fit_homography(p1[fit], p2[fit], thr)[0]
+                                                for good in goods for fit in [np.isin(key, good)]]
+            scored = [(_support(H, p1, p2, key, K, size[c1], size[c2], params.ground_support), i, H)
+                      for i, H in enumerate(options) if H is not None]
+            if scored:
+                support[(c1, c2)], _, models[(c1, c2)] = max(scored, key=lambda x: (x[0], -x[1]))
+        sources = [_model_costs(models, rows, feet, size, K, params)]
+    quality = {}
+    for (c1, c2), (r1, r2, key) in rows.items():
+        n = min(np.unique(key // K).size, np.unique(key % K).size)
+        quality[(c1, c2)] = support.get((c1, c2), 0) / n if support.get((c1, c2), 0) >= params.ground_min_tracklets else 0.0
+    costs = _model_costs({p: H for p, H in models.items() if quality.get(p, 0.0) > 0.0}, rows, feet, size, K, params)
+    log.debug("ground homographies of %d camera pairs%s, explained shares %s", len(quality),
+              " (a floor found under the starting rig)" if plane is not None else "",
               ", ".join(f"{a}-{b}: {q:.2f}" for (a, b), q in quality.items()))
     return costs, quality
+
+
+def _model_costs(models: dict, rows: dict, feet: list[np.ndarray], size: list[float], K: int,
+                 params: SelfCalParams) -> PairCosts:
+    """PairCosts of the tracklet pairs of the camera pairs in ``models``: median transfer error."""
+    keys, vals = [], []
+    for pair, H in models.items():
+        (c1, c2), (r1, r2, key) = pair, rows[pair]
+        keys.append(key)
+        vals.append(transfer_error(H, feet[c1][r1], feet[c2][r2], size[c1], size[c2]))
+    keys = np.concatenate(keys) if keys else np.zeros(0, np.int64)
+    vals = np.concatenate(vals) if vals else np.zeros(0)
+    fin = np.isfinite(vals)
+    uniq, med, count = group_medians(keys[fin], vals[fin])
+    ok = count >= params.min_overlap_samples
+    return PairCosts(uniq[ok] // K, uniq[ok] % K, med[ok], count[ok])

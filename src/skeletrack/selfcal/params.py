@@ -59,7 +59,18 @@ class SelfCalParams:
         frames absorbs it).
     ground_passes : int
         Fits of the ground homographies, each on the likely matches of the previous one's costs
-        (the first on the ray-to-ray costs of the starting rig).
+        (the first on those of the starting rig's ray-to-ray costs and of its floor homographies).
+    ground_support : float
+        A ground homography explains a tracklet pair whose median foot transfer error is below this
+        share of the pose size; of a camera pair's candidate homographies, the one explaining the
+        most tracklets is kept.
+    ground_min_tracklets : int
+        A camera pair whose best homography explains fewer tracklets has no ground costs.
+    floor_threshold_m : float
+        RANSAC threshold of the floor plane fitted to the feet triangulated under the starting rig,
+        metres (its homographies seed the ground costs).
+    floor_iterations : int
+        RANSAC iterations of that plane.
     match_ratio : float
         Ratio test of the tracklet matching: a pair is a candidate when its cost is at most this
         share of every simultaneous alternative's, on both sides.
@@ -144,6 +155,10 @@ class SelfCalParams:
     first_round: str = "ground"
     ground_threshold: float = 0.03
     ground_passes: int = 2
+    ground_support: float = 0.1
+    ground_min_tracklets: int = 2
+    floor_threshold_m: float = 0.3
+    floor_iterations: int = 2000
     match_ratio: float = 0.6
     tau_factor: float = 3.0
     tau_min_m: float = 0.05
@@ -178,7 +193,8 @@ class SelfCalParams:
     def __post_init__(self) -> None:
         whole = {"min_joints": 1, "max_gap_frames": 0, "min_tracklet_frames": 2, "cost_frame_step": 1,
                  "min_shared_joints": 1, "min_overlap_samples": 1, "max_offset_frames": 0, "ba_person_frames": 10,
-                 "max_rounds": 1, "lm_iterations": 1, "epipolar_iterations": 1, "ground_passes": 1}
+                 "max_rounds": 1, "lm_iterations": 1, "epipolar_iterations": 1, "ground_passes": 1,
+                 "floor_iterations": 1, "ground_min_tracklets": 1}
         for name, low in whole.items():
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
