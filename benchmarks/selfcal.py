@@ -11,8 +11,9 @@ of step by up to +-12 frames at 2 deg / 10 cm; 5 Shelf (needs DATA_DIR), the pub
 moved by 2 deg / 10 cm, and the published calibration refined itself; 6 the breakdown curves
 against rotation and translation error beside today's (the perturbed rig handed to reconstruct);
 7 calibrate's time against reconstruct's (alternating runs, medians; 1-4 print single runs too).
-``1s``-``4s``: criteria 1-4's scenes over ``--seed-count`` seeds, calibrate only (camera errors,
-offsets): one seed per cell hides how often a scene fails.
+``1s``-``4s``: criteria 1-4's scenes over ``--seed-count`` seeds, calibrate only (camera errors, and the
+bundle adjustment's own gauge-free standard deviations of the centres and focal lengths; offsets):
+one seed per cell hides how often a scene fails.
 
 Usage::
 
@@ -140,8 +141,15 @@ def seed_table(crit: str, count: int, fix: bool = False, params: SelfCalParams =
         result = calibrate(scene.detections, params, sync=offsets > 0, fix_intrinsics=fix)
         row = {"seed": seed, "fix_intrinsics": fix, **camera_errors(result.rig, scene.truth.rig), "calibrate_s": time.perf_counter() - t0,
                "rounds": result.rounds, "notes": list(result.notes)}
+        # The adjustment's own gauge-free standard deviations (major axis of each centre's covariance):
+        # how well the data determines what the errors measure.
+        std_c = np.array([c.std_centre_m for c in result.cameras])
+        std_f = np.array([c.std_focal for c in result.cameras])
+        row.update(std_centre_max_cm=100 * float(np.nanmax(std_c)),
+                   std_focal_max_pct=100 * float(np.nanmax(std_f)) if np.isfinite(std_f).any() else None)
         text = (f"seed {seed}: rot max {row['rot_max_deg']:.3f} deg, centre max {row['centre_max_cm']:.2f} cm, "
-                f"focal max {row['focal_max_pct']:.2f} %")
+                f"focal max {row['focal_max_pct']:.2f} % (adjustment's std: centre max {row['std_centre_max_cm']:.2f} cm"
+                + (f", focal max {row['std_focal_max_pct']:.2f} %)" if row["std_focal_max_pct"] is not None else ")"))
         if offsets:
             est, true = result.time_offsets_frames, scene.truth.time_offsets_frames
             row.update(true=true.tolist(), estimated=np.round(est, 3).tolist(),
