@@ -13,7 +13,6 @@ pairs to the level of the detector's noise, whatever the starting extrinsics.
 from __future__ import annotations
 
 import logging
-import warnings
 
 import cv2
 import numpy as np
@@ -21,7 +20,7 @@ import numpy as np
 from ..camera import Rig
 from .matching import PairCosts, TrackletIndex, distinctive_pairs, group_medians, pose_pairs
 from .params import SelfCalParams
-from .tracklets import pixels_to_normalised
+from .tracklets import nanmedian, pixels_to_normalised
 
 __all__ = ["normalised_points", "fit_essential", "epipolar_costs"]
 
@@ -111,9 +110,7 @@ def epipolar_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, costs3d:
             dist = _epipolar_distance(E, xy[c1][r1], xy[c2][r2]) * f  # (M, J) px
             shared = np.isfinite(dist).sum(axis=1)
             ok = shared >= params.min_shared_joints
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                cost = np.nanmedian(dist[ok], axis=1)
+            cost = nanmedian(dist[ok])
             keys.append(lo[ok] * K + hi[ok])
             vals.append(cost / (0.5 * (size[c1] + size[c2])) if per_size else cost)
     keys = np.concatenate(keys) if keys else np.zeros(0, np.int64)

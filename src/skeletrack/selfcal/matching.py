@@ -11,7 +11,6 @@ Algorithm 1 does with poses, here with whole tracklets).
 from __future__ import annotations
 
 import logging
-import warnings
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -20,7 +19,7 @@ import numpy as np
 from ..camera import Rig
 from ..costs import ray_ray_distance
 from .params import SelfCalParams
-from .tracklets import CameraPoses, Tracklet, _sizes, pixels_to_normalised
+from .tracklets import CameraPoses, Tracklet, _sizes, nanmedian, pixels_to_normalised
 
 __all__ = ["TrackletIndex", "PairCosts", "pose_rays", "pose_pairs", "sample_pair_costs", "tracklet_costs",
            "cluster_tracklets",
@@ -121,9 +120,7 @@ def sample_pair_costs(index: TrackletIndex, rays: list[np.ndarray], centers: np.
     dist = np.minimum(dist, params.joint_cap_m)
     shared = np.isfinite(dist).sum(axis=1)
     ok = shared >= params.min_shared_joints
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        cost = np.nanmedian(dist[ok], axis=1)
+    cost = nanmedian(dist[ok])
     return index.owner[c1][r1[ok]], index.owner[c2][r2[ok]], cost
 
 

@@ -10,7 +10,6 @@ to undistort the points once.
 from __future__ import annotations
 
 import logging
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -126,14 +125,24 @@ def _sizes(uv: np.ndarray) -> np.ndarray:
     return np.maximum(np.linalg.norm(hi - lo, axis=-1), 1.0)
 
 
+def nanmedian(a: np.ndarray) -> np.ndarray:
+    """Median over the last axis ignoring NaN (NaN where all are): ``np.nanmedian(a, axis=-1)``,
+    without its masked-array path for short axes (0.3 ms a call; tracklet linking calls it per frame)."""
+    if a.shape[-1] == 0:
+        return np.full(a.shape[:-1], np.nan)
+    a = np.sort(a, axis=-1)  # NaN last
+    n = np.isfinite(a).sum(axis=-1, keepdims=True)
+    lo = np.take_along_axis(a, np.maximum(n - 1, 0) // 2, axis=-1)[..., 0]
+    hi = np.take_along_axis(a, np.minimum(n // 2, a.shape[-1] - 1), axis=-1)[..., 0]
+    return np.where(n[..., 0] > 0, (lo + hi) / 2, np.nan)
+
+
 def _link_costs(uv_a: np.ndarray, uv_b: np.ndarray, size_a: np.ndarray, size_b: np.ndarray,
                 min_shared: int) -> np.ndarray:
     """(A, B) median joint displacement over shared joints, as a share of the mean pose size."""
     d = np.linalg.norm(uv_a[:, None] - uv_b[None], axis=-1)  # (A, B, J), NaN where unshared
     shared = np.isfinite(d).sum(axis=-1)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: no shared joint
-        med = np.nanmedian(d, axis=-1)
+    med = nanmedian(d)  # NaN where no joint is shared
     cost = med / (0.5 * (size_a[:, None] + size_b[None]))
     return np.where(shared >= min_shared, cost, np.inf)
 
