@@ -186,14 +186,19 @@ def _midpoints(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray) -
     return X
 
 
-def _support(H: np.ndarray, p1: np.ndarray, p2: np.ndarray, key: np.ndarray, K: int, size1: float, size2: float,
-             threshold: float) -> int:
-    """How many tracklets a homography explains: of the tracklet pairs (``key = a * K + b`` of each
-    pose pair, feet p1, p2) whose median symmetric transfer error is below ``threshold`` (share of
-    the pose size), the number of distinct tracklets on the side with fewer. A chance coincidence
-    of two people's feet lasts a frame or two; a true pair's lasts their whole overlap."""
-    uniq, med, _ = group_medians(key, transfer_error(H, p1, p2, size1, size2))
-    ok = uniq[med < threshold]
+def _support(H: np.ndarray, p1: np.ndarray, p2: np.ndarray, pairs: tuple[np.ndarray, np.ndarray, np.ndarray],
+             K: int, size1: float, size2: float, threshold: float) -> int:
+    """How many tracklets a homography explains: of the tracklet pairs whose feet (p1, p2 of each pose
+    pair) transfer within ``threshold`` (share of the pose size) in more than half of their shared
+    frames, the number of distinct tracklets on the side with fewer. A chance coincidence of two
+    people's feet lasts a frame or two; a true pair's lasts their whole overlap.
+
+    ``pairs``: the distinct tracklet pair keys ``a * K + b``, each pose pair's index into them, and
+    their pose pair counts (``np.unique(keys, return_inverse=True, return_counts=True)``).
+    """
+    uniq, inverse, count = pairs
+    within = np.bincount(inverse, weights=transfer_error(H, p1, p2, size1, size2) < threshold, minlength=len(uniq))
+    ok = uniq[within > 0.5 * count]
     return min(np.unique(ok // K).size, np.unique(ok % K).size)
 
 
@@ -207,7 +212,7 @@ def ground_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, candidates
     (threshold ``ground_threshold`` of the mean pose size) on the feet (:func:`foot_points`) of the
     :func:`distinctive_pairs` of ``candidates`` (the given rig's ray costs) and of the floor
     homographies' own costs, at the sampled frames. The model that explains the most tracklets
-    (:func:`_support`: median transfer below ``ground_support``) wins. This is done
+    (:func:`_support`: transfer below ``ground_support`` in most of their frames) wins. This is done
     ``ground_passes`` times, each pass fitting again to the likely matches of the previous pass's
     models and keeping the previous model where the new one explains fewer. Every pair of a
     camera pair's tracklets then gets the median :func:`transfer_error` over the frames they share.
@@ -242,7 +247,8 @@ def ground_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, candidates
             if seen.sum() >= 20:
                 r1, r2 = r1[seen], r2[seen]
                 t1, t2 = index.owner[c1][r1], index.owner[c2][r2]
-                rows[(c1, c2)] = (r1, r2, np.minimum(t1, t2) * K + np.maximum(t1, t2))
+                key = np.minimum(t1, t2) * K + np.maximum(t1, t2)
+                rows[(c1, c2)] = (r1, r2, key, np.unique(key, return_inverse=True, return_counts=True))
     models: dict[tuple[int, int], np.ndarray] = {}
     plane = floor_plane(index, rig, d, candidates, skeleton, params, rng) if rows else None
     if plane is not None:
@@ -252,18 +258,18 @@ def ground_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, candidates
     support: dict[tuple[int, int], int] = {}
     for _ in range(params.ground_passes):
         goods = [s.a[m] * K + s.b[m] for s in sources for m in [distinctive_pairs(index, s, d, params.match_ratio)]]
-        for (c1, c2), (r1, r2, key) in rows.items():
+        for (c1, c2), (r1, r2, key, pairs) in rows.items():
             p1, p2 = feet[c1][r1], feet[c2][r2]
             thr = params.ground_threshold * 0.5 * (size[c1] + size[c2])
             options = [models.get((c1, c2))] + [fit_homography(p1[fit], p2[fit], thr)[0]
                                                 for good in goods for fit in [np.isin(key, good)]]
-            scored = [(_support(H, p1, p2, key, K, size[c1], size[c2], params.ground_support), i, H)
+            scored = [(_support(H, p1, p2, pairs, K, size[c1], size[c2], params.ground_support), i, H)
                       for i, H in enumerate(options) if H is not None]
             if scored:
                 support[(c1, c2)], _, models[(c1, c2)] = max(scored, key=lambda x: (x[0], -x[1]))
         sources = [_model_costs(models, rows, feet, size, K, params)]
     quality = {}
-    for (c1, c2), (r1, r2, key) in rows.items():
+    for (c1, c2), (r1, r2, key, _) in rows.items():
         n = min(np.unique(key // K).size, np.unique(key % K).size)
         quality[(c1, c2)] = support.get((c1, c2), 0) / n if support.get((c1, c2), 0) >= params.ground_min_tracklets else 0.0
     costs = _model_costs({p: H for p, H in models.items() if quality.get(p, 0.0) > 0.0}, rows, feet, size, K, params)
@@ -278,7 +284,7 @@ def _model_costs(models: dict, rows: dict, feet: list[np.ndarray], size: list[fl
     """PairCosts of the tracklet pairs of the camera pairs in ``models``: median transfer error."""
     keys, vals = [], []
     for pair, H in models.items():
-        (c1, c2), (r1, r2, key) = pair, rows[pair]
+        (c1, c2), (r1, r2, key, _) = pair, rows[pair]
         keys.append(key)
         vals.append(transfer_error(H, feet[c1][r1], feet[c2][r2], size[c1], size[c2]))
     keys = np.concatenate(keys) if keys else np.zeros(0, np.int64)

@@ -61,8 +61,8 @@ class SelfCalParams:
         Fits of the ground homographies, each on the likely matches of the previous one's costs
         (the first on those of the starting rig's ray-to-ray costs and of its floor homographies).
     ground_support : float
-        A ground homography explains a tracklet pair whose median foot transfer error is below this
-        share of the pose size; of a camera pair's candidate homographies, the one explaining the
+        A ground homography explains a tracklet pair whose feet transfer within this share of the
+        pose size in more than half of their shared frames; of a camera pair's candidate homographies, the one explaining the
         most tracklets is kept.
     ground_min_tracklets : int
         A camera pair whose best homography explains fewer tracklets has no ground costs.
