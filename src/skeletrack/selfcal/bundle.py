@@ -137,6 +137,8 @@ class BundleResult:
     factors : int, reprojection factors.
     points : int, Point3 variables.
     seconds : float
+    points_m : (n_used, J, 3) float64, the refined joints of the used rows, metres (NaN: not a
+        variable).
     """
 
     rig: Rig
@@ -146,6 +148,7 @@ class BundleResult:
     factors: int
     points: int
     seconds: float = 0.0
+    points_m: np.ndarray | None = None
     # What gauge_free_std needs, kept for a call after the last round.
     _data: object = field(default=None, repr=False)
     _values: object = field(default=None, repr=False)
@@ -296,7 +299,7 @@ def _bone_factors(graph, problem: BundleProblem, rows: np.ndarray, points: np.nd
 
 
 def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarray, params: SelfCalParams, *,
-                  free_focal: np.ndarray, hold_pose: np.ndarray) -> BundleResult:
+                  free_focal: np.ndarray, hold_pose: np.ndarray, init_points: np.ndarray | None = None) -> BundleResult:
     """Refine the cameras on the used rows of ``problem``, starting from ``rig``.
 
     Parameters
@@ -308,6 +311,9 @@ def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarra
     params : SelfCalParams
     free_focal : (C,) bool, cameras whose focal length is estimated
     hold_pose : (C,) bool, cameras held at their starting pose
+    init_points : (n_used, J, 3) float64, metres, optional
+        Starting joints of the used rows where finite (a previous adjustment's); the others are
+        triangulated under ``rig``.
 
     Returns
     -------
@@ -317,6 +323,9 @@ def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarra
     rows = np.flatnonzero(problem.use)
     obs, conf = problem.obs_px[rows], problem.obs_conf[rows]
     X, w = triangulate_problem(rig, obs, conf)
+    if init_points is not None:
+        warm = np.all(np.isfinite(init_points), axis=-1) & np.all(np.isfinite(X), axis=-1)
+        X[warm] = init_points[warm]
     obs = square_pixels(start, obs)  # the pixels as the start's K saw them, square
     n, J, C = w.shape
     present = np.all(np.isfinite(X), axis=-1)
@@ -353,6 +362,17 @@ def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarra
     lm.setMaxIterations(params.lm_iterations)
     lm.setRelativeErrorTol(params.lm_relative_tol)
     lm.setAbsoluteErrorTol(0.0)
+    # The joints first, then the cameras: the ordering of a bundle adjustment (the joints eliminate
+    # into the cameras' reduced system), given rather than left to COLAMD, which took longer to find
+    # it than the iterations took (0.15 s of 0.5 for a lab round).
+    order = gtsam.Ordering()
+    for k in keys[present].tolist():
+        order.push_back(int(k))
+    for c in range(C):
+        order.push_back(pose_key(c))
+        if free_focal[c]:
+            order.push_back(calibration_key(c))
+    lm.setOrdering(order)
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, lm)
     e0 = graph.error(values)
     result = opt.optimize()
@@ -360,8 +380,11 @@ def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarra
                               result.atCal3Bundler(calibration_key(c)).fx() if free_focal[c] else None)
             for c, s in enumerate(start)]
     refined = Rig(cams)
+    points = np.full((n, J, 3), np.nan)
+    points[present] = [result.atPoint3(int(k)) for k in keys[present].tolist()]
     out = BundleResult(refined, float(e0), float(graph.error(result)), int(opt.iterations()), nf, int(present.sum()),
-                       time.perf_counter() - t0, data, result, np.asarray(free_focal, bool).copy(), keys[present])
+                       time.perf_counter() - t0, points, data, result, np.asarray(free_focal, bool).copy(),
+                       keys[present])
     log.debug("bundle adjustment: %d points, %d reprojection factors, error %.4g -> %.4g in %d iterations, %.2f s",
               out.points, nf, out.initial_error, out.final_error, out.iterations, out.seconds)
     return out

@@ -102,6 +102,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     # wrong association they run away along the focal-distance ambiguity (the pitch: 50 %).
     focal_on = False
     groups: list[list[int]] = []
+    warm: dict = {}  # the joints of the person-frames adjusted so far (_adjust)
     seen: set = set()  # the associations of the rounds since the focal lengths joined (or since the start)
     for r in range(params.max_rounds + 1):
         t1 = clock()
@@ -142,20 +143,11 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         seen.add(state)
         prev = groups
         rounds += 1
-        problem, _, held_out = person_frames(index, groups, d, C, params.ba_person_frames)
         t1 = clock()
-        ba = bundle_adjust(problem, rig, start, bones, params, free_focal=free & focal_on, hold_pose=hold)
-        wrong = _misfits(problem, ba.rig, params)
-        if wrong:  # views the refined rig cannot explain: wrong matches; without them, again
-            log.info("round %d: %d views of %d person-tracks do not fit the refined rig: left out", r + 1,
-                     len(wrong), len(groups))
-            groups = _without(groups, index, wrong)
-            problem, _, held_out = person_frames(index, groups, d, C, params.ba_person_frames)
-            ba = bundle_adjust(problem, rig, start, bones, params, free_focal=free & focal_on, hold_pose=hold)
+        ba, problem, held_out, groups = _adjust(index, groups, d, rig, start, bones, params, free & focal_on, hold,
+                                                f"round {r + 1}", warm)
         timings["bundle"] = timings.get("bundle", 0.0) + clock() - t1
         rig = ba.rig
-        log.info("round %d: %d person-tracks, %d person-frames; bundle error %.4g -> %.4g", r + 1, len(groups),
-                 int(problem.use.sum()), ba.initial_error, ba.final_error)
     if free.any() and not focal_on:
         notes.append(f"the association did not settle within max_rounds = {params.max_rounds}: focal lengths not "
                      "refined (held)")
@@ -270,6 +262,41 @@ def _first_round_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, cost
     log.debug("first round: ground and epipolar costs of %d tracklet pairs, epipolar weight %.2f", len(gi), k)
     both = PairCosts(*(np.concatenate([getattr(x, f) for x in parts]) for f in ("a", "b", "cost", "count")))
     return both, (params.tau_min_share, params.tau_max_share)
+
+
+def _adjust(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, rig: Rig, start: Rig, bones: np.ndarray,
+            params: SelfCalParams, free_focal: np.ndarray, hold: np.ndarray, label: str, warm: dict):
+    """One bundle adjustment of the person-tracks ``groups`` on ``ba_person_frames``, and
+    again without the views the refined rig cannot explain (:func:`_misfits`: wrong matches).
+
+    ``warm`` maps a person-frame's views (the bytes of its row of pose indices) to its joints in
+    the last adjustment that had it: those start there instead of triangulated afresh (the
+    rounds after the first mostly adjust the same person-frames again). Updated in place.
+
+    Returns ``(BundleResult, BundleProblem, held-out rows, groups)``, the groups without the misfits.
+    """
+    C = len(rig)
+
+    def run(groups):
+        problem, views, held_out = person_frames(index, groups, offsets, C, params.ba_person_frames)
+        used = views[problem.use]
+        J = problem.obs_px.shape[1]
+        init = np.stack([warm.get(v.tobytes(), np.full((J, 3), np.nan)) for v in used]) if len(used) else None
+        ba = bundle_adjust(problem, rig, start, bones, params, free_focal=free_focal, hold_pose=hold,
+                           init_points=init)
+        return problem, used, held_out, ba
+
+    problem, used, held_out, ba = run(groups)
+    wrong = _misfits(problem, ba.rig, params)
+    if wrong:
+        log.info("%s: %d views of %d person-tracks do not fit the refined rig: left out", label, len(wrong),
+                 len(groups))
+        groups = _without(groups, index, wrong)
+        problem, used, held_out, ba = run(groups)
+    warm.update((v.tobytes(), X) for v, X in zip(used, ba.points_m))
+    log.info("%s: %d person-tracks, %d person-frames; bundle error %.4g -> %.4g", label, len(groups),
+             int(problem.use.sum()), ba.initial_error, ba.final_error)
+    return ba, problem, held_out, groups
 
 
 def _distance_to_people(problem: BundleProblem, rig: Rig) -> np.ndarray:
