@@ -135,6 +135,10 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         if prev is not None and free.any() and not focal_on and _agree(groups, prev, params.focal_tolerance):
             focal_on = True  # the association has nearly settled: the focal lengths join
             seen = set()
+            # ... in an adjustment started cold: from the joints of one with the focal lengths held,
+            # LM can fail to take a first step (lab criterion 2, seed 3, 1200 person-frames: 0
+            # iterations, the focal lengths left 3 % off).
+            warm.clear()
         elif prev is not None and (_agree(groups, prev, params.association_tolerance) or state in seen):
             converged = True  # settled, or back to an association of an earlier round (a tracklet or two flipping)
             break
