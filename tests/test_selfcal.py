@@ -149,6 +149,35 @@ def test_calibrate_recovers_a_perturbed_rig():
     assert "refined" in result.format()
 
 
+def test_bundle_adjustment_started_from_its_own_joints_stays_there():
+    # The rounds after the first start their person-frames from the last adjustment's joints.
+    from skeletrack.selfcal.bundle import bundle_adjust
+    from skeletrack.selfcal.matching import TrackletIndex, person_frames
+    from skeletrack.selfcal.report import tracklet_people
+    from skeletrack.selfcal.tracklets import camera_poses, link_tracklets
+
+    scene = make_scene("lab", seed=1, frames=60, rotation_error_deg=1.5, translation_error_m=0.08)
+    params = SelfCalParams()
+    poses = camera_poses(scene.detections, params)
+    index = TrackletIndex(poses, [t for c, p in enumerate(poses) for t in link_tracklets(p, c, params)])
+    people = tracklet_people(index, scene.truth.per_frame)
+    groups = [list(np.flatnonzero(people == p)) for p in np.unique(people)]
+    C = len(scene.rig)
+    problem, _, _ = person_frames(index, groups, np.zeros(C, np.int64), C, 150)
+    kw = dict(free_focal=np.zeros(C, bool), hold_pose=np.zeros(C, bool))
+    bones = scene.detections.skeleton.bone_array
+    cold = bundle_adjust(problem, scene.rig, scene.rig, bones, params, **kw)
+    J = problem.obs_px.shape[1]
+    assert cold.points_m.shape == (int(problem.use.sum()), J, 3)
+    assert np.isfinite(cold.points_m).all(axis=-1).sum() == cold.points
+    warm = bundle_adjust(problem, cold.rig, scene.rig, bones, params, init_points=cold.points_m, **kw)
+    again = bundle_adjust(problem, cold.rig, scene.rig, bones, params, **kw)  # re-triangulated
+    assert warm.initial_error < again.initial_error and warm.iterations <= 2
+    moved = rig_errors(warm.rig, cold.rig, align=False)
+    # (the cold run stopped at LM's relative tolerance; the warm one goes on a little: 0.016 deg)
+    assert moved["rotation_deg"].max() < 0.05 and moved["centre_m"].max() < 0.005, moved
+
+
 def test_calibrate_finds_time_offsets():
     scene = make_scene("lab", seed=2, frames=120, rotation_error_deg=0.5, translation_error_m=0.03,
                        time_offset_max_frames=6)
