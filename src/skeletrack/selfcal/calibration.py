@@ -2,10 +2,12 @@
 
 1. per camera, 2D tracklets (:mod:`.tracklets`; no calibration needed);
 2. with ``sync``, the time offsets from the accumulated costs scanned over shifts (:mod:`.sync`);
-3. cross-view matching of the tracklets: in the first round by epipolar distances under essential
-   matrices fitted to the likely matches (:mod:`.epipolar`), which do not depend on the starting
-   extrinsics, then by the ray-to-ray costs of the refined rig (:mod:`.matching`);
-4. bundle adjustment of the cameras on every k-th frame of the matched people (:mod:`.bundle`);
+3. cross-view matching of the tracklets: in the first round by the feet's transfer under ground
+   homographies (:mod:`.ground`, seeded by the starting rig's floor and ray costs) and epipolar
+   distances under essential matrices (:mod:`.epipolar`), both fitted to the likely matches, then
+   by the ray-to-ray costs of the refined rig (:mod:`.matching`);
+4. bundle adjustment of the cameras on every k-th frame of the matched people (:mod:`.bundle`),
+   each round's joints starting from the last round's;
 5. back to 2 (offsets re-estimated once, with the refined rig) until the association no longer
    changes; then what the data does not fix is held at its start, and the result is kept only if
    it lowers the reprojection error of the held-out frames.
