@@ -19,7 +19,7 @@ Usage::
 
     python benchmarks/selfcal.py [DATA_DIR] [--only 1,2,3,4,5,6,7,1s,2s,3s,4s] [--repeats 3] [--seed 0]
         [--seed-count 8] [--first-seed 0] [--seed-fix-intrinsics] [--epipolar-iterations N] [--param NAME=VALUE]
-        [--numpy-ray-distance]
+        [--scene NAME=VALUE] [--numpy-ray-distance]
         [--json out.json]
         [--curve-presets lab,pitch] [--curve-frames lab=150,pitch=100] [--plot PNG]
     python benchmarks/selfcal.py --replot out.json --plot docs/images/selfcal_curves.png
@@ -126,9 +126,10 @@ SEED_CASES = {  # criterion -> (preset, frames, deg, metres, focal, offsets)
 
 
 def seed_table(crit: str, count: int, fix: bool = False, params: SelfCalParams = SelfCalParams(),
-               first: int = 0) -> dict:
+               first: int = 0, scene_overrides: dict | None = None) -> dict:
     """Criterion ``crit``'s scene at seeds first..first+count-1, calibrate only (focal free, the default, or
-    ``fix``): the camera errors, and the offsets for criterion 4."""
+    ``fix``): the camera errors, and the offsets for criterion 4. ``scene_overrides``: more
+    ``make_scene`` parameters (the detector's, e.g. ``swap_rate=0``)."""
     preset, frames, rot, trans, focal, offsets = SEED_CASES[crit]
     print(f"\n## criterion {crit} over seeds {first}..{first + count - 1}: {preset}, {frames} frames, {rot:g} deg / {100 * trans:g} cm"
           + (f" / {100 * focal:g} % focal" if focal else "") + (f", offsets up to +-{offsets}" if offsets else "")
@@ -136,7 +137,7 @@ def seed_table(crit: str, count: int, fix: bool = False, params: SelfCalParams =
     rows = []
     for seed in range(first, first + count):
         scene = make_scene(preset, seed=seed, frames=frames, rotation_error_deg=rot, translation_error_m=trans,
-                           focal_error=focal, time_offset_max_frames=offsets)
+                           focal_error=focal, time_offset_max_frames=offsets, **(scene_overrides or {}))
         t0 = time.perf_counter()
         result = calibrate(scene.detections, params, sync=offsets > 0, fix_intrinsics=fix)
         row = {"seed": seed, "fix_intrinsics": fix, **camera_errors(result.rig, scene.truth.rig), "calibrate_s": time.perf_counter() - t0,
@@ -168,6 +169,23 @@ def seed_table(crit: str, count: int, fix: bool = False, params: SelfCalParams =
         summary += f"; offsets exact in whole frames for {sum(r['exact'] for r in rows)} of {count}"
     print(summary)
     return {"case": f"{crit}s", "rows": rows}
+
+
+def _scene_param(text: str) -> tuple[str, object]:
+    """``NAME=VALUE`` of a ``make_scene`` parameter: true/false, a whole number or a float
+    (make_scene itself rejects unknown names, with a suggestion)."""
+    name, _, value = text.partition("=")
+    if not name or not value:
+        raise SystemExit(f"--scene {text!r}: expected NAME=VALUE")
+    if value.lower() in ("true", "false"):
+        return name, value.lower() == "true"
+    try:
+        return name, int(value)
+    except ValueError:
+        try:
+            return name, float(value)
+        except ValueError:
+            raise SystemExit(f"--scene {text!r}: VALUE must be a number or true/false") from None
 
 
 def _param(text: str) -> tuple[str, object]:
@@ -355,6 +373,9 @@ def main(argv=None) -> int:
                     help="the seed tables with SelfCalParams.epipolar_iterations = N (RANSAC's cap per essential matrix)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                     help="the seed tables with this SelfCalParams field changed (repeatable), e.g. ba_person_frames=1200")
+    ap.add_argument("--scene", action="append", default=[], metavar="NAME=VALUE",
+                    help="the seed tables' scenes with this make_scene parameter (repeatable; a number or "
+                         "true/false), e.g. swap_rate=0 or occlusion=false")
     ap.add_argument("--numpy-ray-distance", action="store_true",
                     help="the tracklet costs with the NumPy Eq. 1 of commit 4c05007 (differs by ~1e-15 m)")
     ap.add_argument("--repeats", type=int, default=3, help="runs of each for criterion 7")
@@ -383,6 +404,9 @@ def main(argv=None) -> int:
                                       **dict(_param(a) for a in args.param))
     if args.param:
         print(f"# seed tables with {', '.join(args.param)}")
+    scene_overrides = dict(_scene_param(a) for a in args.scene)
+    if scene_overrides:
+        print(f"# seed tables' scenes with {', '.join(args.scene)}")
     if "1" in only:
         report["cases"].append(synthetic_case("1", "lab", s, 300, 3.0, 0.15, 0.0, 0, fix=False))
         report["cases"].append(synthetic_case("1", "lab", s, 300, 3.0, 0.15, 0.0, 0, fix=True))
@@ -394,7 +418,7 @@ def main(argv=None) -> int:
     for crit in "1234":
         if f"{crit}s" in only:
             report["cases"].append(seed_table(crit, args.seed_count, args.seed_fix_intrinsics, seed_params,
-                                              args.first_seed))
+                                              args.first_seed, scene_overrides))
     if "3" in only:
         report["cases"].append(synthetic_case("3", "pitch", s, 250, 1.0, 0.50, 0.0, 0, fix=False))
     if "5" in only:
