@@ -140,7 +140,7 @@ def test_calibrate_recovers_a_perturbed_rig():
     scene = make_scene("lab", seed=1, frames=90, rotation_error_deg=1.5, translation_error_m=0.08)
     result = calibrate(scene.detections, fix_intrinsics=True)
     before, after = rig_errors(scene.rig, scene.truth.rig), rig_errors(result.rig, scene.truth.rig)
-    assert result.status == "refined" and not result.kept_input
+    assert result.status == "refined" and not result.kept_input and result.rounds >= SelfCalParams().min_rounds
     assert after["rotation_deg"].max() < 0.2 < before["rotation_deg"].min()
     assert after["centre_m"].max() < 0.02 < before["centre_m"].min()
     assert result.reproj_after_px < 0.5 * result.reproj_before_px
@@ -262,6 +262,8 @@ def test_params_are_validated():
         SelfCalParams(kernel="l2")
     with pytest.raises(ValueError, match="prior_focal"):
         SelfCalParams(prior_focal=float("nan"))
+    with pytest.raises(ValueError, match="min_rounds"):
+        SelfCalParams(min_rounds=5, max_rounds=4)
 
 
 # ----- synchronisation: consensus over camera pairs, offsets refined on the pixels -------------

@@ -141,7 +141,8 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
             # LM can fail to take a first step (lab criterion 2, seed 3, 1200 person-frames: 0
             # iterations, the focal lengths left 3 % off).
             warm.clear()
-        elif prev is not None and (_agree(groups, prev, params.association_tolerance) or state in seen):
+        elif prev is not None and rounds >= params.min_rounds and (
+                _agree(groups, prev, params.association_tolerance) or state in seen):
             converged = True  # settled, or back to an association of an earlier round (a tracklet or two flipping)
             break
         elif r == params.max_rounds:

@@ -124,6 +124,11 @@ class SelfCalParams:
         length 3 % off and held, the association keeps 7-9 % of its pairs moving between rounds,
         which only the focal lengths settle; from a grossly wrong association, 25-30 % of the
         pairs move, and focal lengths fitted to it run away).
+    min_rounds : int
+        At least this many rounds (bundle adjustments) even when the association agrees at once:
+        an adjustment from a rig degrees off stops at LM's relative tolerance short of the minimum,
+        and the next one, started there, goes on (Shelf from 2 deg / 10 cm, K fixed: the first
+        round's association held, and one adjustment left the rig 0.2 deg from where two land).
     max_rounds : int
         Association and calibration alternate until the association no longer changes, at most
         this many times.
@@ -183,6 +188,7 @@ class SelfCalParams:
     min_improvement: float = 0.01
     association_tolerance: float = 0.05
     focal_tolerance: float = 0.12
+    min_rounds: int = 2
     max_rounds: int = 4
     lm_iterations: int = 50
     lm_relative_tol: float = 1e-3
@@ -193,7 +199,7 @@ class SelfCalParams:
     def __post_init__(self) -> None:
         whole = {"min_joints": 1, "max_gap_frames": 0, "min_tracklet_frames": 2, "cost_frame_step": 1,
                  "min_shared_joints": 1, "min_overlap_samples": 1, "max_offset_frames": 0, "ba_person_frames": 10,
-                 "max_rounds": 1, "lm_iterations": 1, "epipolar_iterations": 1, "ground_passes": 1,
+                 "min_rounds": 1, "max_rounds": 1, "lm_iterations": 1, "epipolar_iterations": 1, "ground_passes": 1,
                  "floor_iterations": 1, "ground_min_tracklets": 1}
         for name, low in whole.items():
             v = getattr(self, name)
@@ -215,6 +221,9 @@ class SelfCalParams:
                      "focal_tolerance"):
             if getattr(self, name) >= 1:
                 raise ValueError(f"SelfCalParams.{name} must be < 1; got {getattr(self, name)!r}")
+        if self.min_rounds > self.max_rounds:
+            raise ValueError(f"SelfCalParams: min_rounds ({self.min_rounds}) must not exceed max_rounds "
+                             f"({self.max_rounds})")
         for unit in ("px", "share", "m"):
             lo, hi = getattr(self, f"tau_min_{unit}"), getattr(self, f"tau_max_{unit}")
             if lo > hi:
