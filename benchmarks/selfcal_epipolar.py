@@ -37,8 +37,8 @@ import numpy as np
 from skeletrack.selfcal import SelfCalParams
 from skeletrack.selfcal.report import rotation_angle_deg
 from skeletrack.selfcal import epipolar as ep
-from skeletrack.selfcal.matching import TrackletIndex, tracklet_costs
-from skeletrack.selfcal.tracklets import camera_poses, link_tracklets, pixels_to_normalised
+from skeletrack.selfcal.matching import tracklet_costs, tracklet_index
+from skeletrack.selfcal.tracklets import pixels_to_normalised
 from skeletrack.synthetic import make_scene
 
 
@@ -84,8 +84,7 @@ def run_seed(args, seed: int) -> dict:
     params = SelfCalParams(epipolar_iterations=args.iterations)
     rig, truth = scene.detections.rig, scene.truth.rig
     t0 = time.perf_counter()
-    poses = camera_poses(scene.detections, params)
-    index = TrackletIndex(poses, [t for c, p in enumerate(poses) for t in link_tracklets(p, c, params)])
+    index = tracklet_index(scene.detections, params)
     offsets = np.zeros(len(rig), np.int64)
     costs = tracklet_costs(index, rig, offsets, params)
     fits = {}

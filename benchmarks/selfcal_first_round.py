@@ -33,9 +33,8 @@ import numpy as np
 from _common import machine, source_state
 from skeletrack.selfcal import SelfCalParams
 from skeletrack.selfcal import calibration as selfcal_calibration
-from skeletrack.selfcal.matching import TrackletIndex, cluster_tracklets, tracklet_costs
+from skeletrack.selfcal.matching import cluster_tracklets, tracklet_costs, tracklet_index
 from skeletrack.selfcal.report import grouping_errors, tracklet_people
-from skeletrack.selfcal.tracklets import camera_poses, link_tracklets
 from skeletrack.synthetic import make_scene
 
 MODES = ("ground", "epipolar", "rays")
@@ -46,8 +45,7 @@ def run_seed(args, seed: int) -> dict:
                        translation_error_m=args.translation)
     params = SelfCalParams()
     rig = scene.detections.rig
-    poses = camera_poses(scene.detections, params)
-    index = TrackletIndex(poses, [t for c, p in enumerate(poses) for t in link_tracklets(p, c, params)])
+    index = tracklet_index(scene.detections, params)
     people = tracklet_people(index, scene.truth.per_frame)
     d = np.zeros(len(rig), np.int64)
     rays = tracklet_costs(index, rig, d, params)

@@ -152,14 +152,12 @@ def test_calibrate_recovers_a_perturbed_rig():
 def test_bundle_adjustment_started_from_its_own_joints_stays_there():
     # The rounds after the first start their person-frames from the last adjustment's joints.
     from skeletrack.selfcal.bundle import bundle_adjust
-    from skeletrack.selfcal.matching import TrackletIndex, person_frames
+    from skeletrack.selfcal.matching import person_frames, tracklet_index
     from skeletrack.selfcal.report import tracklet_people
-    from skeletrack.selfcal.tracklets import camera_poses, link_tracklets
 
     scene = make_scene("lab", seed=1, frames=60, rotation_error_deg=1.5, translation_error_m=0.08)
     params = SelfCalParams()
-    poses = camera_poses(scene.detections, params)
-    index = TrackletIndex(poses, [t for c, p in enumerate(poses) for t in link_tracklets(p, c, params)])
+    index = tracklet_index(scene.detections, params)
     people = tracklet_people(index, scene.truth.per_frame)
     groups = [list(np.flatnonzero(people == p)) for p in np.unique(people)]
     C = len(scene.rig)

@@ -12,9 +12,8 @@ from skeletrack.selfcal import calibration as calibrate_module
 from skeletrack.selfcal import ground as ground_module
 from skeletrack.selfcal.ground import (fit_homography, floor_homographies, floor_plane, foot_joints, foot_points,
                                       ground_costs, transfer_error)
-from skeletrack.selfcal.matching import TrackletIndex, cluster_tracklets, tracklet_costs
+from skeletrack.selfcal.matching import cluster_tracklets, tracklet_costs, tracklet_index
 from skeletrack.selfcal.report import grouping_errors, tracklet_people
-from skeletrack.selfcal.tracklets import camera_poses, link_tracklets
 from skeletrack.skeleton import get_skeleton
 from skeletrack.structures import DetectionSequence, FrameDetections
 from skeletrack.synthetic import make_scene
@@ -48,11 +47,10 @@ def test_foot_points_need_enough_foot_joints():
     assert len(foot_joints(shelf)) == 2 and len(foot_joints(get_skeleton("coco17"))) == 2
     scene = make_scene("lab", seed=0, frames=20)
     params = SelfCalParams()
-    poses = camera_poses(scene.detections, params)
-    index = TrackletIndex(poses, [t for c, p in enumerate(poses) for t in link_tracklets(p, c, params)])
+    index = tracklet_index(scene.detections, params)
     feet = foot_points(index, scene.detections.skeleton)
     J = foot_joints(scene.detections.skeleton)
-    for p, f in zip(poses, feet):
+    for p, f in zip(index.poses, feet):
         seen = np.isfinite(p.uv[:, J, 0]).sum(axis=1)
         assert np.all(np.isnan(f[seen < 2])) and np.all(np.isfinite(f[seen >= 2]))
         ok = seen >= 2
@@ -60,8 +58,7 @@ def test_foot_points_need_enough_foot_joints():
 
 
 def _index(scene, params):
-    poses = camera_poses(scene.detections, params)
-    return TrackletIndex(poses, [t for c, p in enumerate(poses) for t in link_tracklets(p, c, params)])
+    return tracklet_index(scene.detections, params)
 
 
 def test_floor_homographies_carry_floor_points_between_views():
@@ -125,8 +122,7 @@ def test_ground_costs_group_the_pitch_better_than_essential_matrices():
     # are another person's under essential matrices, 0-2 % under the ground homographies).
     scene = make_scene("pitch", seed=0, frames=100, rotation_error_deg=1.0, translation_error_m=0.5)
     params = SelfCalParams()
-    poses = camera_poses(scene.detections, params)
-    index = TrackletIndex(poses, [t for c, p in enumerate(poses) for t in link_tracklets(p, c, params)])
+    index = tracklet_index(scene.detections, params)
     truth = tracklet_people(index, scene.truth.per_frame)
     d = np.zeros(len(scene.rig), np.int64)
     rays = tracklet_costs(index, scene.rig, d, params)

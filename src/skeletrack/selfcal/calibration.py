@@ -27,13 +27,13 @@ from ..structures import DetectionSequence
 from .bundle import bundle_adjust
 from .epipolar import epipolar_costs
 from .ground import ground_costs
-from .matching import PairCosts, TrackletIndex, cluster_tracklets, distinctive_pairs, person_frames, tracklet_costs
+from .matching import (PairCosts, TrackletIndex, cluster_tracklets, distinctive_pairs, person_frames, tracklet_costs,
+                       tracklet_index)
 from .params import SelfCalParams
 from .bundle import BundleProblem, project, triangulate_problem
 from .report import CameraReport, SelfCalResult, reprojection_by_camera, rotation_angle_deg
 from .sync import estimate_offsets
 from .sync_refine import refine_offsets
-from .tracklets import camera_poses, link_tracklets
 
 __all__ = ["calibrate"]
 
@@ -83,11 +83,9 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     C = len(start)
     if C < 2:
         raise InputError(f"self-calibration needs at least two cameras; the rig has {C} ({start.names[0]})")
-    poses = camera_poses(detections, params)
-    tracklets = [t for c, p in enumerate(poses) for t in link_tracklets(p, c, params)]
-    index = TrackletIndex(poses, tracklets)
+    index = tracklet_index(detections, params)
     timings["tracklets"] = clock() - t0
-    if len({t.camera for t in tracklets}) < 2:
+    if len({t.camera for t in index.tracklets}) < 2:
         raise InputError("nothing to calibrate from: fewer than two cameras followed a person for "
                          f"{params.min_tracklet_frames} frames in a row (min_tracklet_frames)")
     notes: list[str] = []

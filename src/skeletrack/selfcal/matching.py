@@ -19,9 +19,9 @@ import numpy as np
 from ..camera import Rig
 from ..costs import ray_ray_distance
 from .params import SelfCalParams
-from .tracklets import CameraPoses, Tracklet, _sizes, nanmedian, pixels_to_normalised
+from .tracklets import CameraPoses, Tracklet, _sizes, camera_poses, link_tracklets, nanmedian, pixels_to_normalised
 
-__all__ = ["TrackletIndex", "PairCosts", "pose_rays", "pose_pairs", "sample_pair_costs", "tracklet_costs",
+__all__ = ["TrackletIndex", "tracklet_index", "PairCosts", "pose_rays", "pose_pairs", "sample_pair_costs", "tracklet_costs",
            "cluster_tracklets",
            "distinctive_pairs", "group_medians"]
 
@@ -80,6 +80,13 @@ class TrackletIndex:
         d = np.asarray(offsets, dtype=np.int64)
         frames = [np.fromiter(bf.keys(), dtype=np.int64, count=len(bf)) + d[c] for c, bf in enumerate(self.by_frame)]
         return np.unique(np.concatenate(frames)) if frames else np.zeros(0, np.int64)
+
+
+def tracklet_index(detections, params: SelfCalParams) -> TrackletIndex:
+    """Every camera's tracklets of ``detections`` (a DetectionSequence; :func:`.tracklets.camera_poses`,
+    :func:`.tracklets.link_tracklets`) in one index."""
+    poses = camera_poses(detections, params)
+    return TrackletIndex(poses, [t for c, p in enumerate(poses) for t in link_tracklets(p, c, params)])
 
 
 def pose_pairs(index: TrackletIndex, c1: int, c2: int, frames1: np.ndarray,
