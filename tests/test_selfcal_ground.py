@@ -110,7 +110,8 @@ def test_the_floor_rescues_camera_pairs_whose_ray_costs_mislead(monkeypatch):
     for mode in ("floor", "none"):
         if mode == "none":
             monkeypatch.setattr(ground_module, "floor_plane", lambda *a, **k: None)
-        costs, bounds = calibrate_module._first_round_costs(index, scene.rig, d, rays, scene.detections.skeleton, params)
+        costs, bounds = calibrate_module._first_round_costs(index, scene.rig, d, rays, scene.detections.skeleton,
+                                                            params)
         groups, _ = cluster_tracklets(index, costs, d, params, bounds)
         wrong[mode] = grouping_errors(groups, index, truth)["wrong"]
     assert wrong["floor"] < 0.03 and wrong["floor"] < 0.3 * wrong["none"], wrong

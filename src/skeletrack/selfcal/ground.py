@@ -217,11 +217,12 @@ def ground_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, candidates
     models and keeping the previous model where the new one explains fewer. Every pair of a
     camera pair's tracklets then gets the median :func:`transfer_error` over the frames they share.
 
-    The two sources of candidates fail in different places. On the pitch at 1 deg / 50 cm the ray
-    costs' likely matches of some camera pairs are 95 % another person's, and RANSAC locks onto a
-    wrong model; the floor homographies are off too (true pairs transfer a median 1.4 pose sizes
-    apart) but wrong pairs much more (90 % of them beyond 5), so their likely matches are right.
-    In a lab 2 m off, the floor moves with the rig and the ray costs hold. Scoring by tracklets
+    The two sources of candidates fail in different places. On the pitch at 1 deg / 50 cm most of
+    the ray costs' likely matches of some camera pairs are another person's, and RANSAC locks onto
+    a wrong model; the floor homographies are off too, but a wrong pair's feet land much further
+    apart than a true pair's, so their likely matches are right (pitch seed 7:
+    ``tests/test_selfcal_ground.py``). In a lab metres off, the floor moves with the rig and the
+    ray costs hold. Scoring by tracklets
     rather than by feet: a wrong model fitted to many people's feet meets some of them by chance
     for a frame or two, a right one meets a true pair over their whole overlap.
 
@@ -271,7 +272,8 @@ def ground_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, candidates
     quality = {}
     for (c1, c2), (r1, r2, key, _) in rows.items():
         n = min(np.unique(key // K).size, np.unique(key % K).size)
-        quality[(c1, c2)] = support.get((c1, c2), 0) / n if support.get((c1, c2), 0) >= params.ground_min_tracklets else 0.0
+        explained = support.get((c1, c2), 0)
+        quality[(c1, c2)] = explained / n if explained >= params.ground_min_tracklets else 0.0
     costs = _model_costs({p: H for p, H in models.items() if quality.get(p, 0.0) > 0.0}, rows, feet, size, K, params)
     log.debug("ground homographies of %d camera pairs%s, explained shares %s", len(quality),
               " (a floor found under the starting rig)" if plane is not None else "",

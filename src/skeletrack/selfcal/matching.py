@@ -19,7 +19,8 @@ import numpy as np
 from ..camera import Rig
 from ..costs import ray_ray_distance
 from .params import SelfCalParams
-from .tracklets import CameraPoses, Tracklet, _sizes, camera_poses, link_tracklets, nanmedian, pixels_to_normalised
+from .tracklets import (CameraPoses, Tracklet, _sizes, camera_poses, link_tracklets, nanmedian,
+                        pixels_to_normalised)
 
 __all__ = ["TrackletIndex", "tracklet_index", "PairCosts", "pose_rays", "pose_pairs", "sample_pair_costs", "tracklet_costs",
            "cluster_tracklets",

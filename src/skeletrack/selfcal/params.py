@@ -62,8 +62,8 @@ class SelfCalParams:
         (the first on those of the starting rig's ray-to-ray costs and of its floor homographies).
     ground_support : float
         A ground homography explains a tracklet pair whose feet transfer within this share of the
-        pose size in more than half of their shared frames; of a camera pair's candidate homographies, the one explaining the
-        most tracklets is kept.
+        pose size in more than half of their shared frames; of a camera pair's candidate
+        homographies, the one explaining the most tracklets is kept.
     ground_min_tracklets : int
         A camera pair whose best homography explains fewer tracklets has no ground costs.
     floor_threshold_m : float
