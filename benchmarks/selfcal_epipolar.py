@@ -28,12 +28,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import platform
 import sys
 import time
 
 import numpy as np
 
+from _common import machine, source_state
 from skeletrack.selfcal import SelfCalParams
 from skeletrack.selfcal.report import rotation_angle_deg
 from skeletrack.selfcal import epipolar as ep
@@ -162,10 +162,11 @@ def main(argv=None) -> int:
     ap.add_argument("--pairs", action="store_true", help="print every camera pair")
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args(argv)
-    print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}; {args.preset}, "
+    print(f"# {machine()}; {source_state()}; {args.preset}, "
           f"{args.frames} frames, every camera {args.rotation:g} deg / {100 * args.translation:g} cm off, RANSAC "
           f"iterations {args.iterations}")
-    report = {"args": vars(args), "seeds": [run_seed(args, s) for s in args.seeds]}
+    report = {"machine": machine(), "source": source_state(), "args": vars(args),
+              "seeds": [run_seed(args, s) for s in args.seeds]}
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(report, fh, indent=1, default=lambda o: dataclasses.asdict(o) if dataclasses.is_dataclass(o)

@@ -280,11 +280,11 @@ def test_consensus_outvotes_a_pair_whose_deepest_dip_is_wrong():
     assert offsets.tolist() == [0, -2, -3]  # d0 - d1 = 2, d1 - d2 = 1, d0 - d2 = 3
 
 
-def test_row_medians_ignore_nan():
-    from skeletrack.selfcal.sync import row_medians
+def test_nanmedian_ignores_nan():
+    from skeletrack.selfcal.tracklets import nanmedian
 
     x = np.array([[1.0, np.nan, 3.0, 10.0], [np.nan] * 4, [2.0, 4.0, np.nan, np.nan], [5.0, np.nan, np.nan, np.nan]])
-    np.testing.assert_array_equal(row_medians(x), [3.0, np.nan, 3.0, 5.0])
+    np.testing.assert_array_equal(nanmedian(x), [3.0, np.nan, 3.0, 5.0])
 
 
 def test_resample_groups_interpolates_a_camera_at_a_fractional_offset():

@@ -109,7 +109,7 @@ def test_the_floor_rescues_camera_pairs_whose_ray_costs_mislead(monkeypatch):
     wrong = {}
     for mode in ("floor", "none"):
         if mode == "none":
-            monkeypatch.setattr(ground_module, "floor_plane", lambda *a, **k: None)
+            monkeypatch.setattr(ground_module, "_fit_floor", lambda *a, **k: None)  # no floor found
         costs, bounds = calibrate_module._first_round_costs(index, scene.rig, d, rays, scene.detections.skeleton,
                                                             params)
         groups, _ = cluster_tracklets(index, costs, d, params, bounds)

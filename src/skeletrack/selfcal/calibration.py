@@ -158,7 +158,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
                      "refined (held)")
         free[:] = False
     std = ba.gauge_free_std()
-    centre_bound = params.max_centre_std * _distance_to_people(problem, rig)
+    centre_bound = params.max_centre_std * _distance_to_people(ba.points_m, rig)
     unobs_pose = (std["rotation_deg"] > params.max_rotation_std_deg) | ~(std["centre_m"] <= centre_bound)
     unobs_focal = free & (np.nan_to_num(std["focal"], nan=0.0) > params.max_focal_std)
     if unobs_pose.any() or unobs_focal.any():
@@ -304,11 +304,10 @@ def _adjust(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, 
     return ba, problem, held_out, groups
 
 
-def _distance_to_people(problem: BundleProblem, rig: Rig) -> np.ndarray:
-    """(C,) distance of each camera's centre to the centroid of the joints of the adjustment's rows, m
-    (inf when nothing triangulates)."""
-    X, _ = triangulate_problem(rig, problem.obs_px[problem.use], problem.obs_conf[problem.use])
-    X = X.reshape(-1, 3)
+def _distance_to_people(points: np.ndarray, rig: Rig) -> np.ndarray:
+    """(C,) distance of each camera's centre to the centroid of the adjustment's joints ``points``
+    (n, J, 3; NaN where not a variable), m (inf when there are none)."""
+    X = points.reshape(-1, 3)
     X = X[np.all(np.isfinite(X), axis=1)]
     if not len(X):
         return np.full(len(rig), np.inf)

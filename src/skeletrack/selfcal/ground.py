@@ -111,23 +111,49 @@ def floor_plane(index: TrackletIndex, rig: Rig, offsets: np.ndarray, candidates:
     inliers. Wrong matches triangulate anywhere; a wrong rig tilts and shifts the plane by about
     its own error. None when fewer than 20 feet triangulate or no plane holds a tenth of them.
     """
+    feet = foot_points(index, skeleton)
+    good = _likely_keys(index, candidates, offsets, params)
+    return _fit_floor(rig, feet, _foot_pairs(index, feet, offsets, params), good, params, rng)
+
+
+def _likely_keys(index: TrackletIndex, costs: PairCosts, offsets: np.ndarray, params: SelfCalParams) -> np.ndarray:
+    """Keys ``a * K + b`` of the :func:`distinctive_pairs` of ``costs`` (K: the number of tracklets)."""
+    K = max(len(index.tracklets), 1)
+    m = distinctive_pairs(index, costs, offsets, params.match_ratio)
+    return costs.a[m] * K + costs.b[m]
+
+
+def _foot_pairs(index: TrackletIndex, feet: list[np.ndarray], offsets: np.ndarray,
+                params: SelfCalParams) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per camera pair ``(c1, c2)``, the pose pairs at the sampled frames whose feet both cameras saw:
+    rows ``r1``, ``r2`` of the two cameras' poses and the tracklet pair keys ``a * K + b``."""
     d = np.asarray(offsets, dtype=np.int64)
     ref = index.reference_frames(d)[:: params.cost_frame_step]
-    feet = foot_points(index, skeleton)
     K = max(len(index.tracklets), 1)
-    cand = distinctive_pairs(index, candidates, d, params.match_ratio)
-    good = candidates.a[cand] * K + candidates.b[cand]
-    dirs = [_directions(cam, f) for cam, f in zip(rig, feet)]
-    centres = rig.centers
-    points = []
-    for c1 in range(len(rig)):
-        for c2 in range(c1 + 1, len(rig)):
+    out = {}
+    C = len(index.poses)
+    for c1 in range(C):
+        for c2 in range(c1 + 1, C):
             r1, r2 = pose_pairs(index, c1, c2, ref - d[c1], int(d[c1] - d[c2]))
             if not r1.size:
                 continue
-            t1, t2 = index.owner[c1][r1], index.owner[c2][r2]
-            use = np.isin(np.minimum(t1, t2) * K + np.maximum(t1, t2), good)
-            points.append(_midpoints(centres[c1], dirs[c1][r1[use]], centres[c2], dirs[c2][r2[use]]))
+            seen = np.isfinite(feet[c1][r1, 0]) & np.isfinite(feet[c2][r2, 0])
+            if seen.any():
+                r1, r2 = r1[seen], r2[seen]
+                t1, t2 = index.owner[c1][r1], index.owner[c2][r2]
+                out[(c1, c2)] = (r1, r2, np.minimum(t1, t2) * K + np.maximum(t1, t2))
+    return out
+
+
+def _fit_floor(rig: Rig, feet: list[np.ndarray], pairs: dict, good: np.ndarray, params: SelfCalParams,
+               rng: np.random.Generator) -> tuple[np.ndarray, float] | None:
+    """:func:`floor_plane` from the feet's pose pairs (:func:`_foot_pairs`) and the likely matches' keys."""
+    dirs = [_directions(cam, f) for cam, f in zip(rig, feet)]
+    centres = rig.centers
+    points = []
+    for (c1, c2), (r1, r2, key) in pairs.items():
+        use = np.isin(key, good)
+        points.append(_midpoints(centres[c1], dirs[c1][r1[use]], centres[c2], dirs[c2][r2[use]]))
     X = np.concatenate(points) if points else np.zeros((0, 3))
     X = X[np.all(np.isfinite(X), axis=1)]
     if len(X) < 20:
@@ -234,41 +260,34 @@ def ground_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, candidates
     """
     rng = np.random.default_rng(0) if rng is None else rng
     d = np.asarray(offsets, dtype=np.int64)
-    ref = index.reference_frames(d)[:: params.cost_frame_step]
     feet = foot_points(index, skeleton)
     size = index.median_pose_size
     K = max(len(index.tracklets), 1)
-    C = len(rig)
-    # The pose pairs (with feet in both views) of each camera pair at the sampled frames.
-    rows = {}
-    for c1 in range(C):
-        for c2 in range(c1 + 1, C):
-            r1, r2 = pose_pairs(index, c1, c2, ref - d[c1], int(d[c1] - d[c2]))
-            seen = np.isfinite(feet[c1][r1, 0]) & np.isfinite(feet[c2][r2, 0]) if r1.size else np.zeros(0, bool)
-            if seen.sum() >= 20:
-                r1, r2 = r1[seen], r2[seen]
-                t1, t2 = index.owner[c1][r1], index.owner[c2][r2]
-                key = np.minimum(t1, t2) * K + np.maximum(t1, t2)
-                rows[(c1, c2)] = (r1, r2, key, np.unique(key, return_inverse=True, return_counts=True))
+    pairs = _foot_pairs(index, feet, d, params)
+    # The camera pairs with enough feet seen together for a homography, and their tracklet pairs.
+    rows = {p: (r1, r2, key, np.unique(key, return_inverse=True, return_counts=True))
+            for p, (r1, r2, key) in pairs.items() if len(r1) >= 20}
     models: dict[tuple[int, int], np.ndarray] = {}
-    plane = floor_plane(index, rig, d, candidates, skeleton, params, rng) if rows else None
+    likely = _likely_keys(index, candidates, d, params)
+    plane = _fit_floor(rig, feet, pairs, likely, params, rng) if rows else None
     if plane is not None:
         G = floor_homographies(rig, plane)
         models = {(c1, c2): G[c2] @ np.linalg.inv(G[c1]) for (c1, c2) in rows}
-    sources = [candidates] + ([_model_costs(models, rows, feet, size, K, params)] if models else [])
+    goods = [likely] + ([_likely_keys(index, _model_costs(models, rows, feet, size, K, params), d, params)]
+                        if models else [])
     support: dict[tuple[int, int], int] = {}
-    for _ in range(params.ground_passes):
-        goods = [s.a[m] * K + s.b[m] for s in sources for m in [distinctive_pairs(index, s, d, params.match_ratio)]]
-        for (c1, c2), (r1, r2, key, pairs) in rows.items():
+    for n_pass in range(params.ground_passes):
+        if n_pass:  # the likely matches of the last pass's models
+            goods = [_likely_keys(index, _model_costs(models, rows, feet, size, K, params), d, params)]
+        for (c1, c2), (r1, r2, key, tpairs) in rows.items():
             p1, p2 = feet[c1][r1], feet[c2][r2]
             thr = params.ground_threshold * 0.5 * (size[c1] + size[c2])
             options = [models.get((c1, c2))] + [fit_homography(p1[fit], p2[fit], thr)[0]
                                                 for good in goods for fit in [np.isin(key, good)]]
-            scored = [(_support(H, p1, p2, pairs, K, size[c1], size[c2], params.ground_support), i, H)
+            scored = [(_support(H, p1, p2, tpairs, K, size[c1], size[c2], params.ground_support), i, H)
                       for i, H in enumerate(options) if H is not None]
             if scored:
                 support[(c1, c2)], _, models[(c1, c2)] = max(scored, key=lambda x: (x[0], -x[1]))
-        sources = [_model_costs(models, rows, feet, size, K, params)]
     quality = {}
     for (c1, c2), (r1, r2, key, _) in rows.items():
         n = min(np.unique(key // K).size, np.unique(key % K).size)

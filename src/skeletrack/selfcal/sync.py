@@ -24,21 +24,11 @@ from ..costs import signed_line_distance
 from ..structures import DetectionSequence, FrameDetections
 from .matching import TrackletIndex, group_medians, pose_pairs, pose_rays
 from .params import SelfCalParams
+from .tracklets import nanmedian
 
-__all__ = ["row_medians", "articulation_costs", "shift_scores", "consensus_offsets", "estimate_offsets", "apply_time_offsets", "with_rig", "assignments_in_first_timeline"]
+__all__ = ["articulation_costs", "shift_scores", "consensus_offsets", "estimate_offsets", "apply_time_offsets", "with_rig", "assignments_in_first_timeline"]
 
 log = logging.getLogger(__name__)
-
-
-def row_medians(values: np.ndarray) -> np.ndarray:
-    """(m,) median of each row of (m, J) over its finite entries (NaN for a row without any)."""
-    k = np.isfinite(values).sum(axis=1)
-    v = np.sort(np.where(np.isfinite(values), values, np.inf), axis=1)
-    rows = np.arange(len(values))
-    lo, hi = np.maximum(k - 1, 0) // 2, np.maximum(k, 1) // 2
-    with np.errstate(invalid="ignore"):
-        med = 0.5 * (v[rows, lo] + v[rows, hi])
-    return np.where(k > 0, med, np.nan)
 
 
 def articulation_costs(index: TrackletIndex, rays: list[np.ndarray], centers: np.ndarray, c1: int, c2: int,
@@ -68,7 +58,7 @@ def articulation_costs(index: TrackletIndex, rays: list[np.ndarray], centers: np
     dist = signed_line_distance(centers[c1], rays[c1][r1], centers[c2], rays[c2][r2])  # (M, J)
     ok = np.isfinite(dist).sum(axis=1) >= params.min_shared_joints
     dist = dist[ok]
-    dev = np.abs(dist - row_medians(dist)[:, None])
+    dev = np.abs(dist - nanmedian(dist)[:, None])
     cost = np.nansum(dev, axis=1) / np.isfinite(dev).sum(axis=1)
     return index.owner[c1][r1[ok]], index.owner[c2][r2[ok]], cost
 

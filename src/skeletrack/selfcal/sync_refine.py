@@ -28,8 +28,7 @@ from ..camera import Camera, Rig
 from .bundle import triangulate_problem
 from .matching import TrackletIndex
 from .params import SelfCalParams
-from .sync import row_medians
-from .tracklets import _sizes
+from .tracklets import _sizes, nanmedian
 
 __all__ = ["resample_groups", "LeaveOneOut", "leave_one_out", "refine_offsets"]
 
@@ -172,7 +171,7 @@ class LeaveOneOut:
         k, X = self.at(delta)
         cam = self.camera if camera is None else camera
         proj = cam.project(X, distort=False)  # the pixels are undistorted
-        e = row_medians(np.linalg.norm(proj - self.uv[k], axis=-1) / self.size[k, None])
+        e = nanmedian(np.linalg.norm(proj - self.uv[k], axis=-1) / self.size[k, None])
         e = e[np.isfinite(e)]
         if e.size < self.min_poses:
             return np.inf, int(e.size)

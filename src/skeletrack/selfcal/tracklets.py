@@ -126,15 +126,18 @@ def _sizes(uv: np.ndarray) -> np.ndarray:
 
 
 def nanmedian(a: np.ndarray) -> np.ndarray:
-    """Median over the last axis ignoring NaN (NaN where all are): ``np.nanmedian(a, axis=-1)``,
-    without its masked-array path for short axes (0.3 ms a call; tracklet linking calls it per frame)."""
+    """Median over the last axis of the finite entries (NaN where there are none): for NaN-marked
+    gaps, ``np.nanmedian(a, axis=-1)`` without its masked-array path for short axes (80 us a call;
+    tracklet linking calls it per frame); infinities are ignored like NaN."""
     if a.shape[-1] == 0:
         return np.full(a.shape[:-1], np.nan)
-    a = np.sort(a, axis=-1)  # NaN last
-    n = np.isfinite(a).sum(axis=-1, keepdims=True)
+    finite = np.isfinite(a)
+    a = np.sort(np.where(finite, a, np.inf), axis=-1)  # the gaps last
+    n = finite.sum(axis=-1, keepdims=True)
     lo = np.take_along_axis(a, np.maximum(n - 1, 0) // 2, axis=-1)[..., 0]
     hi = np.take_along_axis(a, np.minimum(n // 2, a.shape[-1] - 1), axis=-1)[..., 0]
-    return np.where(n[..., 0] > 0, (lo + hi) / 2, np.nan)
+    with np.errstate(invalid="ignore"):  # inf + inf - where there are no finite entries
+        return np.where(n[..., 0] > 0, (lo + hi) / 2, np.nan)
 
 
 def _link_costs(uv_a: np.ndarray, uv_b: np.ndarray, size_a: np.ndarray, size_b: np.ndarray,
