@@ -71,6 +71,20 @@ def test_detector_settings_do_not_change_people_or_rig():
     np.testing.assert_array_equal(a.rig.projections, b.rig.projections)
 
 
+def test_noise_seed_redraws_the_noise_only():
+    base = make_scene("demo", seed=2, frames=10)
+    a, b = (make_scene("demo", seed=2, frames=10, noise_seed=1) for _ in range(2))
+    other = make_scene("demo", seed=2, frames=10, noise_seed=2)
+    np.testing.assert_array_equal(_stack_detections(a), _stack_detections(b))
+    np.testing.assert_array_equal(base.truth.points, a.truth.points)
+    for fb, fa in zip(base.truth, a.truth):  # the same people detected: only their noise differs
+        for cb, ca in zip(fb.cameras, fa.cameras):
+            np.testing.assert_array_equal(np.sort(cb.labels), np.sort(ca.labels))
+    assert _stack_detections(a).shape == _stack_detections(base).shape
+    assert not np.allclose(_stack_detections(a), _stack_detections(base), equal_nan=True)
+    assert not np.allclose(_stack_detections(a), _stack_detections(other), equal_nan=True)
+
+
 def test_shapes_and_valid_keypoints(lab):
     T, P = 120, 4
     assert lab.truth.points.shape == (T, P, 25, 3)
@@ -435,6 +449,8 @@ def test_unknown_override_suggests_the_nearest_name():
     (DetectorParams, {"swap_rate": 1.5}, "swap_rate"),
     (DetectorParams, {"conf_min": 0.0}, "conf_min"),
     (DetectorParams, {"label_share": 0.5}, "label_share"),
+    (DetectorParams, {"noise_seed": -1}, "noise_seed"),
+    (DetectorParams, {"noise_seed": 1.5}, "noise_seed"),
 ])
 def test_invalid_parameters_raise(cls, kwargs, match):
     with pytest.raises(ValueError, match=match):

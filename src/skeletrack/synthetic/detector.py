@@ -135,6 +135,11 @@ class DetectorParams:
         The paper's 70 % rule for the true labels.
     shuffle : bool
         Shuffle the poses of each camera (detectors give them in no particular order).
+    noise_seed : int or None
+        Draw the joints' noise, outliers and confidence jitter from this seed instead of the
+        scene's stream, everything else (people, rig, occlusion, misses, errors) as it was: one
+        scene under independent draws of its detector noise (a Monte Carlo of an estimator's
+        spread). None: the scene's own stream.
     """
 
     noise_frac: float = 0.015
@@ -165,8 +170,12 @@ class DetectorParams:
     ghost_fraction: float = 0.5
     label_share: float = 0.7
     shuffle: bool = True
+    noise_seed: int | None = None
 
     def __post_init__(self) -> None:
+        if self.noise_seed is not None and (isinstance(self.noise_seed, bool) or not isinstance(self.noise_seed, int)
+                                            or self.noise_seed < 0):
+            raise ValueError(f"noise_seed must be None or a whole number >= 0; got {self.noise_seed!r}")
         for name in ("outlier_rate", "occlusion_prob", "joint_miss_rate", "miss_rate", "swap_rate",
                      "split_rate", "split_shared_joint", "fuse_rate", "ghost_fraction"):
             v = getattr(self, name)
@@ -597,6 +606,8 @@ def simulate_detections(rig: Rig, skeleton: Skeleton, points: np.ndarray, height
     person_ids = np.asarray(person_ids, dtype=np.int64)
     heights_m = np.asarray(heights_m, dtype=float)
     noise_rng, occ_rng, err_rng, fp_rng, shuffle_rng = rng.spawn(5)
+    if params.noise_seed is not None:
+        noise_rng = np.random.default_rng(params.noise_seed)
     perms = _swap_permutations(skeleton)
     cuts = _subtrees(skeleton)
     limbs = [np.array([skeleton.index(n) for n in names]) for names in _FUSE_LIMBS]
