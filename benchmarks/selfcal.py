@@ -13,11 +13,16 @@ against rotation and translation error beside today's (the perturbed rig handed 
 7 calibrate's time against reconstruct's (alternating runs, medians; 1-4 print single runs too).
 ``1s``-``4s``: criteria 1-4's scenes over ``--seed-count`` seeds, calibrate only (camera errors, and the
 bundle adjustment's own gauge-free standard deviations of the centres and focal lengths; offsets):
-one seed per cell hides how often a scene fails.
+one seed per cell hides how often a scene fails. ``1n``-``4n``: criteria 1-4's scene at ``--seed``
+under ``--seed-count`` independent draws of the detector's noise (``noise_seed`` from ``--first-seed``;
+people, cameras, occlusion and detector errors unchanged): each camera centre's RMS error over the
+draws against the adjustment's std, i.e. whether that std is the spread of the errors.
+``6s-lab``, ``6s-pitch``: criterion 6's levels over ``--seed-count`` seeds (``--curve-frames``), calibrate only:
+how many seeds hold at each level.
 
 Usage::
 
-    python benchmarks/selfcal.py [DATA_DIR] [--only 1,2,3,4,5,6,7,1s,2s,3s,4s] [--repeats 3] [--seed 0]
+    python benchmarks/selfcal.py [DATA_DIR] [--only 1,2,3,4,5,6,7,1s,2s,3s,4s,1n,2n,3n,4n,6s-lab,6s-pitch] [--repeats 3] [--seed 0]
         [--seed-count 8] [--first-seed 0] [--seed-fix-intrinsics] [--epipolar-iterations N] [--param NAME=VALUE]
         [--scene NAME=VALUE] [--numpy-ray-distance]
         [--json out.json]
@@ -125,43 +130,73 @@ SEED_CASES = {  # criterion -> (preset, frames, deg, metres, focal, offsets)
     "3": ("pitch", 250, 1.0, 0.50, 0.0, 0), "4": ("lab", 300, 2.0, 0.10, 0.0, 12)}
 
 
+BOUNDS = {"1": (0.1, 1.0, None), "2": (0.15, 1.5, 0.5), "3": (0.05, 10.0, None), "4": (0.1, 1.0, None)}
+"""Criterion -> the cameras' bounds: rotation deg, centre cm, focal % (None: not bounded)."""
+
+
+def _case_title(crit: str, fix: bool) -> str:
+    preset, frames, rot, trans, focal, offsets = SEED_CASES[crit]
+    return (f"{preset}, {frames} frames, {rot:g} deg / {100 * trans:g} cm" + (f" / {100 * focal:g} % focal" if focal else "")
+            + (f", offsets up to +-{offsets}" if offsets else "") + (", --fix-intrinsics" if fix else ", focal free")
+            + "; calibrate only")
+
+
+def _calibrate_row(crit: str, scene, params: SelfCalParams, fix: bool) -> tuple[dict, str]:
+    """Calibrate criterion ``crit``'s ``scene``: the row of camera errors (with the per-camera
+    centre errors and stds), and its line of text (without the leading label)."""
+    offsets = SEED_CASES[crit][5]
+    t0 = time.perf_counter()
+    result = calibrate(scene.detections, params, sync=offsets > 0, fix_intrinsics=fix)
+    row = {"fix_intrinsics": fix, **camera_errors(result.rig, scene.truth.rig), "calibrate_s": time.perf_counter() - t0,
+           "rounds": result.rounds, "notes": list(result.notes)}
+    # The adjustment's own gauge-free standard deviations (major axis of each centre's covariance):
+    # how well the data determines what the errors measure.
+    std_c = np.array([c.std_centre_m for c in result.cameras])
+    std_f = np.array([c.std_focal for c in result.cameras])
+    row.update(std_centre_max_cm=100 * float(np.nanmax(std_c)),
+               std_focal_max_pct=100 * float(np.nanmax(std_f)) if np.isfinite(std_f).any() else None,
+               centre_cm=(100 * rig_errors(result.rig, scene.truth.rig)["centre_m"]).tolist(),
+               std_centre_cm=(100 * std_c).tolist())
+    text = (f"rot max {row['rot_max_deg']:.3f} deg, centre max {row['centre_max_cm']:.2f} cm, "
+            f"focal max {row['focal_max_pct']:.2f} % (adjustment's std: centre max {row['std_centre_max_cm']:.2f} cm"
+            + (f", focal max {row['std_focal_max_pct']:.2f} %)" if row["std_focal_max_pct"] is not None else ")"))
+    if offsets:
+        est, true = result.time_offsets_frames, scene.truth.time_offsets_frames
+        row.update(true=true.tolist(), estimated=np.round(est, 3).tolist(),
+                   exact=bool(np.array_equal(np.rint(est), true)),
+                   whole_frames_off_max=int(np.abs(np.rint(est) - true).max()),
+                   subframe_err_max=float(np.abs(est - true).max()))
+        text += (f"; offsets true {[int(v) for v in true]}, estimated {np.round(est, 2).tolist()} -> "
+                 f"{'exact' if row['exact'] else 'WRONG by up to %d frames' % row['whole_frames_off_max']}, "
+                 f"error max {row['subframe_err_max']:.2f} frame")
+    text += (f"; calibrate {row['calibrate_s']:.1f} s, {row['rounds']} rounds"
+             + (f"; notes: {'; '.join(row['notes'])}" if row["notes"] else ""))
+    return row, text
+
+
+def _scene(crit: str, seed: int, **overrides):
+    preset, frames, rot, trans, focal, offsets = SEED_CASES[crit]
+    return make_scene(preset, seed=seed, frames=frames, rotation_error_deg=rot, translation_error_m=trans,
+                      focal_error=focal, time_offset_max_frames=offsets, **overrides)
+
+
+def _meets(crit: str, row: dict) -> bool:
+    rot, cm, focal = BOUNDS[crit]
+    return row["rot_max_deg"] <= rot and row["centre_max_cm"] <= cm and (focal is None or row["focal_max_pct"] <= focal)
+
+
 def seed_table(crit: str, count: int, fix: bool = False, params: SelfCalParams = SelfCalParams(),
                first: int = 0, scene_overrides: dict | None = None) -> dict:
     """Criterion ``crit``'s scene at seeds first..first+count-1, calibrate only (focal free, the default, or
     ``fix``): the camera errors, and the offsets for criterion 4. ``scene_overrides``: more
     ``make_scene`` parameters (the detector's, e.g. ``swap_rate=0``)."""
-    preset, frames, rot, trans, focal, offsets = SEED_CASES[crit]
-    print(f"\n## criterion {crit} over seeds {first}..{first + count - 1}: {preset}, {frames} frames, {rot:g} deg / {100 * trans:g} cm"
-          + (f" / {100 * focal:g} % focal" if focal else "") + (f", offsets up to +-{offsets}" if offsets else "")
-          + (", --fix-intrinsics" if fix else ", focal free") + "; calibrate only")
+    offsets = SEED_CASES[crit][5]
+    print(f"\n## criterion {crit} over seeds {first}..{first + count - 1}: {_case_title(crit, fix)}")
     rows = []
     for seed in range(first, first + count):
-        scene = make_scene(preset, seed=seed, frames=frames, rotation_error_deg=rot, translation_error_m=trans,
-                           focal_error=focal, time_offset_max_frames=offsets, **(scene_overrides or {}))
-        t0 = time.perf_counter()
-        result = calibrate(scene.detections, params, sync=offsets > 0, fix_intrinsics=fix)
-        row = {"seed": seed, "fix_intrinsics": fix, **camera_errors(result.rig, scene.truth.rig), "calibrate_s": time.perf_counter() - t0,
-               "rounds": result.rounds, "notes": list(result.notes)}
-        # The adjustment's own gauge-free standard deviations (major axis of each centre's covariance):
-        # how well the data determines what the errors measure.
-        std_c = np.array([c.std_centre_m for c in result.cameras])
-        std_f = np.array([c.std_focal for c in result.cameras])
-        row.update(std_centre_max_cm=100 * float(np.nanmax(std_c)),
-                   std_focal_max_pct=100 * float(np.nanmax(std_f)) if np.isfinite(std_f).any() else None)
-        text = (f"seed {seed}: rot max {row['rot_max_deg']:.3f} deg, centre max {row['centre_max_cm']:.2f} cm, "
-                f"focal max {row['focal_max_pct']:.2f} % (adjustment's std: centre max {row['std_centre_max_cm']:.2f} cm"
-                + (f", focal max {row['std_focal_max_pct']:.2f} %)" if row["std_focal_max_pct"] is not None else ")"))
-        if offsets:
-            est, true = result.time_offsets_frames, scene.truth.time_offsets_frames
-            row.update(true=true.tolist(), estimated=np.round(est, 3).tolist(),
-                       exact=bool(np.array_equal(np.rint(est), true)),
-                       whole_frames_off_max=int(np.abs(np.rint(est) - true).max()),
-                       subframe_err_max=float(np.abs(est - true).max()))
-            text += (f"; offsets true {[int(v) for v in true]}, estimated {np.round(est, 2).tolist()} -> "
-                     f"{'exact' if row['exact'] else 'WRONG by up to %d frames' % row['whole_frames_off_max']}, "
-                     f"error max {row['subframe_err_max']:.2f} frame")
-        print(text + f"; calibrate {row['calibrate_s']:.1f} s, {row['rounds']} rounds"
-              + (f"; notes: {'; '.join(row['notes'])}" if row["notes"] else ""), flush=True)
+        row, text = _calibrate_row(crit, _scene(crit, seed, **(scene_overrides or {})), params, fix)
+        row = {"seed": seed, **row}
+        print(f"seed {seed}: {text}", flush=True)
         rows.append(row)
     summary = (f"rotation max over seeds {max(r['rot_max_deg'] for r in rows):.3f} deg, centre max "
                f"{max(r['centre_max_cm'] for r in rows):.2f} cm, focal max {max(r['focal_max_pct'] for r in rows):.2f} %")
@@ -169,6 +204,31 @@ def seed_table(crit: str, count: int, fix: bool = False, params: SelfCalParams =
         summary += f"; offsets exact in whole frames for {sum(r['exact'] for r in rows)} of {count}"
     print(summary)
     return {"case": f"{crit}s", "rows": rows}
+
+
+def noise_table(crit: str, count: int, seed: int, fix: bool = False, params: SelfCalParams = SelfCalParams(),
+                first: int = 0, scene_overrides: dict | None = None) -> dict:
+    """Criterion ``crit``'s scene at ``seed`` under ``count`` independent draws of its detector noise
+    (``noise_seed`` first..first+count-1; people, cameras, occlusion and detector errors unchanged):
+    whether the adjustment's gauge-free std of each camera centre is the spread of its errors (their
+    RMS over the draws), and how many draws meet the criterion's bounds."""
+    print(f"\n## criterion {crit}, seed {seed}, under noise draws {first}..{first + count - 1}: {_case_title(crit, fix)}")
+    rows = []
+    for draw in range(first, first + count):
+        row, text = _calibrate_row(crit, _scene(crit, seed, noise_seed=draw, **(scene_overrides or {})), params, fix)
+        row = {"seed": seed, "noise_seed": draw, **row}
+        print(f"noise draw {draw}: {text}; centres {np.round(row['centre_cm'], 2).tolist()} cm, "
+              f"std {np.round(row['std_centre_cm'], 2).tolist()} cm", flush=True)
+        rows.append(row)
+    err = np.array([r["centre_cm"] for r in rows])
+    std = np.array([r["std_centre_cm"] for r in rows])
+    rms, mean_std = np.sqrt(np.mean(err ** 2, axis=0)), np.mean(std, axis=0)
+    meets = sum(_meets(crit, r) for r in rows)
+    print(f"per camera over the draws: centre error RMS {np.round(rms, 2).tolist()} cm against the adjustment's "
+          f"std {np.round(mean_std, 2).tolist()} cm (mean; ratio {np.round(rms / mean_std, 2).tolist()}); "
+          f"within the criterion's bounds: {meets} of {count} draws")
+    return {"case": f"{crit}n", "rows": rows, "centre_rms_cm": rms.tolist(), "std_centre_mean_cm": mean_std.tolist(),
+            "meets": meets}
 
 
 def _scene_param(text: str) -> tuple[str, object]:
@@ -276,6 +336,41 @@ def curves(preset: str, frames: int, seed: int) -> dict:
     return out
 
 
+BREAKDOWN_LEVELS = {"lab": {"rotation": [2.0, 3.0, 5.0, 8.0, 12.0], "translation": [0.2, 0.5, 1.0, 2.0]},
+                    "pitch": {"rotation": [0.5, 1.0, 2.0], "translation": [0.5, 1.0]}}
+HOLDS = (0.5, 5.0)
+"""A breakdown-table run holds when every camera ends within this rotation (deg) and centre (cm)."""
+
+
+def breakdown_table(preset: str, frames: int, count: int, first: int = 0, params: SelfCalParams = SelfCalParams(),
+                    scene_overrides: dict | None = None) -> dict:
+    """Criterion 6's levels over seeds first..first+count-1, calibrate only: per level the worst
+    camera's rotation and centre error of each seed, and how many seeds hold (``HOLDS``). The
+    curves are one seed's; this says how often a level fails."""
+    print(f"\n## criterion 6 over seeds {first}..{first + count - 1}: {preset}, {frames} frames, calibrate only; "
+          f"holds = every camera within {HOLDS[0]:g} deg / {HOLDS[1]:g} cm")
+    out = {"case": f"6s-{preset}", "frames": frames, "rows": []}
+    for kind, values in BREAKDOWN_LEVELS[preset].items():
+        for v in values:
+            kw = {"rotation_error_deg": v} if kind == "rotation" else {"translation_error_m": v}
+            cells = []
+            for seed in range(first, first + count):
+                scene = make_scene(preset, seed=seed, frames=frames, **kw, **(scene_overrides or {}))
+                try:
+                    res = calibrate(scene.detections, params)
+                    cells.append({"seed": seed, **camera_errors(res.rig, scene.truth.rig), "status": res.status,
+                                  "notes": list(res.notes)})
+                except Exception as exc:  # a failure is a cell of the table, not the end of the run
+                    cells.append({"seed": seed, "rot_max_deg": float("nan"), "centre_max_cm": float("nan"),
+                                  "status": f"failed: {exc}", "notes": []})
+            holds = [c for c in cells if c["rot_max_deg"] <= HOLDS[0] and c["centre_max_cm"] <= HOLDS[1]]
+            label = f"{v:g} deg" if kind == "rotation" else f"{100 * v:g} cm"
+            print(f"{label:>8s}: holds for {len(holds)} of {count}; rot max per seed "
+                  f"{[round(c['rot_max_deg'], 2) for c in cells]} deg", flush=True)
+            out["rows"].append({"kind": kind, "level": v, "cells": cells, "holds": len(holds)})
+    return out
+
+
 def plot(curve_sets: list, path: str) -> None:
     """F1, IDF1 and MPJPE against rotation (top) and translation (bottom) error, today's rig against
     the self-calibrated one, per preset (Agg backend, no pyplot)."""
@@ -365,16 +460,17 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("data_dir", nargs="?", help="the shared data folder (for Shelf, criterion 5)")
     ap.add_argument("--only", default="1,2,3,4,5,6,7", help="criteria, comma-separated (1s, 2s, 3s, 4s: that "
-                    "criterion's scene over --seed-count seeds, calibrate only; not in the default)")
+                    "criterion's scene over --seed-count seeds, calibrate only; 1n-4n: at --seed over --seed-count "
+                    "noise draws; 6s-lab, 6s-pitch: criterion 6's levels over --seed-count seeds; none in the default)")
     ap.add_argument("--seed-count", type=int, default=8)
-    ap.add_argument("--first-seed", type=int, default=0, help="the seed tables start at this seed")
-    ap.add_argument("--seed-fix-intrinsics", action="store_true", help="the seed tables with fix_intrinsics=True")
+    ap.add_argument("--first-seed", type=int, default=0, help="the seed tables start at this seed (the noise tables at this noise_seed)")
+    ap.add_argument("--seed-fix-intrinsics", action="store_true", help="the seed and noise tables with fix_intrinsics=True")
     ap.add_argument("--epipolar-iterations", type=int, default=SelfCalParams().epipolar_iterations,
-                    help="the seed tables with SelfCalParams.epipolar_iterations = N (RANSAC's cap per essential matrix)")
+                    help="the seed and noise tables with SelfCalParams.epipolar_iterations = N (RANSAC's cap per essential matrix)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                    help="the seed tables with this SelfCalParams field changed (repeatable), e.g. ba_person_frames=1200")
+                    help="the seed and noise tables with this SelfCalParams field changed (repeatable), e.g. ba_person_frames=1200")
     ap.add_argument("--scene", action="append", default=[], metavar="NAME=VALUE",
-                    help="the seed tables' scenes with this make_scene parameter (repeatable; a number or "
+                    help="the seed and noise tables' scenes with this make_scene parameter (repeatable; a number or "
                          "true/false), e.g. swap_rate=0 or occlusion=false")
     ap.add_argument("--numpy-ray-distance", action="store_true",
                     help="the tracklet costs with the NumPy Eq. 1 of commit 4c05007 (differs by ~1e-15 m)")
@@ -419,6 +515,9 @@ def main(argv=None) -> int:
         if f"{crit}s" in only:
             report["cases"].append(seed_table(crit, args.seed_count, args.seed_fix_intrinsics, seed_params,
                                               args.first_seed, scene_overrides))
+        if f"{crit}n" in only:
+            report["cases"].append(noise_table(crit, args.seed_count, s, args.seed_fix_intrinsics, seed_params,
+                                               args.first_seed, scene_overrides))
     if "3" in only:
         report["cases"].append(synthetic_case("3", "pitch", s, 250, 1.0, 0.50, 0.0, 0, fix=False))
     if "5" in only:
@@ -426,6 +525,11 @@ def main(argv=None) -> int:
             report["cases"].append(shelf_case(args.data_dir, s))
         else:
             print("\n## criterion 5: skipped (no DATA_DIR with shelf/4da)")
+    for preset in ("lab", "pitch"):
+        if f"6s-{preset}" in only:
+            nframes = dict(item.split("=") for item in args.curve_frames.split(","))
+            report["cases"].append(breakdown_table(preset, int(nframes[preset]), args.seed_count, args.first_seed,
+                                                   seed_params, scene_overrides))
     if "7" in only:
         report["timing"] = timing(s, args.repeats)
     if "6" in only:
