@@ -32,6 +32,7 @@ from .matching import (PairCosts, TrackletIndex, cluster_tracklets, distinctive_
 from .params import SelfCalParams
 from .bundle import BundleProblem, project, triangulate_problem
 from .report import CameraReport, SelfCalResult, reprojection_by_camera, rotation_angle_deg
+from .resection import grouped_share, lost_cameras, resect_camera
 from .sync import estimate_offsets
 from .sync_refine import refine_offsets
 
@@ -104,6 +105,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     groups: list[list[int]] = []
     warm: dict = {}  # the joints of the person-frames adjusted so far (_adjust)
     seen: set = set()  # the associations of the rounds since the focal lengths joined (or since the start)
+    resected: set = set()  # cameras placed again by resection (once each)
     for r in range(params.max_rounds + 1):
         t1 = clock()
         if sync and r == 0:  # the tracklet scores, under the given rig
@@ -153,6 +155,12 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
                                                 f"round {r + 1}", warm)
         timings["bundle"] = timings.get("bundle", 0.0) + clock() - t1
         rig = ba.rig
+        if r + 1 < params.max_rounds:  # a round is left to associate a camera placed again
+            t1 = clock()
+            rig, found = _place_lost(index, groups, d, rig, start, params, resected, notes)
+            timings["resect"] = timings.get("resect", 0.0) + clock() - t1
+            if found:  # the association starts afresh under the new rig
+                prev, seen = None, set()
     if free.any() and not focal_on:
         notes.append(f"the association did not settle within max_rounds = {params.max_rounds}: focal lengths not "
                      "refined (held)")
@@ -174,6 +182,15 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         ba = bundle_adjust(problem, reset, start, bones, params, free_focal=free, hold_pose=hold)
         timings["bundle"] += clock() - t1
         rig = ba.rig
+    still = lost_cameras(index, groups, params)
+    if still.any():
+        share = grouped_share(index, groups)
+        for c in np.flatnonzero(still):
+            text = (f"{start.names[c]}: the association grouped only {100 * share[c]:.0f} % of its tracked poses "
+                    f"(median camera {100 * float(np.nanmedian(share)):.0f} %): its calibration rests on few "
+                    "matches, which may be wrong")
+            log.warning("%s", text)
+            notes.append(text)
     if sync:  # to a fraction of a frame, under the final rig and association
         t1 = clock()
         fine, _ = refine_offsets(index, groups, rig, offsets, params)
@@ -302,6 +319,33 @@ def _adjust(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, 
     log.info("%s: %d person-tracks, %d person-frames; bundle error %.4g -> %.4g", label, len(groups),
              int(problem.use.sum()), ba.initial_error, ba.final_error)
     return ba, problem, held_out, groups
+
+
+def _place_lost(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, rig: Rig, start: Rig,
+                params: SelfCalParams, done: set, notes: list[str]) -> tuple[Rig, bool]:
+    """Cameras the association lost (:func:`.resection.lost_cameras`), each placed again once by
+    :func:`.resection.resect_camera` (K as at the start), with a note. Returns the rig and whether
+    any camera moved. (A camera resection cannot place may still be found by the next round's
+    association; :func:`calibrate` warns about those still lost at the end.)"""
+    lost = [c for c in np.flatnonzero(lost_cameras(index, groups, params)).tolist() if c not in done]
+    if not lost:
+        return rig, False
+    share = grouped_share(index, groups)
+    median = float(np.nanmedian(share))
+    cams, found = list(rig), False
+    for c in lost:
+        done.add(c)
+        cam, score, now = resect_camera(index, groups, offsets, rig, start[c], c, params)
+        what = (f"{rig.names[c]}: the association grouped {100 * share[c]:.0f} % of its tracked poses "
+                f"(median camera {100 * median:.0f} %)")
+        if cam is None:
+            log.info("%s; resection from the other cameras' people found no better pose", what)
+            continue
+        log.info("%s: placed again by resection (%d of its tracked poses explained, %d before)", what, score, now)
+        notes.append(f"{what}: placed again by resection from the people the other cameras see "
+                     f"({score:.0f} of its tracked poses explained, {now:.0f} before)")
+        cams[c], found = cam, True
+    return Rig(cams), found
 
 
 def _distance_to_people(points: np.ndarray, rig: Rig) -> np.ndarray:

@@ -124,6 +124,14 @@ class SelfCalParams:
         length 3 % off and held, the association keeps 7-9 % of its pairs moving between rounds,
         which only the focal lengths settle; from a grossly wrong association, 25-30 % of the
         pairs move, and focal lengths fitted to it run away).
+    lost_share : float
+        After a round, a camera whose share of tracked poses in a person-track is below this times
+        the median camera's has been lost by the association (its few matches likely wrong): it is
+        placed again by resection from the people the other cameras see
+        (:mod:`.resection`), once, when a round is left to associate it.
+    resect_gate : float
+        A resected pose explains a tracklet whose joints it projects within this share of the
+        camera's median pose size of a person-track's (median over their shared frames).
     min_rounds : int
         At least this many rounds (bundle adjustments) even when the association agrees at once:
         an adjustment from a rig degrees off stops at LM's relative tolerance short of the minimum,
@@ -188,6 +196,8 @@ class SelfCalParams:
     min_improvement: float = 0.01
     association_tolerance: float = 0.05
     focal_tolerance: float = 0.12
+    lost_share: float = 0.5
+    resect_gate: float = 0.05
     min_rounds: int = 2
     max_rounds: int = 4
     lm_iterations: int = 50
@@ -218,7 +228,7 @@ class SelfCalParams:
                     or v < 0 or (v == 0 and not zero_ok):
                 raise ValueError(f"SelfCalParams.{f.name} must be a finite number > 0; got {v!r}")
         for name in ("min_confidence", "link_ambiguity", "match_ratio", "min_improvement", "association_tolerance",
-                     "focal_tolerance"):
+                     "focal_tolerance", "lost_share"):
             if getattr(self, name) >= 1:
                 raise ValueError(f"SelfCalParams.{name} must be < 1; got {getattr(self, name)!r}")
         if self.min_rounds > self.max_rounds:

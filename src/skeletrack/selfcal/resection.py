@@ -1,0 +1,162 @@
+"""A camera the association lost, found again from the people the other cameras see.
+
+When the first round matches a camera's tracklets to the wrong people (its start far off, few
+people in its view), the bundle adjustment fits that camera to the wrong matches: its views
+explain a single wrong person-track well enough, while the rest of its tracklets stay unmatched
+(lab, 150 frames, every camera 50 cm off, seed 1: one camera's grouped share 27 % against the
+others' 98-100 %, and it ends 44 deg and 42 % focal off, while the held-out reprojection falls
+from 67 to 5.8 px). :func:`lost_cameras` finds such a camera by that share; :func:`resect_camera`
+places it again from the joints the other cameras triangulate: one PnP (RANSAC) per pairing of
+one of its tracklets with one person-track, kept if it explains more of its tracklets than its
+current pose does. The next round then associates it under the ray costs like any other camera.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import cv2
+import numpy as np
+
+from ..camera import Camera, Rig
+from .bundle import triangulate_problem
+from .matching import TrackletIndex, group_medians, person_frames
+from .params import SelfCalParams
+
+__all__ = ["grouped_share", "lost_cameras", "resect_camera"]
+
+log = logging.getLogger(__name__)
+
+
+def grouped_share(index: TrackletIndex, groups: list[list[int]]) -> np.ndarray:
+    """(C,) per camera the share of its tracklets' poses that are in a group (NaN: no tracklet)."""
+    C = len(index.poses)
+    total, grouped = np.zeros(C), np.zeros(C)
+    length = np.array([len(t.poses) for t in index.tracklets], dtype=float)
+    np.add.at(total, index.camera, length)
+    members = np.array([k for g in groups for k in g], dtype=np.int64)
+    np.add.at(grouped, index.camera[members], length[members])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(total > 0, grouped / total, np.nan)
+
+
+def lost_cameras(index: TrackletIndex, groups: list[list[int]], params: SelfCalParams) -> np.ndarray:
+    """(C,) bool: cameras whose grouped share (:func:`grouped_share`) is below ``lost_share`` times
+    the median camera's. A camera that sees people nobody else sees has a low share too, but it
+    then has no well-grouped peers to be compared with only when most cameras are like it."""
+    share = grouped_share(index, groups)
+    if not np.isfinite(share).any():
+        return np.zeros(len(share), dtype=bool)
+    return np.nan_to_num(share, nan=1.0) < params.lost_share * float(np.nanmedian(share))
+
+
+def _correspondences(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, rig: Rig, camera: int,
+                     params: SelfCalParams):
+    """Every 2D joint of ``camera``'s tracklets beside the 3D joint of each person-track (the other
+    cameras' triangulation under ``rig``) at the same instant.
+
+    Returns ``(pair, tracklet, X, uv)``: per correspondence its (tracklet, group) pairing id, the
+    tracklet, (m, 3) metres and (m, 2) undistorted px.
+    """
+    C = len(rig)
+    others = [[k for k in g if index.camera[k] != camera] for g in groups]
+    problem, _, _ = person_frames(index, others, offsets, C, max(sum(len(t.frames) for t in index.tracklets), 1))
+    if not len(problem):
+        return (np.zeros(0, np.int64),) * 2 + (np.zeros((0, 3)), np.zeros((0, 2)))
+    X, _ = triangulate_problem(rig, problem.obs_px, problem.obs_conf)
+    row = {(int(g), int(f)): i for i, (g, f) in enumerate(zip(problem.group, problem.frame))}
+    G = len(groups)
+    pairs, tracks, pts, img = [], [], [], []
+    for k in np.flatnonzero(index.camera == camera):
+        tr = index.tracklets[k]
+        uv = index.poses[camera].uv[tr.poses]  # (m, J, 2)
+        ref = tr.frames + int(offsets[camera])
+        for g in range(G):
+            hit = [(i, row[(g, f)]) for i, f in enumerate(ref.tolist()) if (g, f) in row]
+            if len(hit) < params.min_overlap_samples:
+                continue
+            a, b = np.array(hit).T
+            P, q = X[b].reshape(-1, 3), uv[a].reshape(-1, 2)
+            ok = np.all(np.isfinite(P), axis=1) & np.all(np.isfinite(q), axis=1)
+            if ok.sum() < 6:
+                continue
+            pairs.append(np.full(int(ok.sum()), int(k) * G + g))
+            tracks.append(np.full(int(ok.sum()), int(k)))
+            pts.append(P[ok])
+            img.append(q[ok])
+    if not pairs:
+        return (np.zeros(0, np.int64),) * 2 + (np.zeros((0, 3)), np.zeros((0, 2)))
+    return np.concatenate(pairs), np.concatenate(tracks), np.concatenate(pts), np.concatenate(img)
+
+
+def _errors(cam: Camera, X: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """(m,) px between ``cam``'s projections of ``X`` (m, 3) and ``uv`` (m, 2); inf behind it."""
+    Xc = X @ cam.R.T + cam.t
+    with np.errstate(invalid="ignore", divide="ignore"):
+        xy = Xc[:, :2] / np.where(Xc[:, 2:] > 1e-6, Xc[:, 2:], np.nan)
+    return np.nan_to_num(np.linalg.norm(xy @ cam.K[:2, :2].T + cam.K[:2, 2] - uv, axis=1), nan=np.inf)
+
+
+def _explained(cam: Camera, pair: np.ndarray, track: np.ndarray, X: np.ndarray, uv: np.ndarray, length: np.ndarray,
+               gate_px: float) -> tuple[float, np.ndarray]:
+    """How many of the camera's tracklet poses ``cam`` explains: the summed lengths of the tracklets
+    with a person-track whose joints it projects within ``gate_px`` of theirs (median over their
+    correspondences, ``pair`` sorted); and (m,) bool, the correspondences of those pairings."""
+    keys, med, _ = group_medians(pair, _errors(cam, X, uv))
+    good = keys[med <= gate_px]
+    tracks = np.unique(track[np.searchsorted(pair, good)]) if len(good) else np.zeros(0, np.int64)
+    return float(length[tracks].sum()), np.isin(pair, good)
+
+
+def resect_camera(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, rig: Rig, start: Camera,
+                  camera: int, params: SelfCalParams) -> tuple[Camera | None, float, float]:
+    """A new pose for ``camera`` (K as ``start``'s) from the people the other cameras of ``rig`` see.
+
+    Each pairing of one of its tracklets with one person-track (groups without ``camera``'s
+    tracklets, triangulated per frame under ``rig``) gives a pose by PnP with RANSAC; the pose that
+    explains the most of its tracklet poses (:func:`_explained`, gate ``resect_gate`` x the
+    camera's median pose size) wins.
+
+    Returns ``(camera or None, poses explained by it, poses explained by the current camera)``;
+    None when no pose explains more than the current one does.
+    """
+    pair, track, X, uv = _correspondences(index, groups, offsets, rig, camera, params)
+    current = Camera(rig[camera].name, start.K, rig[camera].R, rig[camera].t, start.dist, start.size, start.fisheye,
+                     rig[camera].time_offset_frames)
+    if not len(pair):
+        return None, 0.0, 0.0
+    order = np.argsort(pair, kind="stable")
+    pair, track, X, uv = pair[order], track[order], X[order], uv[order]
+    length = np.array([len(t.poses) for t in index.tracklets], dtype=float)
+    size = float(index.median_pose_size[camera])
+    gate = params.resect_gate * size
+    now, _ = _explained(current, pair, track, X, uv, length, gate)
+    best, best_score, best_pairs = None, now, None
+    starts = np.flatnonzero(np.r_[True, pair[1:] != pair[:-1]])
+    ends = np.r_[starts[1:], len(pair)]
+    for s, e in zip(starts, ends):
+        if e - s < 12:
+            continue
+        ok, rvec, tvec, inliers = cv2.solvePnPRansac(X[s:e].astype(np.float64), uv[s:e].astype(np.float64), start.K,
+                                                     None, iterationsCount=100, reprojectionError=gate,
+                                                     flags=cv2.SOLVEPNP_EPNP)
+        if not ok or inliers is None or len(inliers) < 0.5 * (e - s):
+            continue
+        R, _ = cv2.Rodrigues(rvec)
+        cand = Camera(current.name, start.K, R, tvec.ravel(), start.dist, start.size, start.fisheye,
+                      current.time_offset_frames)
+        score, which = _explained(cand, pair, track, X, uv, length, gate)
+        if score > best_score:
+            best, best_score, best_pairs = cand, score, which
+    if best is None:
+        return None, best_score, now
+    # Refined (Levenberg-Marquardt) on the correspondences of every pairing it explains: one
+    # pairing's EPnP is off by most of a degree.
+    use = best_pairs & (_errors(best, X, uv) <= 2.0 * gate)
+    rvec, tvec = cv2.Rodrigues(best.R)[0], best.t.reshape(3, 1).astype(np.float64)
+    rvec, tvec = cv2.solvePnPRefineLM(X[use].astype(np.float64), uv[use].astype(np.float64), start.K, None, rvec, tvec)
+    R, _ = cv2.Rodrigues(rvec)
+    refined = Camera(best.name, start.K, R, tvec.ravel(), start.dist, start.size, start.fisheye,
+                     best.time_offset_frames)
+    score, _ = _explained(refined, pair, track, X, uv, length, gate)
+    return (refined, score, now) if score >= best_score else (best, best_score, now)

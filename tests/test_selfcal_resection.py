@@ -1,0 +1,73 @@
+"""A camera the association lost, placed again from the people the other cameras see
+(skeletrack.selfcal.resection). Seeded, small scenes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from skeletrack.camera import Camera, Rig
+from skeletrack.selfcal import SelfCalParams, calibrate, rig_errors
+from skeletrack.selfcal.matching import tracklet_index
+from skeletrack.selfcal.report import rotation_angle_deg, tracklet_people
+from skeletrack.selfcal.resection import grouped_share, lost_cameras, resect_camera
+from skeletrack.synthetic import make_scene, rotation_about
+
+
+@pytest.fixture(scope="module")
+def lab():
+    """A lab scene, its tracklets and the true grouping of them (one group per person)."""
+    scene = make_scene("lab", seed=0, frames=120)
+    params = SelfCalParams()
+    index = tracklet_index(scene.detections, params)
+    people = tracklet_people(index, scene.truth.per_frame)
+    groups = [np.flatnonzero(people == p).tolist() for p in np.unique(people) if p >= 0]
+    return scene, params, index, groups
+
+
+def test_grouped_share_and_lost_cameras(lab):
+    scene, params, index, groups = lab
+    share = grouped_share(index, groups)
+    assert np.all(share > 0.9)
+    assert not lost_cameras(index, groups, params).any()
+    # Camera 2 keeps only its shortest tracklet in a group: the association lost it.
+    mine = [k for g in groups for k in g if index.camera[k] == 2]
+    keep = min(mine, key=lambda k: len(index.tracklets[k].poses))
+    fewer = [[k for k in g if index.camera[k] != 2 or k == keep] for g in groups]
+    assert grouped_share(index, fewer)[2] < 0.3
+    np.testing.assert_array_equal(lost_cameras(index, fewer, params), [False, False, True, False, False])
+
+
+def test_resection_places_a_camera_from_the_others_people(lab):
+    scene, params, index, groups = lab
+    truth = scene.truth.rig
+    cam = truth[2]
+    R = cam.R @ rotation_about(np.array([0.3, 1.0, 0.2]), np.deg2rad(20.0))
+    wrong = Camera(cam.name, cam.K, R, cam.t + np.array([0.8, -0.5, 0.3]), cam.dist, cam.size, cam.fisheye)
+    rig = Rig([wrong if c == 2 else truth[c] for c in range(len(truth))])
+    found, score, before = resect_camera(index, groups, np.zeros(len(truth), np.int64), rig, cam, 2, params)
+    assert found is not None and score > 3 * before
+    assert rotation_angle_deg(found.R, cam.R) < 0.2
+    assert np.linalg.norm(found.center - cam.center) < 0.02
+    # Its true pose explains its tracklets at least as well: nothing better to find there.
+    again, _, _ = resect_camera(index, groups, np.zeros(len(truth), np.int64), truth, cam, 2, params)
+    if again is not None:
+        assert rotation_angle_deg(again.R, cam.R) < 0.5
+
+
+def test_calibrate_places_the_camera_its_first_round_lost_again():
+    # Every camera 50 cm off: the first round matches cam_03's tracklets to the wrong person, and
+    # without resection the adjustment fits cam_03 to them (44 deg and 42 % focal off; held-out
+    # reprojection 67 -> 5.8 px, so the "no worse" rule cannot tell).
+    scene = make_scene("lab", seed=1, frames=150, translation_error_m=0.5)
+    result = calibrate(scene.detections)
+    e = rig_errors(result.rig, scene.truth.rig)
+    assert e["rotation_deg"].max() < 0.5 and e["centre_m"].max() < 0.05
+    assert any("cam_03" in n and "placed again by resection" in n for n in result.notes)
+
+
+def test_lost_share_is_validated():
+    with pytest.raises(ValueError, match="lost_share"):
+        SelfCalParams(lost_share=1.0)
+    with pytest.raises(ValueError, match="resect_gate"):
+        SelfCalParams(resect_gate=0.0)
