@@ -18,7 +18,8 @@ under ``--seed-count`` independent draws of the detector's noise (``noise_seed``
 people, cameras, occlusion and detector errors unchanged): each camera centre's RMS error over the
 draws against the adjustment's std, i.e. whether that std is the spread of the errors.
 ``6s-lab``, ``6s-pitch``: criterion 6's levels over ``--seed-count`` seeds (``--curve-frames``), calibrate only:
-how many seeds hold at each level.
+how many seeds hold at each level, and for each seed that does not, its camera errors, status,
+held-out reprojection before and after, and notes (a silent failure is one whose reprojection fell).
 
 Usage::
 
@@ -359,6 +360,7 @@ def breakdown_table(preset: str, frames: int, count: int, first: int = 0, params
                 try:
                     res = calibrate(scene.detections, params)
                     cells.append({"seed": seed, **camera_errors(res.rig, scene.truth.rig), "status": res.status,
+                                  "reproj_before_px": res.reproj_before_px, "reproj_after_px": res.reproj_after_px,
                                   "notes": list(res.notes)})
                 except Exception as exc:  # a failure is a cell of the table, not the end of the run
                     cells.append({"seed": seed, "rot_max_deg": float("nan"), "centre_max_cm": float("nan"),
@@ -367,6 +369,12 @@ def breakdown_table(preset: str, frames: int, count: int, first: int = 0, params
             label = f"{v:g} deg" if kind == "rotation" else f"{100 * v:g} cm"
             print(f"{label:>8s}: holds for {len(holds)} of {count}; rot max per seed "
                   f"{[round(c['rot_max_deg'], 2) for c in cells]} deg", flush=True)
+            for c in cells:
+                if c in holds or "reproj_after_px" not in c:
+                    continue
+                print(f"          seed {c['seed']}: {c['rot_max_deg']:.2f} deg, {c['centre_max_cm']:.1f} cm, focal "
+                      f"{c['focal_max_pct']:.1f} %; {c['status']}, held-out reprojection {c['reproj_before_px']:.1f} -> "
+                      f"{c['reproj_after_px']:.1f} px" + (f"; notes: {'; '.join(c['notes'])}" if c["notes"] else ""))
             out["rows"].append({"kind": kind, "level": v, "cells": cells, "holds": len(holds)})
     return out
 
