@@ -216,3 +216,51 @@ def test_selfcal_pages_cite_existing_tests():
         test = page(name).split("\n## Test\n", 1)[1]
         cited = set(re.findall(r"`(test_\w+)`", test))
         assert cited and cited <= here, f"factors/{name}.md cites {sorted(cited - here)} (missing) or none"
+
+
+def test_gauge_free_std_survives_a_joint_one_view_cannot_fix():
+    # Three cameras round 20 joints, and one more joint seen by one camera only: eliminating it
+    # from the data factors alone is indeterminate (GTSAM raises), the weak joint priors mend it.
+    Ksq = np.array([[1100.0, 0.0, 950.0], [0.0, 1100.0, 530.0], [0.0, 0.0, 1.0]])
+    cams = []
+    for i, a in enumerate(np.deg2rad([0.0, 110.0, 230.0])):
+        eye = gtsam.Point3(5.0 * np.cos(a), 5.0 * np.sin(a), 2.0)
+        pose = gtsam.PinholeCameraCal3_S2.Lookat(eye, gtsam.Point3(0, 0, 1), gtsam.Point3(0, 0, 1),
+                                                 gtsam.Cal3_S2(1100.0, 1100.0, 0.0, 950.0, 530.0)).pose()
+        Rcw = np.asarray(pose.rotation().matrix()).T
+        cams.append(Camera(f"c{i}", Ksq, Rcw, -Rcw @ np.asarray(eye)))
+    rig = Rig(cams)
+    X = np.random.default_rng(0).uniform([-0.5, -0.5, 0.2], [0.5, 0.5, 1.8], (21, 3))
+    obs = np.stack([cam.project(X) for cam in cams], axis=1)[None]  # (1, 21, 3, 2)
+    seen = np.ones((1, 21, 3), bool)
+    seen[0, 20, 1:] = False
+    keys = np.arange(21).reshape(1, 21)
+    graph = gtsam.NonlinearFactorGraph()
+    add_camera_reprojection_factors(graph, obs, np.full((1, 21, 3), 2.0), seen, keys,
+                                    [square_calibration(Ksq)] * 3, np.zeros(3, bool), huber_k=1.345)
+    values = gtsam.Values()
+    for c, cam in enumerate(cams):
+        values.insert(pose_key(c), gtsam_pose(cam))
+    for k in range(21):
+        values.insertPoint3(k, X[k])
+    order = gtsam.Ordering()
+    for k in range(21):
+        order.push_back(k)
+    with pytest.raises(RuntimeError, match="ndetermina"):
+        graph.linearize(values).eliminatePartialSequential(order)
+    std = bundle.gauge_free_std(graph, values, rig, np.zeros(3, bool), keys.ravel())
+    assert np.all(np.isfinite(std["rotation_deg"])) and np.all(np.isfinite(std["centre_m"]))
+    # The same joints without the lone one: the weak priors change nothing measurable.
+    graph2 = gtsam.NonlinearFactorGraph()
+    seen2 = seen.copy()
+    seen2[0, 20] = False
+    add_camera_reprojection_factors(graph2, obs, np.full((1, 21, 3), 2.0), seen2, keys,
+                                    [square_calibration(Ksq)] * 3, np.zeros(3, bool), huber_k=1.345)
+    values2 = gtsam.Values()
+    for c, cam in enumerate(cams):
+        values2.insert(pose_key(c), gtsam_pose(cam))
+    for k in range(20):
+        values2.insertPoint3(k, X[k])
+    ref = bundle.gauge_free_std(graph2, values2, rig, np.zeros(3, bool), np.arange(20))
+    np.testing.assert_allclose(std["centre_m"], ref["centre_m"], rtol=1e-3)
+    np.testing.assert_allclose(std["rotation_deg"], ref["rotation_deg"], rtol=1e-3)

@@ -390,6 +390,37 @@ def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarra
     return out
 
 
+POINT_REGULARISER_M = 100.0
+"""Sigma of the weak prior on every joint when the joints' elimination is indeterminate, metres."""
+
+
+def _reduced_camera_system(data, values, point_keys: np.ndarray):
+    """The data factors linearised at ``values`` with the joints ``point_keys`` eliminated: a
+    Gaussian factor graph over the cameras' variables.
+
+    A joint that its views barely fix (near-parallel rays, or one view left after the robust kernel
+    and the misfits) makes the elimination indeterminate (GTSAM raises); then every joint gets a
+    prior of ``POINT_REGULARISER_M`` (100 m) at its value, which fixes it without constraining a
+    camera measurably (information 1e-4 per m^2 against about 1e3 from a view).
+    """
+    pts = gtsam.Ordering()
+    keys = [int(k) for k in np.asarray(point_keys).tolist()]
+    for k in keys:
+        pts.push_back(k)
+    try:
+        return data.linearize(values).eliminatePartialSequential(pts)[1]
+    except RuntimeError as exc:
+        if "ndeterminant" not in str(exc) and "ndeterminate" not in str(exc):
+            raise
+    graph = gtsam.NonlinearFactorGraph()
+    graph.push_back(data)
+    model = gtsam.noiseModel.Isotropic.Sigma(3, POINT_REGULARISER_M)
+    for k in keys:
+        graph.add(gtsam.PriorFactorPoint3(k, values.atPoint3(k), model))
+    log.debug("joints' elimination indeterminate: weak priors (%g m) on the %d joints", POINT_REGULARISER_M, len(keys))
+    return graph.linearize(values).eliminatePartialSequential(pts)[1]
+
+
 def gauge_free_std(data, values, rig: Rig, free_focal: np.ndarray, point_keys: np.ndarray,
                    _cameras: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Standard deviations of the camera parameters that the data alone fixes, the gauge removed.
@@ -410,11 +441,7 @@ def gauge_free_std(data, values, rig: Rig, free_focal: np.ndarray, point_keys: n
     dict with (C,) arrays ``rotation_deg``, ``centre_m``, ``focal`` (relative, NaN when fixed).
     """
     C = len(rig)
-    gfg = data.linearize(values)
-    pts = gtsam.Ordering()
-    for k in np.asarray(point_keys).tolist():
-        pts.push_back(int(k))
-    _, reduced = gfg.eliminatePartialSequential(pts)
+    reduced = _reduced_camera_system(data, values, point_keys)
     have = set(reduced.keys())
     seen = np.array([pose_key(c) in have for c in range(C)])
     if seen.sum() < 2:
