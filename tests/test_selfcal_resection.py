@@ -64,9 +64,12 @@ def test_calibrate_places_the_camera_its_first_round_lost_again():
     e = rig_errors(result.rig, scene.truth.rig)
     assert e["rotation_deg"].max() < 0.5 and e["centre_m"].max() < 0.05
     assert any("cam_03" in n and "placed again by resection" in n for n in result.notes)
+    off = calibrate(scene.detections, SelfCalParams(lost_share=0.0))  # resection off: the silent failure
+    assert rig_errors(off.rig, scene.truth.rig)["rotation_deg"].max() > 10.0 and off.status == "refined"
 
 
 def test_lost_share_is_validated():
+    assert SelfCalParams(lost_share=0.0).lost_share == 0.0  # never
     with pytest.raises(ValueError, match="lost_share"):
         SelfCalParams(lost_share=1.0)
     with pytest.raises(ValueError, match="resect_gate"):

@@ -128,7 +128,7 @@ class SelfCalParams:
         After a round, a camera whose share of tracked poses in a person-track is below this times
         the median camera's has been lost by the association (its few matches likely wrong): it is
         placed again by resection from the people the other cameras see
-        (:mod:`.resection`), once, when a round is left to associate it.
+        (:mod:`.resection`), once, when a round is left to associate it. 0: never.
     resect_gate : float
         A resected pose explains a tracklet whose joints it projects within this share of the
         camera's median pose size of a person-track's (median over their shared frames).
@@ -223,7 +223,7 @@ class SelfCalParams:
             if f.name in whole or f.name in ("kernel", "first_round"):
                 continue
             v = getattr(self, f.name)
-            zero_ok = f.name in ("min_confidence", "bone_sigma_m")
+            zero_ok = f.name in ("min_confidence", "bone_sigma_m", "lost_share")
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or v < 0 or (v == 0 and not zero_ok):
                 raise ValueError(f"SelfCalParams.{f.name} must be a finite number > 0; got {v!r}")
