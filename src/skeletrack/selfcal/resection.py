@@ -2,14 +2,14 @@
 
 When the first round matches a camera's tracklets to the wrong people (its start far off, few
 people in its view), the bundle adjustment fits that camera to the wrong matches: its views
-explain a single wrong person-track well enough, while the rest of its tracklets stay unmatched
-(lab, 150 frames, every camera 50 cm off, seed 1: one camera's grouped share 27 % against the
-others' 98-100 %, and it ends 44 deg and 42 % focal off, while the held-out reprojection falls
-from 67 to 5.8 px). :func:`lost_cameras` finds such a camera by that share; :func:`resect_camera`
-places it again from the joints the other cameras triangulate: one PnP (RANSAC) per pairing of
-one of its tracklets with one person-track, kept if it explains more of its tracklets than its
-current pose does. The next round then associates it under the ray costs like any other camera.
-"""
+explain a single wrong person-track well enough, while the rest of its tracklets stay unmatched.
+Lab, 150 frames, every camera 50 cm off, seed 1, without resection: the run ends with a camera
+44 deg and a focal length 42 % off while the held-out reprojection falls from 67 to 5.8 px
+(``benchmarks/selfcal.py --only 6s-lab --param lost_share=0``). :func:`lost_cameras` finds such a
+camera by its small share of grouped poses; :func:`resect_camera` places it again from the joints
+the other cameras triangulate: one PnP (RANSAC) per pairing of one of its tracklets with one
+person-track, kept if it explains more of its tracklets than its current pose does. The next
+round then associates it under the ray costs like any other camera."""
 
 from __future__ import annotations
 
@@ -42,8 +42,8 @@ def grouped_share(index: TrackletIndex, groups: list[list[int]]) -> np.ndarray:
 
 def lost_cameras(index: TrackletIndex, groups: list[list[int]], params: SelfCalParams) -> np.ndarray:
     """(C,) bool: cameras whose grouped share (:func:`grouped_share`) is below ``lost_share`` times
-    the median camera's. A camera that sees people nobody else sees has a low share too, but it
-    then has no well-grouped peers to be compared with only when most cameras are like it."""
+    the median camera's. A camera that sees people no other camera sees has a low share too;
+    :func:`resect_camera` then finds no pose that explains more of its tracklets, and it keeps its own."""
     share = grouped_share(index, groups)
     if not np.isfinite(share).any():
         return np.zeros(len(share), dtype=bool)
