@@ -232,35 +232,33 @@ def test_gauge_free_std_survives_a_joint_one_view_cannot_fix():
     rig = Rig(cams)
     X = np.random.default_rng(0).uniform([-0.5, -0.5, 0.2], [0.5, 0.5, 1.8], (21, 3))
     obs = np.stack([cam.project(X) for cam in cams], axis=1)[None]  # (1, 21, 3, 2)
+
+    def data(seen):
+        """The reprojection factors of the seen views, and values at the truth (joints with a view)."""
+        graph = gtsam.NonlinearFactorGraph()
+        add_camera_reprojection_factors(graph, obs, np.full((1, 21, 3), 2.0), seen, np.arange(21).reshape(1, 21),
+                                        [square_calibration(Ksq)] * 3, np.zeros(3, bool), huber_k=1.345)
+        values = gtsam.Values()
+        for c, cam in enumerate(cams):
+            values.insert(pose_key(c), gtsam_pose(cam))
+        joints = np.flatnonzero(seen[0].any(axis=1))
+        for k in joints.tolist():
+            values.insertPoint3(k, X[k])
+        return graph, values, joints
+
     seen = np.ones((1, 21, 3), bool)
     seen[0, 20, 1:] = False
-    keys = np.arange(21).reshape(1, 21)
-    graph = gtsam.NonlinearFactorGraph()
-    add_camera_reprojection_factors(graph, obs, np.full((1, 21, 3), 2.0), seen, keys,
-                                    [square_calibration(Ksq)] * 3, np.zeros(3, bool), huber_k=1.345)
-    values = gtsam.Values()
-    for c, cam in enumerate(cams):
-        values.insert(pose_key(c), gtsam_pose(cam))
-    for k in range(21):
-        values.insertPoint3(k, X[k])
+    graph, values, joints = data(seen)
     order = gtsam.Ordering()
-    for k in range(21):
+    for k in joints.tolist():
         order.push_back(k)
     with pytest.raises(RuntimeError, match="ndetermina"):
         graph.linearize(values).eliminatePartialSequential(order)
-    std = bundle.gauge_free_std(graph, values, rig, np.zeros(3, bool), keys.ravel())
+    std = bundle.gauge_free_std(graph, values, rig, np.zeros(3, bool), joints)
     assert np.all(np.isfinite(std["rotation_deg"])) and np.all(np.isfinite(std["centre_m"]))
     # The same joints without the lone one: the weak priors change nothing measurable.
-    graph2 = gtsam.NonlinearFactorGraph()
-    seen2 = seen.copy()
-    seen2[0, 20] = False
-    add_camera_reprojection_factors(graph2, obs, np.full((1, 21, 3), 2.0), seen2, keys,
-                                    [square_calibration(Ksq)] * 3, np.zeros(3, bool), huber_k=1.345)
-    values2 = gtsam.Values()
-    for c, cam in enumerate(cams):
-        values2.insert(pose_key(c), gtsam_pose(cam))
-    for k in range(20):
-        values2.insertPoint3(k, X[k])
-    ref = bundle.gauge_free_std(graph2, values2, rig, np.zeros(3, bool), np.arange(20))
+    seen[0, 20] = False
+    graph, values, joints = data(seen)
+    ref = bundle.gauge_free_std(graph, values, rig, np.zeros(3, bool), joints)
     np.testing.assert_allclose(std["centre_m"], ref["centre_m"], rtol=1e-3)
     np.testing.assert_allclose(std["rotation_deg"], ref["rotation_deg"], rtol=1e-3)

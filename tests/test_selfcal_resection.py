@@ -74,3 +74,14 @@ def test_lost_share_is_validated():
         SelfCalParams(lost_share=1.0)
     with pytest.raises(ValueError, match="resect_gate"):
         SelfCalParams(resect_gate=0.0)
+
+
+def test_a_camera_still_lost_at_the_end_is_warned_about(monkeypatch, caplog):
+    from skeletrack.selfcal import calibration as calibrate_module
+
+    monkeypatch.setattr(calibrate_module, "resect_camera", lambda *a, **k: (None, 0.0, 0.0))  # finds nothing
+    scene = make_scene("lab", seed=1, frames=150, translation_error_m=0.5)
+    with caplog.at_level("WARNING", logger="skeletrack.selfcal.calibration"):
+        result = calibrate(scene.detections)
+    assert any(n.startswith("cam_03: the association grouped only") for n in result.notes)
+    assert any("cam_03" in r.getMessage() and "rests on few matches" in r.getMessage() for r in caplog.records)
