@@ -176,6 +176,34 @@ def test_bundle_adjustment_started_from_its_own_joints_stays_there():
     assert moved["rotation_deg"].max() < 0.05 and moved["centre_m"].max() < 0.005, moved
 
 
+def test_a_focal_length_through_zero_is_held_and_the_adjustment_rerun(monkeypatch):
+    # (The lab from 2 m off, 100 frames, seed 7, drove one to -533 px, and Camera refused it.)
+    import gtsam
+
+    from skeletrack.selfcal import calibration as calibration_module
+    from skeletrack.selfcal.bundle import bundle_adjust
+    from skeletrack.selfcal.matching import person_frames, tracklet_index
+    from skeletrack.selfcal.report import tracklet_people
+
+    scene = make_scene("lab", seed=1, frames=60, rotation_error_deg=1.0, translation_error_m=0.05)
+    params = SelfCalParams()
+    index = tracklet_index(scene.detections, params)
+    people = tracklet_people(index, scene.truth.per_frame)
+    groups = [list(np.flatnonzero(people == p)) for p in np.unique(people)]
+    C = len(scene.rig)
+    problem, _, _ = person_frames(index, groups, np.zeros(C, np.int64), C, 150)
+    bones = scene.detections.skeleton.bone_array
+    free = np.array([True, False, True, True, True])
+    monkeypatch.setattr(gtsam.Cal3Bundler, "fx", lambda self: -533.0)  # every free focal through zero
+    ba = bundle_adjust(problem, scene.rig, scene.rig, bones, params, free_focal=free, hold_pose=np.zeros(C, bool))
+    np.testing.assert_array_equal(ba.focal_held, free)
+    np.testing.assert_array_equal(ba.rig.focal_px, scene.rig.focal_px)  # held at the start
+    assert rig_errors(ba.rig, scene.truth.rig)["rotation_deg"].max() < 0.5  # the rerun refined the poses
+    notes: list[str] = []
+    calibration_module._hold_runaway(ba, free, scene.rig, notes)
+    assert not free.any() and len(notes) == 4 and "went through zero" in notes[0]
+
+
 def test_calibrate_finds_time_offsets():
     scene = make_scene("lab", seed=2, frames=120, rotation_error_deg=0.5, translation_error_m=0.03,
                        time_offset_max_frames=6)

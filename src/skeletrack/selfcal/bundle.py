@@ -139,6 +139,8 @@ class BundleResult:
     seconds : float
     points_m : (n_used, J, 3) float64, the refined joints of the used rows, metres (NaN: not a
         variable).
+    focal_held : (C,) bool, cameras whose free focal length LM drove to zero or below: held at
+        their start in this adjustment, which was run again.
     """
 
     rig: Rig
@@ -149,6 +151,7 @@ class BundleResult:
     points: int
     seconds: float = 0.0
     points_m: np.ndarray | None = None
+    focal_held: np.ndarray | None = None
     # What gauge_free_std needs, kept for a call after the last round.
     _data: object = field(default=None, repr=False)
     _values: object = field(default=None, repr=False)
@@ -376,6 +379,16 @@ def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarra
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, lm)
     e0 = graph.error(values)
     result = opt.optimize()
+    # A focal length through zero is no camera (the lab from 2 m off, 100 frames, seed 7: -533 px):
+    # held at its start, and the adjustment again.
+    ran = np.array([bool(free_focal[c]) and not result.atCal3Bundler(calibration_key(c)).fx() > 0 for c in range(C)])
+    if ran.any():
+        log.info("bundle adjustment: the focal length of %s went through zero: held at its start",
+                 ", ".join(start.names[c] for c in np.flatnonzero(ran)))
+        out = bundle_adjust(problem, rig, start, bones, params, free_focal=np.asarray(free_focal, bool) & ~ran,
+                            hold_pose=hold_pose, init_points=init_points)
+        out.focal_held = out.focal_held | ran
+        return out
     cams = [camera_from_gtsam(s, result.atPose3(pose_key(c)),
                               result.atCal3Bundler(calibration_key(c)).fx() if free_focal[c] else None)
             for c, s in enumerate(start)]
@@ -383,8 +396,8 @@ def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarra
     points = np.full((n, J, 3), np.nan)
     points[present] = [result.atPoint3(int(k)) for k in keys[present].tolist()]
     out = BundleResult(refined, float(e0), float(graph.error(result)), int(opt.iterations()), nf, int(present.sum()),
-                       time.perf_counter() - t0, points, data, result, np.asarray(free_focal, bool).copy(),
-                       keys[present])
+                       time.perf_counter() - t0, points, np.zeros(C, dtype=bool), data, result,
+                       np.asarray(free_focal, bool).copy(), keys[present])
     log.debug("bundle adjustment: %d points, %d reprojection factors, error %.4g -> %.4g in %d iterations, %.2f s",
               out.points, nf, out.initial_error, out.final_error, out.iterations, out.seconds)
     return out

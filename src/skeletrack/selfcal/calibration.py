@@ -155,6 +155,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
                                                 f"round {r + 1}", warm)
         timings["bundle"] = timings.get("bundle", 0.0) + clock() - t1
         rig = ba.rig
+        _hold_runaway(ba, free, start, notes)
         if r + 1 < params.max_rounds:  # a round is left to associate a camera placed again
             t1 = clock()
             rig, found = _place_lost(index, groups, d, rig, start, params, resected, notes)
@@ -182,6 +183,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         ba = bundle_adjust(problem, reset, start, bones, params, free_focal=free, hold_pose=hold)
         timings["bundle"] += clock() - t1
         rig = ba.rig
+        _hold_runaway(ba, free, start, notes)
     still = lost_cameras(index, groups, params)
     if still.any():
         share = grouped_share(index, groups)
@@ -319,6 +321,15 @@ def _adjust(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, 
     log.info("%s: %d person-tracks, %d person-frames; bundle error %.4g -> %.4g", label, len(groups),
              int(problem.use.sum()), ba.initial_error, ba.final_error)
     return ba, problem, held_out, groups
+
+
+def _hold_runaway(ba, free: np.ndarray, start: Rig, notes: list[str]) -> None:
+    """Cameras whose focal length the adjustment ``ba`` had to hold (it went through zero) stay
+    held from now on (``free`` updated in place), with a note."""
+    for c in np.flatnonzero(ba.focal_held & free):
+        notes.append(f"{start.names[c]}: its focal length went through zero in the adjustment (a wrong "
+                     "association, or a start far off): held at its start")
+        free[c] = False
 
 
 def _place_lost(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, rig: Rig, start: Rig,
