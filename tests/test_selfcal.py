@@ -149,19 +149,26 @@ def test_calibrate_recovers_a_perturbed_rig():
     assert "refined" in result.format()
 
 
-def test_bundle_adjustment_started_from_its_own_joints_stays_there():
-    # The rounds after the first start their person-frames from the last adjustment's joints.
-    from skeletrack.selfcal.bundle import bundle_adjust
+def _true_problem(scene, params: SelfCalParams, budget: int = 150):
+    """The bundle adjustment's person-frames of ``scene`` under the true grouping of its tracklets."""
     from skeletrack.selfcal.matching import person_frames, tracklet_index
     from skeletrack.selfcal.report import tracklet_people
 
-    scene = make_scene("lab", seed=1, frames=60, rotation_error_deg=1.5, translation_error_m=0.08)
-    params = SelfCalParams()
     index = tracklet_index(scene.detections, params)
     people = tracklet_people(index, scene.truth.per_frame)
     groups = [list(np.flatnonzero(people == p)) for p in np.unique(people)]
     C = len(scene.rig)
-    problem, _, _ = person_frames(index, groups, np.zeros(C, np.int64), C, 150)
+    return person_frames(index, groups, np.zeros(C, np.int64), C, budget)[0]
+
+
+def test_bundle_adjustment_started_from_its_own_joints_stays_there():
+    # The rounds after the first start their person-frames from the last adjustment's joints.
+    from skeletrack.selfcal.bundle import bundle_adjust
+
+    scene = make_scene("lab", seed=1, frames=60, rotation_error_deg=1.5, translation_error_m=0.08)
+    params = SelfCalParams()
+    C = len(scene.rig)
+    problem = _true_problem(scene, params)
     kw = dict(free_focal=np.zeros(C, bool), hold_pose=np.zeros(C, bool))
     bones = scene.detections.skeleton.bone_array
     cold = bundle_adjust(problem, scene.rig, scene.rig, bones, params, **kw)
@@ -182,16 +189,11 @@ def test_a_focal_length_through_zero_is_held_and_the_adjustment_rerun(monkeypatc
 
     from skeletrack.selfcal import calibration as calibration_module
     from skeletrack.selfcal.bundle import bundle_adjust
-    from skeletrack.selfcal.matching import person_frames, tracklet_index
-    from skeletrack.selfcal.report import tracklet_people
 
     scene = make_scene("lab", seed=1, frames=60, rotation_error_deg=1.0, translation_error_m=0.05)
     params = SelfCalParams()
-    index = tracklet_index(scene.detections, params)
-    people = tracklet_people(index, scene.truth.per_frame)
-    groups = [list(np.flatnonzero(people == p)) for p in np.unique(people)]
     C = len(scene.rig)
-    problem, _, _ = person_frames(index, groups, np.zeros(C, np.int64), C, 150)
+    problem = _true_problem(scene, params)
     bones = scene.detections.skeleton.bone_array
     free = np.array([True, False, True, True, True])
     monkeypatch.setattr(gtsam.Cal3Bundler, "fx", lambda self: -533.0)  # every free focal through zero
