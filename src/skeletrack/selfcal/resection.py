@@ -61,8 +61,9 @@ def _correspondences(index: TrackletIndex, groups: list[list[int]], offsets: np.
     C = len(rig)
     others = [[k for k in g if index.camera[k] != camera] for g in groups]
     problem, _, _ = person_frames(index, others, offsets, C, max(sum(len(t.frames) for t in index.tracklets), 1))
+    none = (np.zeros(0, np.int64),) * 2 + (np.zeros((0, 3)), np.zeros((0, 2)))
     if not len(problem):
-        return (np.zeros(0, np.int64),) * 2 + (np.zeros((0, 3)), np.zeros((0, 2)))
+        return none
     X, _ = triangulate_problem(rig, problem.obs_px, problem.obs_conf)
     row = {(int(g), int(f)): i for i, (g, f) in enumerate(zip(problem.group, problem.frame))}
     G = len(groups)
@@ -85,16 +86,13 @@ def _correspondences(index: TrackletIndex, groups: list[list[int]], offsets: np.
             pts.append(P[ok])
             img.append(q[ok])
     if not pairs:
-        return (np.zeros(0, np.int64),) * 2 + (np.zeros((0, 3)), np.zeros((0, 2)))
+        return none
     return np.concatenate(pairs), np.concatenate(tracks), np.concatenate(pts), np.concatenate(img)
 
 
 def _errors(cam: Camera, X: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """(m,) px between ``cam``'s projections of ``X`` (m, 3) and ``uv`` (m, 2); inf behind it."""
-    Xc = X @ cam.R.T + cam.t
-    with np.errstate(invalid="ignore", divide="ignore"):
-        xy = Xc[:, :2] / np.where(Xc[:, 2:] > 1e-6, Xc[:, 2:], np.nan)
-    return np.nan_to_num(np.linalg.norm(xy @ cam.K[:2, :2].T + cam.K[:2, 2] - uv, axis=1), nan=np.inf)
+    """(m,) px between ``cam``'s undistorted projections of ``X`` (m, 3) and ``uv`` (m, 2); inf behind it."""
+    return np.nan_to_num(np.linalg.norm(cam.project(X, distort=False) - uv, axis=1), nan=np.inf)
 
 
 def _explained(cam: Camera, pair: np.ndarray, track: np.ndarray, X: np.ndarray, uv: np.ndarray, length: np.ndarray,
@@ -121,8 +119,7 @@ def resect_camera(index: TrackletIndex, groups: list[list[int]], offsets: np.nda
     None when no pose explains more than the current one does.
     """
     pair, track, X, uv = _correspondences(index, groups, offsets, rig, camera, params)
-    current = Camera(rig[camera].name, start.K, rig[camera].R, rig[camera].t, start.dist, start.size, start.fisheye,
-                     rig[camera].time_offset_frames)
+    current = start.with_pose(rig[camera].R, rig[camera].t)  # K as at the start
     if not len(pair):
         return None, 0.0, 0.0
     order = np.argsort(pair, kind="stable")
@@ -143,8 +140,7 @@ def resect_camera(index: TrackletIndex, groups: list[list[int]], offsets: np.nda
         if not ok or inliers is None or len(inliers) < 0.5 * (e - s):
             continue
         R, _ = cv2.Rodrigues(rvec)
-        cand = Camera(current.name, start.K, R, tvec.ravel(), start.dist, start.size, start.fisheye,
-                      current.time_offset_frames)
+        cand = start.with_pose(R, tvec.ravel())
         score, which = _explained(cand, pair, track, X, uv, length, gate)
         if score > best_score:
             best, best_score, best_pairs = cand, score, which
@@ -156,7 +152,6 @@ def resect_camera(index: TrackletIndex, groups: list[list[int]], offsets: np.nda
     rvec, tvec = cv2.Rodrigues(best.R)[0], best.t.reshape(3, 1).astype(np.float64)
     rvec, tvec = cv2.solvePnPRefineLM(X[use].astype(np.float64), uv[use].astype(np.float64), start.K, None, rvec, tvec)
     R, _ = cv2.Rodrigues(rvec)
-    refined = Camera(best.name, start.K, R, tvec.ravel(), start.dist, start.size, start.fisheye,
-                     best.time_offset_frames)
+    refined = start.with_pose(R, tvec.ravel())
     score, _ = _explained(refined, pair, track, X, uv, length, gate)
     return (refined, score, now) if score >= best_score else (best, best_score, now)
