@@ -218,37 +218,47 @@ def test_selfcal_pages_cite_existing_tests():
         assert cited and cited <= here, f"factors/{name}.md cites {sorted(cited - here)} (missing) or none"
 
 
-def test_gauge_free_std_survives_a_joint_one_view_cannot_fix():
-    # Three cameras round 20 joints, and one more joint seen by one camera only: eliminating it
-    # from the data factors alone is indeterminate (GTSAM raises), the weak joint priors mend it.
-    Ksq = np.array([[1100.0, 0.0, 950.0], [0.0, 1100.0, 530.0], [0.0, 0.0, 1.0]])
+RING_K = np.array([[1100.0, 0.0, 950.0], [0.0, 1100.0, 530.0], [0.0, 0.0, 1.0]])
+
+
+def ring_rig(degrees) -> Rig:
+    """Cameras 5 m round the origin at 2 m height, at the given angles, looking at (0, 0, 1)."""
     cams = []
-    for i, a in enumerate(np.deg2rad([0.0, 110.0, 230.0])):
+    for i, a in enumerate(np.deg2rad(degrees)):
         eye = gtsam.Point3(5.0 * np.cos(a), 5.0 * np.sin(a), 2.0)
         pose = gtsam.PinholeCameraCal3_S2.Lookat(eye, gtsam.Point3(0, 0, 1), gtsam.Point3(0, 0, 1),
                                                  gtsam.Cal3_S2(1100.0, 1100.0, 0.0, 950.0, 530.0)).pose()
         Rcw = np.asarray(pose.rotation().matrix()).T
-        cams.append(Camera(f"c{i}", Ksq, Rcw, -Rcw @ np.asarray(eye)))
-    rig = Rig(cams)
-    X = np.random.default_rng(0).uniform([-0.5, -0.5, 0.2], [0.5, 0.5, 1.8], (21, 3))
-    obs = np.stack([cam.project(X) for cam in cams], axis=1)[None]  # (1, 21, 3, 2)
+        cams.append(Camera(f"c{i}", RING_K, Rcw, -Rcw @ np.asarray(eye)))
+    return Rig(cams)
 
-    def data(seen):
-        """The reprojection factors of the seen views, and values at the truth (joints with a view)."""
-        graph = gtsam.NonlinearFactorGraph()
-        add_camera_reprojection_factors(graph, obs, np.full((1, 21, 3), 2.0), seen, np.arange(21).reshape(1, 21),
-                                        [square_calibration(Ksq)] * 3, np.zeros(3, bool), huber_k=1.345)
-        values = gtsam.Values()
-        for c, cam in enumerate(cams):
-            values.insert(pose_key(c), gtsam_pose(cam))
-        joints = np.flatnonzero(seen[0].any(axis=1))
-        for k in joints.tolist():
-            values.insertPoint3(k, X[k])
-        return graph, values, joints
+
+def reprojection_data(rig: Rig, X: np.ndarray, seen: np.ndarray):
+    """The reprojection factors of the views ``seen`` (1, J, C) of the joints X (J, 3), exact, and
+    values at the truth (the joints with a view)."""
+    C, J = len(rig), len(X)
+    obs = np.stack([cam.project(X) for cam in rig], axis=1)[None]  # (1, J, C, 2)
+    graph = gtsam.NonlinearFactorGraph()
+    add_camera_reprojection_factors(graph, obs, np.full((1, J, C), 2.0), seen, np.arange(J).reshape(1, J),
+                                    [square_calibration(RING_K)] * C, np.zeros(C, bool), huber_k=1.345)
+    values = gtsam.Values()
+    for c, cam in enumerate(rig):
+        values.insert(pose_key(c), gtsam_pose(cam))
+    joints = np.flatnonzero(seen[0].any(axis=1))
+    for k in joints.tolist():
+        values.insertPoint3(k, X[k])
+    return graph, values, joints
+
+
+def test_gauge_free_std_survives_a_joint_one_view_cannot_fix():
+    # Three cameras round 20 joints, and one more joint seen by one camera only: eliminating it
+    # from the data factors alone is indeterminate (GTSAM raises), the weak joint priors mend it.
+    rig = ring_rig([0.0, 110.0, 230.0])
+    X = np.random.default_rng(0).uniform([-0.5, -0.5, 0.2], [0.5, 0.5, 1.8], (21, 3))
 
     seen = np.ones((1, 21, 3), bool)
     seen[0, 20, 1:] = False
-    graph, values, joints = data(seen)
+    graph, values, joints = reprojection_data(rig, X, seen)
     order = gtsam.Ordering()
     for k in joints.tolist():
         order.push_back(k)
@@ -258,7 +268,41 @@ def test_gauge_free_std_survives_a_joint_one_view_cannot_fix():
     assert np.all(np.isfinite(std["rotation_deg"])) and np.all(np.isfinite(std["centre_m"]))
     # The same joints without the lone one: the weak priors change nothing measurable.
     seen[0, 20] = False
-    graph, values, joints = data(seen)
+    graph, values, joints = reprojection_data(rig, X, seen)
     ref = bundle.gauge_free_std(graph, values, rig, np.zeros(3, bool), joints)
     np.testing.assert_allclose(std["centre_m"], ref["centre_m"], rtol=1e-3)
     np.testing.assert_allclose(std["rotation_deg"], ref["rotation_deg"], rtol=1e-3)
+
+
+def test_camera_components_rank_the_parts_of_a_split_rig():
+    linked = np.zeros((6, 6), bool)
+    for a, b in ((0, 4), (1, 2), (2, 5), (1, 1)):
+        linked[a, b] = True
+    # {1, 2, 5} the most cameras, then {0, 4}; camera 3 has no view.
+    np.testing.assert_array_equal(bundle.camera_components(linked), [1, 0, 0, -1, 1, 0])
+    np.testing.assert_array_equal(bundle.camera_components(np.ones((3, 3), bool)), [0, 0, 0])
+    seen = np.zeros((2, 4, 3), bool)  # (person-frames, joints, cameras)
+    seen[0, 0, [0, 1]] = True
+    seen[1, 3, 2] = True
+    np.testing.assert_array_equal(bundle.shared_views(seen), [0, 0, 1])
+
+
+def test_gauge_free_std_of_a_split_rig():
+    # Five cameras: c0-c2 see 20 joints, c3 and c4 20 others; no joint links the two parts, so the
+    # pose of c3 and c4 relative to the others is unobservable (before, a pseudo-inverse gave it
+    # a std of a few cm), while c0-c2 keep the std they have on their own.
+    rig = ring_rig([0.0, 70.0, 140.0, 210.0, 280.0])
+    X = np.random.default_rng(1).uniform([-0.5, -0.5, 0.2], [0.5, 0.5, 1.8], (40, 3))
+    seen = np.zeros((1, 40, 5), bool)
+    seen[0, :20, :3] = True
+    seen[0, 20:, 3:] = True
+    graph, values, joints = reprojection_data(rig, X, seen)
+    std = bundle.gauge_free_std(graph, values, rig, np.zeros(5, bool), joints)
+    np.testing.assert_array_equal(std["component"], [0, 0, 0, 1, 1])
+    assert np.all(np.isinf(std["rotation_deg"][3:])) and np.all(np.isinf(std["centre_m"][3:]))
+    part = rig.subset(["c0", "c1", "c2"])
+    graph, values, joints = reprojection_data(part, X[:20], np.ones((1, 20, 3), bool))
+    alone = bundle.gauge_free_std(graph, values, part, np.zeros(3, bool), joints)
+    np.testing.assert_allclose(std["rotation_deg"][:3], alone["rotation_deg"], rtol=1e-6)
+    np.testing.assert_allclose(std["centre_m"][:3], alone["centre_m"], rtol=1e-6)
+    assert np.all(std["centre_m"][:3] < 0.1)  # finite: 4-6 cm from 20 joints at 2 px

@@ -85,3 +85,37 @@ def test_a_camera_still_lost_at_the_end_is_warned_about(monkeypatch, caplog):
         result = calibrate(scene.detections)
     assert any(n.startswith("cam_03: the association grouped only") for n in result.notes)
     assert any("cam_03" in r.getMessage() and "rests on few matches" in r.getMessage() for r in caplog.records)
+
+
+@pytest.fixture(scope="module")
+def split_scene():
+    # Every camera 2 m off, 150 frames: the first round leaves cam_04 and cam_05 in person-tracks
+    # of their own, which share no person-frame with cam_01 and cam_02 (cam_03 is lost). Before
+    # the split was looked for, the adjustment placed the two parts by the gauge priors alone
+    # (15.8 deg off at the end, the held-out reprojection 106 -> 6.6 px, as low as the truth's).
+    return make_scene("lab", seed=1, frames=150, translation_error_m=2.0)
+
+
+def test_calibrate_joins_a_rig_the_association_split(split_scene):
+    result = calibrate(split_scene.detections)
+    e = rig_errors(result.rig, split_scene.truth.rig)
+    assert e["rotation_deg"].max() < 0.5 and e["centre_m"].max() < 0.05
+    for name in ("cam_04", "cam_05"):
+        assert any(n.startswith(f"{name}: shares no person-frame with cam_01, cam_02") and "placed again" in n
+                   for n in result.notes)
+
+
+def test_a_rig_still_split_at_the_end_is_held_and_warned_about(split_scene, monkeypatch, caplog):
+    from skeletrack.selfcal import calibration as calibrate_module
+
+    monkeypatch.setattr(calibrate_module, "resect_camera", lambda *a, **k: (None, 0.0, 0.0))  # finds nothing
+    with caplog.at_level("WARNING", logger="skeletrack.selfcal.calibration"):
+        result = calibrate(split_scene.detections)
+    start = split_scene.detections.rig
+    for c, name in ((3, "cam_04"), (4, "cam_05")):
+        assert any(n.startswith(f"{name}: shares no person-frame with") and "held at its start" in n
+                   for n in result.notes)
+        assert any(r.getMessage().startswith(f"{name}: shares no person-frame") for r in caplog.records)
+        # Held at its start (here every camera ends held and the input is kept: nothing improved).
+        np.testing.assert_allclose(result.rig[c].R, start[c].R, atol=1e-5)
+        np.testing.assert_allclose(result.rig[c].center, start[c].center, atol=1e-4)

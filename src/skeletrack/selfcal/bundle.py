@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
 
 from ..camera import Camera, Rig
 from ..factors import FactorNoise, add_bone_factors, reprojection_sigmas, robust_model
@@ -43,7 +45,8 @@ from .tracklets import pixels_to_normalised
 __all__ = ["SELFCAL_FAMILIES", "BundleProblem", "BundleResult", "pose_key", "calibration_key", "gtsam_pose",
            "camera_from_gtsam", "square_calibration", "focal_calibration", "square_pixels",
            "add_camera_reprojection_factors", "add_camera_prior_factors",
-           "add_focal_prior_factors", "triangulate_problem", "bundle_adjust", "gauge_free_std"]
+           "add_focal_prior_factors", "triangulate_problem", "bundle_adjust", "camera_components", "shared_views",
+           "gauge_free_std"]
 
 log = logging.getLogger(__name__)
 
@@ -141,6 +144,9 @@ class BundleResult:
         variable).
     focal_held : (C,) bool, cameras whose free focal length LM drove to zero or below: held at
         their start in this adjustment, which was run again.
+    components : (C,) int, :func:`camera_components` of the cameras that share a person-frame of
+        the adjustment (0: the rig, the most cameras; 1, 2, ...: parts the association split off,
+        whose pose relative to the rig nothing in the adjustment fixes; -1: no view).
     """
 
     rig: Rig
@@ -152,6 +158,7 @@ class BundleResult:
     seconds: float = 0.0
     points_m: np.ndarray | None = None
     focal_held: np.ndarray | None = None
+    components: np.ndarray | None = None
     # What gauge_free_std needs, kept for a call after the last round.
     _data: object = field(default=None, repr=False)
     _values: object = field(default=None, repr=False)
@@ -396,7 +403,7 @@ def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarra
     points = np.full((n, J, 3), np.nan)
     points[present] = [result.atPoint3(int(k)) for k in keys[present].tolist()]
     out = BundleResult(refined, float(e0), float(graph.error(result)), int(opt.iterations()), nf, int(present.sum()),
-                       time.perf_counter() - t0, points, np.zeros(C, dtype=bool), data, result,
+                       time.perf_counter() - t0, points, np.zeros(C, dtype=bool), shared_views(seen), data, result,
                        np.asarray(free_focal, bool).copy(), keys[present])
     log.debug("bundle adjustment: %d points, %d reprojection factors, error %.4g -> %.4g in %d iterations, %.2f s",
               out.points, nf, out.initial_error, out.final_error, out.iterations, out.seconds)
@@ -434,8 +441,31 @@ def _reduced_camera_system(data, values, point_keys: np.ndarray):
     return graph.linearize(values).eliminatePartialSequential(pts)[1]
 
 
-def gauge_free_std(data, values, rig: Rig, free_focal: np.ndarray, point_keys: np.ndarray,
-                   _cameras: np.ndarray | None = None) -> dict[str, np.ndarray]:
+def camera_components(linked: np.ndarray) -> np.ndarray:
+    """(C,) int label of each camera's connected component in the (C, C) bool adjacency ``linked``
+    (cameras that share a person-frame): 0 for the component of the most cameras (the lowest
+    camera index among equals), 1, 2, ... for the others, -1 for a camera linked to nothing and
+    without a view of its own (``linked[c, c]`` False)."""
+    linked = np.asarray(linked, bool)
+    C = len(linked)
+    _, raw = connected_components(csr_matrix(linked | linked.T), directed=False)
+    has = linked.any(axis=1) | linked.any(axis=0)
+    sizes = {r: int(((raw == r) & has).sum()) for r in set(raw[has].tolist())}
+    ranked = sorted(sizes, key=lambda r: (-sizes[r], int(np.flatnonzero(raw == r)[0])))
+    out = np.full(C, -1, dtype=np.int64)
+    for i, r in enumerate(ranked):
+        out[(raw == r) & has] = i
+    return out
+
+
+def shared_views(seen: np.ndarray) -> np.ndarray:
+    """(C,) :func:`camera_components` of cameras with a view in the same person-frame, from the
+    (n, J, C) bool views of the adjustment's joints."""
+    views = np.asarray(seen, bool).any(axis=1).astype(np.int64)  # (n, C)
+    return camera_components(views.T @ views > 0)
+
+
+def gauge_free_std(data, values, rig: Rig, free_focal: np.ndarray, point_keys: np.ndarray) -> dict[str, np.ndarray]:
     """Standard deviations of the camera parameters that the data alone fixes, the gauge removed.
 
     The data factors (no priors) are linearised at ``values`` and the joints eliminated, leaving
@@ -447,79 +477,100 @@ def gauge_free_std(data, values, rig: Rig, free_focal: np.ndarray, point_keys: n
     focal lengths relative), so a parameter with a large standard deviation is one the images do
     not determine: one person standing still, two cameras' focal lengths.
 
-    A camera without any observation gets ``inf``.
+    Cameras that share no joint with the others (``Lambda`` block-diagonal: the association
+    split the rig, as in the lab from 2 m off, 150 frames, seed 1) form components, each with its
+    own similarity that no image fixes. The component of the most cameras is the rig; the pose
+    of a camera outside it is unobservable relative to the rig (``inf``; its focal length as its
+    own component fixes it). A camera without any observation gets ``inf`` throughout.
 
     Returns
     -------
-    dict with (C,) arrays ``rotation_deg``, ``centre_m``, ``focal`` (relative, NaN when fixed).
+    dict with (C,) arrays ``rotation_deg``, ``centre_m``, ``focal`` (relative, NaN when fixed),
+    and ``component`` (:func:`camera_components` of the cameras that share joints).
     """
     C = len(rig)
     reduced = _reduced_camera_system(data, values, point_keys)
     have = set(reduced.keys())
     seen = np.array([pose_key(c) in have for c in range(C)])
-    if seen.sum() < 2:
-        inf = np.full(C, np.inf)
-        return {"rotation_deg": inf, "centre_m": inf, "focal": np.where(free_focal, np.inf, np.nan)}
-    if not seen.all():  # a camera without any observation: unobservable; the others on their own
-        sub = np.flatnonzero(seen)
-        part = gauge_free_std(data, values, rig.subset([rig.names[c] for c in sub]), free_focal[sub], point_keys,
-                              _cameras=sub)
-        out = {k: np.full(C, np.inf) for k in ("rotation_deg", "centre_m")}
-        out["focal"] = np.where(free_focal, np.inf, np.nan)
-        for k in out:
-            out[k][sub] = part[k]
+    out = {"rotation_deg": np.full(C, np.inf), "centre_m": np.full(C, np.inf),
+           "focal": np.where(free_focal, np.inf, np.nan), "component": np.full(C, -1, dtype=np.int64)}
+    if not seen.any():
         return out
-    cams = np.arange(C) if _cameras is None else np.asarray(_cameras)
     order = gtsam.Ordering()
-    dims = []
-    for c in range(C):
-        order.push_back(pose_key(int(cams[c])))
+    dims = []  # (kind, camera, dimension) per variable, in the order's sequence
+    for c in np.flatnonzero(seen).tolist():
+        order.push_back(pose_key(c))
         dims.append(("pose", c, 6))
-    for c in range(C):
-        if free_focal[c] and calibration_key(int(cams[c])) in have:
-            order.push_back(calibration_key(int(cams[c])))
+    for c in np.flatnonzero(seen).tolist():
+        if free_focal[c] and calibration_key(c) in have:
+            order.push_back(calibration_key(c))
             dims.append(("cal", c, 3))
     H, _ = reduced.hessian(order)
     # Keep the pose dims and f; conditioning on the held k1, k2 = dropping their rows.
-    keep, scale, start = [], [], 0
-    centre = rig.centers.mean(axis=0)
-    radius = float(np.mean(np.linalg.norm(rig.centers - centre, axis=1))) or 1.0
+    keep, owner, start = [], [], 0
     for kind, c, d in dims:
-        if kind == "pose":
-            keep += list(range(start, start + 6))
-            scale += [1.0] * 3 + [1.0 / radius] * 3
-        else:
-            keep += [start]  # f; k1, k2 are held (conditioned on)
-            scale += [1.0 / rig[c].K[0, 0]]
+        idx = list(range(start, start + 6)) if kind == "pose" else [start]  # f; k1, k2 held
+        keep += idx
+        owner += [c] * len(idx)
         start += d
     H = H[np.ix_(keep, keep)]
+    owner = np.array(owner)
+    block = np.abs(H) > 0
+    linked = np.zeros((C, C), dtype=bool)  # cameras whose variables share a joint
+    for a in np.unique(owner).tolist():
+        for b in np.unique(owner).tolist():
+            linked[a, b] = bool(block[np.ix_(owner == a, owner == b)].any())
+    out["component"] = camera_components(linked)
+    for label in range(int(out["component"].max()) + 1):
+        cams = np.flatnonzero(out["component"] == label)
+        if len(cams) < 2:
+            continue  # one camera alone: nothing fixes it
+        sel = np.isin(owner, cams)
+        part = _component_std(H[np.ix_(sel, sel)], [(k, c) for k, c, _ in dims if c in set(cams.tolist())], rig, cams)
+        for key in ("rotation_deg", "centre_m", "focal"):
+            if key == "focal" or label == 0:
+                out[key][cams] = np.where(np.isnan(out[key][cams]), np.nan, part[key])
+    return out
+
+
+def _component_std(H: np.ndarray, dims: list[tuple[str, int]], rig: Rig, cams: np.ndarray) -> dict[str, np.ndarray]:
+    """:func:`gauge_free_std` of one component, the cameras ``cams``: ``H`` is the reduced system
+    over their poses (6 each, in ``cams``' order) and then their free focal lengths, ``dims`` its
+    variables as (kind, camera). Returns (len(cams),) arrays."""
+    sub = [rig[int(c)] for c in cams]
+    n = len(cams)
+    centre = np.mean([cam.center for cam in sub], axis=0)
+    radius = float(np.mean([np.linalg.norm(cam.center - centre) for cam in sub])) or 1.0
+    scale = []
+    for kind, c in dims:
+        scale += [1.0] * 3 + [1.0 / radius] * 3 if kind == "pose" else [1.0 / rig[c].K[0, 0]]
     D = np.array(scale)
     Hn = H / D[:, None] / D[None, :]
     # Similarity directions (rotation w, translation tau, log-scale l) in body-frame tangents.
-    G = np.zeros((len(keep), 7))
-    for c, cam in enumerate(rig):
+    G = np.zeros((len(D), 7))
+    for i, cam in enumerate(sub):
         Rwc, Cc = cam.R.T, cam.center
-        rows = slice(6 * c, 6 * c + 6)
         block = np.zeros((6, 7))
         block[:3, :3] = Rwc.T
         skew = np.array([[0, -Cc[2], Cc[1]], [Cc[2], 0, -Cc[0]], [-Cc[1], Cc[0], 0]])
         block[3:, :3] = Rwc.T @ (-skew)  # w x C = -[C]x w
         block[3:, 3:6] = Rwc.T
         block[3:, 6] = Rwc.T @ Cc
-        G[rows] = block
+        G[6 * i:6 * i + 6] = block
     Gn = G * D[:, None]
     u, _, _ = np.linalg.svd(Gn, full_matrices=True)
     Q = u[:, 7:]
     S = Q @ np.linalg.pinv(Q.T @ Hn @ Q, hermitian=True) @ Q.T
     S = S / D[:, None] / D[None, :]
-    rot, cen, foc = np.zeros(C), np.zeros(C), np.full(C, np.nan)
-    for c in range(C):
-        b = 6 * c
-        rot[c] = math.degrees(math.sqrt(max(np.linalg.eigvalsh(S[b:b + 3, b:b + 3]).max(), 0.0)))
-        cen[c] = math.sqrt(max(np.linalg.eigvalsh(S[b + 3:b + 6, b + 3:b + 6]).max(), 0.0))
-    i = 6 * C
-    for kind, c, _ in dims:
+    rot, cen, foc = np.zeros(n), np.zeros(n), np.full(n, np.nan)
+    for i in range(n):
+        b = 6 * i
+        rot[i] = math.degrees(math.sqrt(max(np.linalg.eigvalsh(S[b:b + 3, b:b + 3]).max(), 0.0)))
+        cen[i] = math.sqrt(max(np.linalg.eigvalsh(S[b + 3:b + 6, b + 3:b + 6]).max(), 0.0))
+    where = {int(c): i for i, c in enumerate(cams)}
+    k = 6 * n
+    for kind, c in dims:
         if kind == "cal":
-            foc[c] = math.sqrt(max(S[i, i], 0.0)) / rig[c].K[0, 0]
-            i += 1
+            foc[where[c]] = math.sqrt(max(S[k, k], 0.0)) / rig[c].K[0, 0]
+            k += 1
     return {"rotation_deg": rot, "centre_m": cen, "focal": foc}

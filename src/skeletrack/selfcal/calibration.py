@@ -158,7 +158,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         _hold_runaway(ba, free, start, notes)
         if r + 1 < params.max_rounds:  # a round is left to associate a camera placed again
             t1 = clock()
-            rig, found = _place_lost(index, groups, d, rig, start, params, resected, notes)
+            rig, found = _place_lost(index, groups, d, rig, start, params, ba.components, resected, notes)
             timings["resect"] = timings.get("resect", 0.0) + clock() - t1
             if found:  # the association starts afresh under the new rig
                 prev, seen = None, set()
@@ -172,6 +172,13 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     unobs_focal = free & (np.nan_to_num(std["focal"], nan=0.0) > params.max_focal_std)
     if unobs_pose.any() or unobs_focal.any():
         for c in np.flatnonzero(unobs_pose):
+            if std["component"][c] > 0:  # split off: its pose relative to the rig is unobservable
+                text = (f"{start.names[c]}: shares no person-frame with {_names(start, std['component'] == 0)} in "
+                        "the adjustment (the association split the rig): its pose relative to them is unobservable: "
+                        "held at its start")
+                log.warning("%s", text)
+                notes.append(text)
+                continue
             notes.append(f"{start.names[c]}: pose unobservable (gauge-free std {std['rotation_deg'][c]:.2f} deg, "
                          f"{100 * std['centre_m'][c]:.1f} cm): held at its start")
         for c in np.flatnonzero(unobs_focal):
@@ -333,30 +340,46 @@ def _hold_runaway(ba, free: np.ndarray, start: Rig, notes: list[str]) -> None:
 
 
 def _place_lost(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, rig: Rig, start: Rig,
-                params: SelfCalParams, done: set, notes: list[str]) -> tuple[Rig, bool]:
-    """Cameras the association lost (:func:`.resection.lost_cameras`), each placed again once by
-    :func:`.resection.resect_camera` (K as at the start), with a note. Returns the rig and whether
-    any camera moved. (A camera resection cannot place may still be found by the next round's
-    association; :func:`calibrate` warns about those still lost at the end.)"""
-    lost = [c for c in np.flatnonzero(lost_cameras(index, groups, params)).tolist() if c not in done]
+                params: SelfCalParams, components: np.ndarray, done: set, notes: list[str]) -> tuple[Rig, bool]:
+    """Cameras the association lost (:func:`.resection.lost_cameras`) or split off the rig (outside
+    the last adjustment's main component, ``components`` > 0: no person-frame shared with the rig,
+    so nothing fixed their pose relative to it), each placed again once by
+    :func:`.resection.resect_camera` (K as at the start; a split-off camera from the people the
+    rig's cameras see), with a note. Returns the rig and whether any camera moved. (A camera
+    resection cannot place may still be found by the next round's association; :func:`calibrate`
+    warns about those still lost or split off at the end.)"""
+    split = np.asarray(components) > 0
+    lost = [c for c in np.flatnonzero(lost_cameras(index, groups, params) | split).tolist() if c not in done]
     if not lost:
         return rig, False
     share = grouped_share(index, groups)
     median = float(np.nanmedian(share))
+    main = np.asarray(components) == 0
     cams, found = list(rig), False
     for c in lost:
         done.add(c)
-        cam, score, now = resect_camera(index, groups, offsets, rig, start[c], c, params)
-        what = (f"{rig.names[c]}: the association grouped {100 * share[c]:.0f} % of its tracked poses "
-                f"(median camera {100 * median:.0f} %)")
+        if split[c]:
+            cam, score, now = resect_camera(index, groups, offsets, rig, start[c], c, params, reference=main)
+            what = f"{rig.names[c]}: shares no person-frame with {_names(rig, main)} (the association split the rig)"
+            source = "the people those cameras see"
+        else:
+            cam, score, now = resect_camera(index, groups, offsets, rig, start[c], c, params)
+            what = (f"{rig.names[c]}: the association grouped {100 * share[c]:.0f} % of its tracked poses "
+                    f"(median camera {100 * median:.0f} %)")
+            source = "the people the other cameras see"
         if cam is None:
-            log.info("%s; resection from the other cameras' people found no better pose", what)
+            log.info("%s; resection from %s found no better pose", what, source)
             continue
         log.info("%s: placed again by resection (%d of its tracked poses explained, %d before)", what, score, now)
-        notes.append(f"{what}: placed again by resection from the people the other cameras see "
+        notes.append(f"{what}: placed again by resection from {source} "
                      f"({score:.0f} of its tracked poses explained, {now:.0f} before)")
         cams[c], found = cam, True
     return Rig(cams), found
+
+
+def _names(rig: Rig, which: np.ndarray) -> str:
+    """The names of the cameras ``which`` ((C,) bool), comma-separated."""
+    return ", ".join(rig.names[c] for c in np.flatnonzero(which))
 
 
 def _distance_to_people(points: np.ndarray, rig: Rig) -> np.ndarray:

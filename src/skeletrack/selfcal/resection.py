@@ -51,15 +51,18 @@ def lost_cameras(index: TrackletIndex, groups: list[list[int]], params: SelfCalP
 
 
 def _correspondences(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, rig: Rig, camera: int,
-                     params: SelfCalParams):
+                     params: SelfCalParams, reference: np.ndarray | None = None):
     """Every 2D joint of ``camera``'s tracklets beside the 3D joint of each person-track (the other
-    cameras' triangulation under ``rig``) at the same instant.
+    cameras' triangulation under ``rig``, only the ``reference`` cameras' when given: (C,) bool) at
+    the same instant.
 
     Returns ``(pair, tracklet, X, uv)``: per correspondence its (tracklet, group) pairing id, the
     tracklet, (m, 3) metres and (m, 2) undistorted px.
     """
     C = len(rig)
-    others = [[k for k in g if index.camera[k] != camera] for g in groups]
+    use = np.ones(C, dtype=bool) if reference is None else np.asarray(reference, bool).copy()
+    use[camera] = False
+    others = [[k for k in g if use[index.camera[k]]] for g in groups]
     problem, _, _ = person_frames(index, others, offsets, C, max(sum(len(t.frames) for t in index.tracklets), 1))
     none = (np.zeros(0, np.int64),) * 2 + (np.zeros((0, 3)), np.zeros((0, 2)))
     if not len(problem):
@@ -107,8 +110,10 @@ def _explained(cam: Camera, pair: np.ndarray, track: np.ndarray, X: np.ndarray, 
 
 
 def resect_camera(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, rig: Rig, start: Camera,
-                  camera: int, params: SelfCalParams) -> tuple[Camera | None, float, float]:
-    """A new pose for ``camera`` (K as ``start``'s) from the people the other cameras of ``rig`` see.
+                  camera: int, params: SelfCalParams, reference: np.ndarray | None = None
+                  ) -> tuple[Camera | None, float, float]:
+    """A new pose for ``camera`` (K as ``start``'s) from the people the other cameras of ``rig`` see
+    (only the ``reference`` cameras, (C,) bool, when given).
 
     Each pairing of one of its tracklets with one person-track (groups without ``camera``'s
     tracklets, triangulated per frame under ``rig``) gives a pose by PnP with RANSAC; the pose that
@@ -118,7 +123,7 @@ def resect_camera(index: TrackletIndex, groups: list[list[int]], offsets: np.nda
     Returns ``(camera or None, poses explained by it, poses explained by the current camera)``;
     None when no pose explains more than the current one does.
     """
-    pair, track, X, uv = _correspondences(index, groups, offsets, rig, camera, params)
+    pair, track, X, uv = _correspondences(index, groups, offsets, rig, camera, params, reference)
     current = start.with_pose(rig[camera].R, rig[camera].t)  # K as at the start
     if not len(pair):
         return None, 0.0, 0.0
