@@ -279,6 +279,7 @@ def test_associations_agree_within_the_tolerance():
     assert calibrate_module._agree(a, [[0, 1, 2], [3, 4]], 0.0)
     moved = [[0, 1], [2, 3, 4]]  # tracklet 2 changed person: 4 of 6 pairs differ
     assert not calibrate_module._agree(a, moved, 0.5) and calibrate_module._agree(a, moved, 0.7)
+    assert calibrate_module._change(a, moved) == pytest.approx(4 / 6)
 
 
 def test_params_are_validated():

@@ -163,8 +163,13 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
             if found:  # the association starts afresh under the new rig
                 prev, seen = None, set()
     if free.any() and not focal_on:
-        notes.append(f"the association did not settle within max_rounds = {params.max_rounds}: focal lengths not "
-                     "refined (held)")
+        if converged:  # back to an earlier round's grouping, never within focal_tolerance of the last
+            notes.append(f"the association alternated between groupings ({100 * _change(groups, prev):.0f} % of the "
+                         f"tracklet pairs differ; focal_tolerance {100 * params.focal_tolerance:.0f} %): focal "
+                         "lengths not refined (held)")
+        else:
+            notes.append(f"the association did not settle within max_rounds = {params.max_rounds}: focal lengths "
+                         "not refined (held)")
         free[:] = False
     std = ba.gauge_free_std()
     centre_bound = params.max_centre_std * _distance_to_people(ba.points_m, rig)
@@ -392,14 +397,19 @@ def _distance_to_people(points: np.ndarray, rig: Rig) -> np.ndarray:
     return np.linalg.norm(rig.centers - X.mean(axis=0), axis=1)
 
 
-def _agree(a: list[list[int]], b: list[list[int]], tolerance: float) -> bool:
-    """Two associations agree when the pairs of tracklets they put together differ by at most
-    ``tolerance`` of the pairs (a tracklet or two that flip between rounds do not keep it going)."""
+def _change(a: list[list[int]], b: list[list[int]]) -> float:
+    """Share of the pairs of tracklets that two associations put together which only one of them does."""
     def pairs(groups):
         return {(x, y) for g in groups for i, x in enumerate(g) for y in g[i + 1:]}
 
     pa, pb = pairs(a), pairs(b)
-    return len(pa ^ pb) <= tolerance * max(len(pa | pb), 1)
+    return len(pa ^ pb) / max(len(pa | pb), 1)
+
+
+def _agree(a: list[list[int]], b: list[list[int]], tolerance: float) -> bool:
+    """Two associations agree when the pairs of tracklets they put together differ by at most
+    ``tolerance`` of the pairs (a tracklet or two that flip between rounds do not keep it going)."""
+    return _change(a, b) <= tolerance
 
 
 def _misfits(problem: BundleProblem, rig: Rig, params: SelfCalParams) -> list[tuple[int, int]]:
