@@ -289,6 +289,8 @@ def test_params_are_validated():
         SelfCalParams(match_ratio=1.5)
     with pytest.raises(ValueError, match="kernel"):
         SelfCalParams(kernel="l2")
+    with pytest.raises(ValueError, match="first_kernel"):
+        SelfCalParams(first_kernel="l2")
     with pytest.raises(ValueError, match="prior_focal"):
         SelfCalParams(prior_focal=float("nan"))
     with pytest.raises(ValueError, match="min_rounds"):

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -151,8 +152,9 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         prev = groups
         rounds += 1
         t1 = clock()
-        ba, problem, held_out, groups = _adjust(index, groups, d, rig, start, bones, params, free & focal_on, hold,
-                                                f"round {r + 1}", warm)
+        ba, problem, held_out, groups = _adjust(index, groups, d, rig, start, bones,
+                                                replace(params, kernel=params.first_kernel) if r == 0 else params,
+                                                free & focal_on, hold, f"round {r + 1}", warm)
         timings["bundle"] = timings.get("bundle", 0.0) + clock() - t1
         rig = ba.rig
         _hold_runaway(ba, free, start, notes)
@@ -350,16 +352,20 @@ def _place_lost(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarr
     the last adjustment's main component, ``components`` > 0: no person-frame shared with the rig,
     so nothing fixed their pose relative to it), each placed again once by
     :func:`.resection.resect_camera` (K as at the start; a split-off camera from the people the
-    rig's cameras see), with a note. Returns the rig and whether any camera moved. (A camera
+    rig's cameras see, in a round in which none of those is lost itself), with a note. Returns the rig and whether any camera moved. (A camera
     resection cannot place may still be found by the next round's association; :func:`calibrate`
     warns about those still lost or split off at the end.)"""
-    split = np.asarray(components) > 0
-    lost = [c for c in np.flatnonzero(lost_cameras(index, groups, params) | split).tolist() if c not in done]
+    lost_now = lost_cameras(index, groups, params)
+    main = np.asarray(components) == 0
+    # Split-off cameras are placed from the main component's people, unless the association lost
+    # one of its cameras too (lab, 100 frames, 2 m off, seed 4: a main component of two cameras,
+    # one with 8 % of its poses grouped, placed the other three 74 deg off).
+    split = (np.asarray(components) > 0) & ~(lost_now & main).any()
+    lost = [c for c in np.flatnonzero(lost_now | split).tolist() if c not in done]
     if not lost:
         return rig, False
     share = grouped_share(index, groups)
     median = float(np.nanmedian(share))
-    main = np.asarray(components) == 0
     cams, found = list(rig), False
     for c in lost:
         done.add(c)

@@ -97,6 +97,11 @@ class SelfCalParams:
     kernel : str
         Robust kernel of the reprojection factors: ``"huber"`` or one of
         :class:`skeletrack.factors.FactorNoise`'s (at its own default threshold).
+    first_kernel : str
+        Robust kernel of the first round's adjustment (the later rounds use ``kernel``), with the
+        same choices. Its association comes from costs that cannot trust the starting extrinsics
+        and holds most of a run's wrong matches: a redescending kernel (``"tukey"``) leaves them
+        out, where Huber's, pulling on them linearly, bends the rig towards them.
     huber_k : float
         Huber threshold of the reprojection factors, in sigmas.
     bone_sigma_m : float
@@ -186,6 +191,7 @@ class SelfCalParams:
     reprojection_sigma_m: float = 0.02
     reprojection_min_px: float = 1.0
     kernel: str = "huber"
+    first_kernel: str = "huber"
     huber_k: float = 1.345
     bone_sigma_m: float = 0.02
     prior_rotation_deg: float = 10.0
@@ -215,12 +221,14 @@ class SelfCalParams:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ValueError(f"SelfCalParams.{name} must be a whole number >= {low}; got {v!r}")
-        if self.kernel not in ("huber", "cauchy", "tukey", "geman_mcclure"):
-            raise ValueError(f"SelfCalParams.kernel must be huber, cauchy, tukey or geman_mcclure; got {self.kernel!r}")
+        for name in ("kernel", "first_kernel"):
+            if getattr(self, name) not in ("huber", "cauchy", "tukey", "geman_mcclure"):
+                raise ValueError(f"SelfCalParams.{name} must be huber, cauchy, tukey or geman_mcclure; "
+                                 f"got {getattr(self, name)!r}")
         if self.first_round not in ("ground", "epipolar"):
             raise ValueError(f"SelfCalParams.first_round must be ground or epipolar; got {self.first_round!r}")
         for f in fields(self):
-            if f.name in whole or f.name in ("kernel", "first_round"):
+            if f.name in whole or f.name in ("kernel", "first_kernel", "first_round"):
                 continue
             v = getattr(self, f.name)
             zero_ok = f.name in ("min_confidence", "bone_sigma_m", "lost_share")
