@@ -352,15 +352,15 @@ def _place_lost(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarr
     the last adjustment's main component, ``components`` > 0: no person-frame shared with the rig,
     so nothing fixed their pose relative to it), each placed again once by
     :func:`.resection.resect_camera` (K as at the start; a split-off camera from the people the
-    rig's cameras see, in a round in which none of those is lost itself), with a note. Returns the rig and whether any camera moved. (A camera
-    resection cannot place may still be found by the next round's association; :func:`calibrate`
-    warns about those still lost or split off at the end.)"""
+    main component's cameras see, those not lost themselves), with a note. Returns the rig and
+    whether any camera moved. (A camera resection cannot place may still be found by the next
+    round's association; :func:`calibrate` warns about those still lost or split off at the end.)"""
     lost_now = lost_cameras(index, groups, params)
-    main = np.asarray(components) == 0
-    # Split-off cameras are placed from the main component's people, unless the association lost
-    # one of its cameras too (lab, 100 frames, 2 m off, seed 4: a main component of two cameras,
-    # one with 8 % of its poses grouped, placed the other three 74 deg off).
-    split = (np.asarray(components) > 0) & ~(lost_now & main).any()
+    # Split-off cameras are placed from the people of the main component's cameras that are not
+    # lost themselves, two at least (lab, 100 frames, 2 m off, seed 4: a main component of two
+    # cameras, one with 8 % of its poses grouped, placed the other three 74 deg off).
+    main = (np.asarray(components) == 0) & ~lost_now
+    split = (np.asarray(components) > 0) & (main.sum() >= 2)
     lost = [c for c in np.flatnonzero(lost_now | split).tolist() if c not in done]
     if not lost:
         return rig, False
@@ -371,8 +371,9 @@ def _place_lost(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarr
         done.add(c)
         if split[c]:
             cam, score, now = resect_camera(index, groups, offsets, rig, start[c], c, params, reference=main)
-            what = f"{rig.names[c]}: shares no person-frame with {_names(rig, main)} (the association split the rig)"
-            source = "the people those cameras see"
+            what = (f"{rig.names[c]}: shares no person-frame with {_names(rig, np.asarray(components) == 0)} "
+                    "(the association split the rig)")
+            source = f"the people {_names(rig, main)} see"
         else:
             cam, score, now = resect_camera(index, groups, offsets, rig, start[c], c, params)
             what = (f"{rig.names[c]}: the association grouped {100 * share[c]:.0f} % of its tracked poses "
