@@ -100,8 +100,10 @@ class SelfCalParams:
     first_kernel : str
         Robust kernel of the first round's adjustment (the later rounds use ``kernel``), with the
         same choices. Its association comes from costs that cannot trust the starting extrinsics
-        and holds most of a run's wrong matches: a redescending kernel (``"tukey"``) leaves them
-        out, where Huber's, pulling on them linearly, bends the rig towards them.
+        and holds most of a run's wrong matches, which Huber's kernel pulls on linearly. Tukey's
+        there is not the default: over the lab's 100-frame levels (``benchmarks/selfcal.py --only
+        6s-lab --curve-frames lab=100,pitch=250 --param first_kernel=tukey``) it recovered 8 deg
+        for 8 seeds of 8 (7 with Huber's) but 1 m for 3 (6 with Huber's).
     huber_k : float
         Huber threshold of the reprojection factors, in sigmas.
     bone_sigma_m : float
