@@ -9,7 +9,11 @@ Lab, 150 frames, every camera 50 cm off, seed 1, without resection: the run ends
 camera by its small share of grouped poses; :func:`resect_camera` places it again from the joints
 the other cameras triangulate: one PnP (RANSAC) per pairing of one of its tracklets with one
 person-track, kept if it explains more of its tracklets than its current pose does. The next
-round then associates it under the ray costs like any other camera."""
+round then associates it under the ray costs like any other camera.
+
+A camera in a part of the rig the association split off (no person-frame shared with the main
+part, :attr:`.bundle.BundleResult.components`) is placed the same way from the people of the
+main part's cameras only (``reference``)."""
 
 from __future__ import annotations
 
