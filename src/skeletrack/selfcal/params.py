@@ -103,7 +103,7 @@ class SelfCalParams:
         and holds most of a run's wrong matches, which Huber's kernel pulls on linearly. Tukey's
         there is not the default: over the lab's 100-frame levels (``benchmarks/selfcal.py --only
         6s-lab --curve-frames lab=100,pitch=250 --param first_kernel=tukey``) it recovered 8 deg
-        for 8 seeds of 8 (7 with Huber's) but 1 m for 3 (6 with Huber's).
+        for 8 seeds of 8 (7 with Huber's) but 1 m for 3 and 2 m for 5 (6 each with Huber's).
     huber_k : float
         Huber threshold of the reprojection factors, in sigmas.
     bone_sigma_m : float
