@@ -515,21 +515,17 @@ def gauge_free_std(data, values, rig: Rig, free_focal: np.ndarray, point_keys: n
         start += d
     H = H[np.ix_(keep, keep)]
     owner = np.array(owner)
-    block = np.abs(H) > 0
-    linked = np.zeros((C, C), dtype=bool)  # cameras whose variables share a joint
-    for a in np.unique(owner).tolist():
-        for b in np.unique(owner).tolist():
-            linked[a, b] = bool(block[np.ix_(owner == a, owner == b)].any())
-    out["component"] = camera_components(linked)
+    onehot = np.eye(C, dtype=np.int64)[owner]  # (variables, C)
+    out["component"] = camera_components(onehot.T @ (H != 0) @ onehot > 0)  # cameras sharing a joint
     for label in range(int(out["component"].max()) + 1):
         cams = np.flatnonzero(out["component"] == label)
         if len(cams) < 2:
             continue  # one camera alone: nothing fixes it
         sel = np.isin(owner, cams)
-        part = _component_std(H[np.ix_(sel, sel)], [(k, c) for k, c, _ in dims if c in set(cams.tolist())], rig, cams)
-        for key in ("rotation_deg", "centre_m", "focal"):
-            if key == "focal" or label == 0:
-                out[key][cams] = np.where(np.isnan(out[key][cams]), np.nan, part[key])
+        part = _component_std(H[np.ix_(sel, sel)], [(k, c) for k, c, _ in dims if c in cams], rig, cams)
+        if label == 0:  # the rig; the other components' poses stay unobservable relative to it
+            out["rotation_deg"][cams], out["centre_m"][cams] = part["rotation_deg"], part["centre_m"]
+        out["focal"][cams] = np.where(np.isnan(out["focal"][cams]), np.nan, part["focal"])  # fixed: NaN
     return out
 
 

@@ -356,11 +356,12 @@ def _place_lost(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarr
     whether any camera moved. (A camera resection cannot place may still be found by the next
     round's association; :func:`calibrate` warns about those still lost or split off at the end.)"""
     lost_now = lost_cameras(index, groups, params)
+    components = np.asarray(components)
     # Split-off cameras are placed from the people of the main component's cameras that are not
     # lost themselves, two at least (lab, 100 frames, 2 m off, seed 4: a main component of two
     # cameras, one with 8 % of its poses grouped, placed the other three 74 deg off).
-    main = (np.asarray(components) == 0) & ~lost_now
-    split = (np.asarray(components) > 0) & (main.sum() >= 2)
+    main = (components == 0) & ~lost_now
+    split = (components > 0) & (main.sum() >= 2)
     lost = [c for c in np.flatnonzero(lost_now | split).tolist() if c not in done]
     if not lost:
         return rig, False
@@ -371,7 +372,7 @@ def _place_lost(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarr
         done.add(c)
         if split[c]:
             cam, score, now = resect_camera(index, groups, offsets, rig, start[c], c, params, reference=main)
-            what = (f"{rig.names[c]}: shares no person-frame with {_names(rig, np.asarray(components) == 0)} "
+            what = (f"{rig.names[c]}: shares no person-frame with {_names(rig, components == 0)} "
                     "(the association split the rig)")
             source = f"the people {_names(rig, main)} see"
         else:
