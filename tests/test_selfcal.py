@@ -3,6 +3,7 @@ synthetic scenes' calibration error: seeded, small scenes."""
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 
 import numpy as np
@@ -231,6 +232,58 @@ def test_no_worse_rule_keeps_the_input(monkeypatch, caplog):
     assert any("did not lower" in r.message for r in caplog.records)
 
 
+
+def test_a_wandering_association_restarts_from_the_refined_rig_and_then_warns(monkeypatch, caplog):
+    scene = make_scene("lab", seed=1, frames=60, rotation_error_deg=1.0, translation_error_m=0.05)
+    real, calls = calibrate_module._rounds, []
+
+    def unsettled(index, skeleton, start, init, *args, **kwargs):  # every pass ends with the association wandering
+        calls.append(init)
+        return dataclasses.replace(real(index, skeleton, start, init, *args, **kwargs), converged=False, near=False)
+
+    monkeypatch.setattr(calibrate_module, "_rounds", unsettled)
+    with caplog.at_level(logging.WARNING, logger="skeletrack.selfcal"):
+        result = calibrate(scene.detections, fix_intrinsics=True)
+    assert len(calls) == 2 and calls[0] is scene.rig
+    # The restart begins where the first pass ended, not at the given rig.
+    assert rig_errors(calls[1], scene.truth.rig)["rotation_deg"].max() < 0.5 < \
+        rig_errors(scene.rig, scene.truth.rig)["rotation_deg"].max()
+    assert any("the rounds were run again from the refined rig" in n for n in result.notes)
+    assert any("after 1 restart(s) too" in r.message and "may be wrong" in r.message for r in caplog.records)
+    assert not result.converged and result.status == "refined"  # a warning, not a refusal
+
+    calls.clear()
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="skeletrack.selfcal"):
+        result = calibrate(scene.detections, SelfCalParams(restarts=0), fix_intrinsics=True)
+    assert len(calls) == 1 and not any("run again" in n for n in result.notes)
+    assert any(r.message.startswith("the association moved by more than focal_tolerance every round: ") for r in caplog.records)
+
+
+def test_a_restart_brings_back_a_run_that_did_not_settle():
+    # Lab, 100 frames, every camera 50 cm off, seed 1: four rounds leave the association moving and
+    # the rig 13.9 deg off (held-out reprojection 59.1 -> 6.8 px); the restart from that rig lands
+    # 0.09 deg / 1.5 cm from the truth.
+    scene = make_scene("lab", seed=1, frames=100, translation_error_m=0.5)
+    result = calibrate(scene.detections)
+    e = rig_errors(result.rig, scene.truth.rig)
+    assert e["rotation_deg"].max() < 0.5 and e["centre_m"].max() < 0.05
+    assert result.notes[0].startswith("the association did not settle within max_rounds = 4, moving by more than")
+    assert not any("may be wrong" in n for n in result.notes)
+
+
+def test_a_focal_length_moved_beyond_its_prior_is_warned_about(caplog):
+    # The given focal lengths 15 % off: refined, they move by more than prior_focal (10 %).
+    scene = make_scene("lab", seed=1, frames=60, rotation_error_deg=0.5, translation_error_m=0.02, focal_error=0.15)
+    with caplog.at_level(logging.WARNING, logger="skeletrack.selfcal"):
+        result = calibrate(scene.detections)
+    moved = result.rig.focal_px / scene.rig.focal_px - 1.0
+    warned = [n for n in result.notes if "its focal length moved by" in n]
+    assert result.status == "refined" and len(warned) == int((np.abs(moved) > 0.1).sum()) > 0
+    assert any("more than prior_focal (10 %)" in r.message for r in caplog.records)
+    quiet = calibrate(scene.detections, SelfCalParams(prior_focal=0.5))
+    assert not any("its focal length moved by" in n for n in quiet.notes)
+
 def test_one_person_standing_still_is_unobservable_and_held():
     scene = make_scene("lab", seed=0, frames=60, people=1, activity=(1.0, 0.0, 0.0), rotation_error_deg=1.0,
                        translation_error_m=0.05)
@@ -295,6 +348,8 @@ def test_params_are_validated():
         SelfCalParams(prior_focal=float("nan"))
     with pytest.raises(ValueError, match="min_rounds"):
         SelfCalParams(min_rounds=5, max_rounds=4)
+    with pytest.raises(ValueError, match="restarts"):
+        SelfCalParams(restarts=-1)
 
 
 # ----- synchronisation: consensus over camera pairs, offsets refined on the pixels -------------

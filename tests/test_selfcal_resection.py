@@ -110,7 +110,8 @@ def test_a_rig_still_split_at_the_end_is_held_and_warned_about(split_scene, monk
 
     monkeypatch.setattr(calibrate_module, "resect_camera", lambda *a, **k: (None, 0.0, 0.0))  # finds nothing
     with caplog.at_level("WARNING", logger="skeletrack.selfcal.calibration"):
-        result = calibrate(split_scene.detections)
+        # Without the restart, which from this unsettled run's rig joins the rig by itself.
+        result = calibrate(split_scene.detections, SelfCalParams(restarts=0))
     start = split_scene.detections.rig
     for c, name in ((3, "cam_04"), (4, "cam_05")):
         assert any(n.startswith(f"{name}: shares no person-frame with") and "held at its start" in n

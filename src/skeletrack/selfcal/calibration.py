@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -97,73 +97,27 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         notes.append("two cameras: their focal lengths are not observable from people (the optical axes "
                      "meet near the people, a degenerate configuration for two-view focal lengths): held")
     hold = np.zeros(C, dtype=bool)
-    offsets = np.array([c.time_offset_frames for c in start], dtype=float)
     bones = detections.skeleton.bone_array
-    rig, prev, ba, converged, rounds = start, None, None, False, 0
-    # The focal lengths join once the association agrees with the extrinsics: estimated from a
-    # wrong association they run away along the focal-distance ambiguity (the pitch: 50 %).
-    focal_on = False
-    groups: list[list[int]] = []
-    warm: dict = {}  # the joints of the person-frames adjusted so far (_adjust)
-    seen: set = set()  # the associations of the rounds since the focal lengths joined (or since the start)
-    resected: set = set()  # cameras placed again by resection (once each)
-    for r in range(params.max_rounds + 1):
-        t1 = clock()
-        if sync and r == 0:  # the tracklet scores, under the given rig
-            est, _ = estimate_offsets(index, rig, params)
-            lost = [start.names[c] for c in np.flatnonzero(~np.isfinite(est))]
-            if lost:
-                notes.append(f"no time offset found for {', '.join(lost)} (no person moving in view of it and "
-                             "another camera): 0 assumed")
-            offsets = np.where(np.isfinite(est), est, 0.0)
-            timings["sync"] = timings.get("sync", 0.0) + clock() - t1
-        elif sync:  # the reprojection error under the refined rig, with the last association
-            offsets, _ = refine_offsets(index, groups, rig, offsets, params, subframe=False)
-            timings["sync"] = timings.get("sync", 0.0) + clock() - t1
-        d = np.rint(offsets).astype(np.int64)
-        t1 = clock()
-        costs = tracklet_costs(index, rig, d, params)
-        if r == 0:
-            first, bounds = _first_round_costs(index, rig, d, costs, detections.skeleton, params)
-            groups, _ = cluster_tracklets(index, first, d, params, bounds)
-        else:
-            groups, _ = cluster_tracklets(index, costs, d, params)
-        timings["match"] = timings.get("match", 0.0) + clock() - t1
-        if not groups:
-            if ba is None:
-                raise InputError("nothing could be associated: no person followed in one camera matched one in "
-                                 "another (check that the cameras overlap and the calibration is roughly right)")
+    given_free = free.copy()
+    run = _rounds(index, detections.skeleton, start, start, bones, params, sync, free, notes, timings)
+    for _ in range(params.restarts):
+        if run.converged or run.near:
             break
-        state = frozenset(frozenset(g) for g in groups)
-        if prev is not None and free.any() and not focal_on and _agree(groups, prev, params.focal_tolerance):
-            focal_on = True  # the association has nearly settled: the focal lengths join
-            seen = set()
-            # ... in an adjustment started cold: from the joints of one with the focal lengths held,
-            # LM can fail to take a first step (lab criterion 2, seed 3, 1200 person-frames: 0
-            # iterations, the focal lengths left 3 % off).
-            warm.clear()
-        elif prev is not None and rounds >= params.min_rounds and (
-                _agree(groups, prev, params.association_tolerance) or state in seen):
-            converged = True  # settled, or back to an association of an earlier round (a tracklet or two flipping)
-            break
-        elif r == params.max_rounds:
-            break
-        seen.add(state)
-        prev = groups
-        rounds += 1
-        t1 = clock()
-        ba, problem, held_out, groups = _adjust(index, groups, d, rig, start, bones,
-                                                replace(params, kernel=params.first_kernel) if r == 0 else params,
-                                                free & focal_on, hold, f"round {r + 1}", warm)
-        timings["bundle"] = timings.get("bundle", 0.0) + clock() - t1
-        rig = ba.rig
-        _hold_runaway(ba, free, start, notes)
-        if r + 1 < params.max_rounds:  # a round is left to associate a camera placed again
-            t1 = clock()
-            rig, found = _place_lost(index, groups, d, rig, start, params, ba.components, resected, notes)
-            timings["resect"] = timings.get("resect", 0.0) + clock() - t1
-            if found:  # the association starts afresh under the new rig
-                prev, seen = None, set()
+        # Still moving after max_rounds, by more than focal_tolerance every round: from 100 frames of
+        # the lab 50 cm to 2 m off, 4 of the 5 runs that ended so were tens of degrees off (their
+        # first round matched several cameras to the wrong people), and the rounds run again from
+        # the refined rig, its floor and essential matrices refitted, bring 2 of them back
+        # (BENCHMARKS, "A restart"). The priors stay at the given rig.
+        text = (f"the association did not settle within max_rounds = {params.max_rounds}, moving by more than "
+                f"focal_tolerance ({100 * params.focal_tolerance:.0f} %) every round: the rounds were run again "
+                "from the refined rig")
+        log.info("%s", text)
+        notes.append(text)
+        free = given_free.copy()
+        run = _rounds(index, detections.skeleton, start, run.rig, bones, params, sync, free, notes, timings)
+    rig, ba, problem, held_out, groups = run.rig, run.ba, run.problem, run.held_out, run.groups
+    converged, rounds, focal_on, prev, offsets = run.converged, run.rounds, run.focal_on, run.prev, run.offsets
+    wandering = not (run.converged or run.near)
     if free.any() and not focal_on:
         if converged:  # back to an earlier round's grouping, never within focal_tolerance of the last
             notes.append(f"the association alternated between groupings ({100 * _change(groups, prev):.0f} % of the "
@@ -173,6 +127,12 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
             notes.append(f"the association did not settle within max_rounds = {params.max_rounds}: focal lengths "
                          "not refined (held)")
         free[:] = False
+    if wandering:
+        text = ("the association moved by more than focal_tolerance every round"
+                + (f", after {params.restarts} restart(s) too" if params.restarts else "")
+                + ": the refined calibration may be wrong (check how far each camera moved; a longer recording helps)")
+        log.warning("%s", text)
+        notes.append(text)
     std = ba.gauge_free_std()
     centre_bound = params.max_centre_std * _distance_to_people(ba.points_m, rig)
     unobs_pose = (std["rotation_deg"] > params.max_rotation_std_deg) | ~(std["centre_m"] <= centre_bound)
@@ -222,6 +182,14 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     improved = bool(after < (1.0 - params.min_improvement) * before)
     final_offsets = offsets if sync else np.array([c.time_offset_frames for c in start], dtype=float)
     if improved:
+        for c in np.flatnonzero(free):
+            moved = rig[c].focal_px / start[c].focal_px - 1.0
+            if abs(moved) > params.prior_focal:  # beyond the prior's sigma: rarely a camera, often a wrong match
+                text = (f"{start.names[c]}: its focal length moved by {100 * moved:+.0f} % from the given, more than "
+                        f"prior_focal ({100 * params.prior_focal:.0f} %): the association may be wrong; with a "
+                        "trusted focal length, fix the intrinsics")
+                log.warning("%s", text)
+                notes.append(text)
         out_rig = Rig(Camera(c.name, c.K, c.R, c.t, c.dist, c.size, c.fisheye, float(o))
                       for c, o in zip(rig, final_offsets))
     else:
@@ -246,10 +214,108 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     result = SelfCalResult(out_rig, final_offsets, tuple(reports), "refined" if improved else "not_improved",
                            not improved, before, after, rounds, converged, int(used.sum()),
                            int(np.unique(problem.group[used]).size),
-                           tuple(notes), timings)
+                           tuple(dict.fromkeys(notes)), timings)
     log.info("self-calibration %s in %.1f s: held-out reprojection %.2f -> %.2f px", result.status,
              timings["total"], before, after)
     return result
+
+
+@dataclass
+class _Run:
+    """The state the rounds of :func:`_rounds` end in."""
+
+    rig: Rig
+    ba: object
+    problem: BundleProblem
+    held_out: np.ndarray
+    groups: list
+    converged: bool
+    near: bool  # some round's association came within focal_tolerance of the previous round's
+    rounds: int
+    focal_on: bool
+    prev: list | None
+    offsets: np.ndarray
+
+
+def _rounds(index: TrackletIndex, skeleton: Skeleton, start: Rig, init: Rig, bones: np.ndarray, params: SelfCalParams,
+            sync: bool, free: np.ndarray, notes: list[str], timings: dict) -> _Run:
+    """Association and bundle adjustment in turn (steps 2-5 of the module's docstring), from the rig
+    ``init`` with the priors at ``start``, until the association settles or ``max_rounds``. ``free``
+    (cameras whose focal length may join), ``notes`` and ``timings`` are updated in place."""
+    clock = time.perf_counter
+    C = len(start)
+    hold = np.zeros(C, dtype=bool)
+    offsets = np.array([c.time_offset_frames for c in start], dtype=float)
+    rig, prev, ba, converged, rounds = init, None, None, False, 0
+    problem, held_out = None, None
+    near = False  # some round's association within focal_tolerance of the previous round's
+    # The focal lengths join once the association agrees with the extrinsics: estimated from a
+    # wrong association they run away along the focal-distance ambiguity (the pitch: 50 %).
+    focal_on = False
+    groups: list[list[int]] = []
+    warm: dict = {}  # the joints of the person-frames adjusted so far (_adjust)
+    seen: set = set()  # the associations of the rounds since the focal lengths joined (or since the start)
+    resected: set = set()  # cameras placed again by resection (once each)
+    for r in range(params.max_rounds + 1):
+        t1 = clock()
+        if sync and r == 0:  # the tracklet scores, under the given rig
+            est, _ = estimate_offsets(index, rig, params)
+            lost = [start.names[c] for c in np.flatnonzero(~np.isfinite(est))]
+            if lost:
+                notes.append(f"no time offset found for {', '.join(lost)} (no person moving in view of it and "
+                             "another camera): 0 assumed")
+            offsets = np.where(np.isfinite(est), est, 0.0)
+            timings["sync"] = timings.get("sync", 0.0) + clock() - t1
+        elif sync:  # the reprojection error under the refined rig, with the last association
+            offsets, _ = refine_offsets(index, groups, rig, offsets, params, subframe=False)
+            timings["sync"] = timings.get("sync", 0.0) + clock() - t1
+        d = np.rint(offsets).astype(np.int64)
+        t1 = clock()
+        costs = tracklet_costs(index, rig, d, params)
+        if r == 0:
+            first, bounds = _first_round_costs(index, rig, d, costs, skeleton, params)
+            groups, _ = cluster_tracklets(index, first, d, params, bounds)
+        else:
+            groups, _ = cluster_tracklets(index, costs, d, params)
+        timings["match"] = timings.get("match", 0.0) + clock() - t1
+        if not groups:
+            if ba is None:
+                raise InputError("nothing could be associated: no person followed in one camera matched one in "
+                                 "another (check that the cameras overlap and the calibration is roughly right)")
+            break
+        state = frozenset(frozenset(g) for g in groups)
+        close = prev is not None and _agree(groups, prev, params.focal_tolerance)
+        near |= close
+        if close and free.any() and not focal_on:
+            focal_on = True  # the association has nearly settled: the focal lengths join
+            seen = set()
+            # ... in an adjustment started cold: from the joints of one with the focal lengths held,
+            # LM can fail to take a first step (lab criterion 2, seed 3, 1200 person-frames: 0
+            # iterations, the focal lengths left 3 % off).
+            warm.clear()
+        elif prev is not None and rounds >= params.min_rounds and (
+                _agree(groups, prev, params.association_tolerance) or state in seen):
+            converged = True  # settled, or back to an association of an earlier round (a tracklet or two flipping)
+            break
+        elif r == params.max_rounds:
+            break
+        seen.add(state)
+        prev = groups
+        rounds += 1
+        t1 = clock()
+        ba, problem, held_out, groups = _adjust(index, groups, d, rig, start, bones,
+                                                replace(params, kernel=params.first_kernel) if r == 0 else params,
+                                                free & focal_on, hold, f"round {r + 1}", warm)
+        timings["bundle"] = timings.get("bundle", 0.0) + clock() - t1
+        rig = ba.rig
+        _hold_runaway(ba, free, start, notes)
+        if r + 1 < params.max_rounds:  # a round is left to associate a camera placed again
+            t1 = clock()
+            rig, found = _place_lost(index, groups, d, rig, start, params, ba.components, resected, notes)
+            timings["resect"] = timings.get("resect", 0.0) + clock() - t1
+            if found:  # the association starts afresh under the new rig
+                prev, seen = None, set()
+    return _Run(rig, ba, problem, held_out, groups, converged, near, rounds, focal_on, prev, offsets)
 
 
 def _first_round_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, costs: PairCosts, skeleton: Skeleton,

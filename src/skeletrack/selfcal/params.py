@@ -114,7 +114,10 @@ class SelfCalParams:
         what the images do not fix (the similarity of the whole rig) stays at the starting
         rig's mean position, orientation and scale.
     prior_focal : float
-        Relative sigma of the prior on each focal length at its starting value.
+        Relative sigma of the prior on each focal length at its starting value. A refined focal
+        length further than this from the given one gets a WARNING: from 100 frames of the lab
+        (8 deg and 2 m off) the runs whose focal lengths moved by 38 % and 55 % were tens of
+        degrees off, while the runs that came right moved them by 4 % at most, on Shelf too.
     misfit_factor, misfit_min_px : float
         After each bundle adjustment, a camera's views of a person-track whose median reprojection
         error exceeds both this many times the overall median and this many pixels are a wrong
@@ -147,6 +150,16 @@ class SelfCalParams:
     max_rounds : int
         Association and calibration alternate until the association no longer changes, at most
         this many times.
+    restarts : int
+        When the association has not settled after ``max_rounds`` and never came within
+        ``focal_tolerance`` of the previous round's (it wandered), the rounds are run again from the
+        refined rig (the first round's floor, ground homographies and essential matrices refitted
+        under it, the priors still at the given rig), at most this many times; still wandering, the
+        result is reported as possibly wrong (a WARNING). From 100 frames of the lab 50 cm to 2 m
+        off, 4 of the 5 runs that wandered were tens of degrees off, and one restart brought 2 of
+        them back (``benchmarks/selfcal.py --only 6s-lab --curve-frames lab=100,pitch=250``). An
+        association that came within ``focal_tolerance`` but not within ``association_tolerance``
+        (lab criterion 2, seed 0) is not restarted: its rig is right.
     lm_iterations : int
         Levenberg-Marquardt iterations per bundle adjustment, at most.
     lm_relative_tol : float
@@ -208,6 +221,7 @@ class SelfCalParams:
     resect_gate: float = 0.05
     min_rounds: int = 2
     max_rounds: int = 4
+    restarts: int = 1
     lm_iterations: int = 50
     lm_relative_tol: float = 1e-3
     max_rotation_std_deg: float = 0.3
@@ -217,8 +231,8 @@ class SelfCalParams:
     def __post_init__(self) -> None:
         whole = {"min_joints": 1, "max_gap_frames": 0, "min_tracklet_frames": 2, "cost_frame_step": 1,
                  "min_shared_joints": 1, "min_overlap_samples": 1, "max_offset_frames": 0, "ba_person_frames": 10,
-                 "min_rounds": 1, "max_rounds": 1, "lm_iterations": 1, "epipolar_iterations": 1, "ground_passes": 1,
-                 "floor_iterations": 1, "ground_min_tracklets": 1}
+                 "min_rounds": 1, "max_rounds": 1, "restarts": 0, "lm_iterations": 1, "epipolar_iterations": 1,
+                 "ground_passes": 1, "floor_iterations": 1, "ground_min_tracklets": 1}
         for name, low in whole.items():
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
