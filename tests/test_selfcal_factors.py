@@ -306,3 +306,24 @@ def test_gauge_free_std_of_a_split_rig():
     np.testing.assert_allclose(std["rotation_deg"][:3], alone["rotation_deg"], rtol=1e-6)
     np.testing.assert_allclose(std["centre_m"][:3], alone["centre_m"], rtol=1e-6)
     assert np.all(std["centre_m"][:3] < 0.1)  # finite: 4-6 cm from 20 joints at 2 px
+
+
+def test_cheirality_messages_leave_stdout_for_the_log(capfd, caplog):
+    # A free-focal reprojection factor evaluated at a joint behind its camera: GTSAM prints a
+    # CheiralityException line to C++'s stdout, which the context keeps off the terminal.
+    graph = gtsam.NonlinearFactorGraph()
+    model = gtsam.noiseModel.Isotropic.Sigma(2, 1.0)
+    graph.add(gtsam.GeneralSFMFactor2Cal3Bundler(np.array([10.0, 20.0]), model, pose_key(0), 7, calibration_key(0)))
+    values = gtsam.Values()
+    values.insert(pose_key(0), gtsam.Pose3())
+    values.insert(calibration_key(0), gtsam.Cal3Bundler(1000.0, 0.0, 0.0, 0.0, 0.0))
+    values.insertPoint3(7, np.array([0.0, 0.0, -3.0]))  # behind the camera
+    graph.error(values)
+    assert "CheiralityException" in capfd.readouterr().out  # what GTSAM does unguarded
+    with caplog.at_level("DEBUG", logger="skeletrack.selfcal.bundle"):
+        with bundle.cheirality_to_log():
+            graph.error(values)
+            print("other output", flush=True)
+    out = capfd.readouterr().out
+    assert "CheiralityException" not in out and "other output" in out  # the rest is passed on
+    assert any("behind their camera" in r.getMessage() for r in caplog.records)

@@ -24,10 +24,15 @@ Catalogue pages: ``factors/camera_reprojection.md``, ``factors/camera_prior.md``
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import math
+import os
+import sys
+import tempfile
 import time
 import warnings
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import gtsam
@@ -46,13 +51,50 @@ __all__ = ["SELFCAL_FAMILIES", "BundleProblem", "BundleResult", "pose_key", "cal
            "camera_from_gtsam", "square_calibration", "focal_calibration", "square_pixels",
            "add_camera_reprojection_factors", "add_camera_prior_factors",
            "add_focal_prior_factors", "triangulate_problem", "bundle_adjust", "camera_components", "shared_views",
-           "gauge_free_std"]
+           "gauge_free_std", "cheirality_to_log"]
 
 log = logging.getLogger(__name__)
 
 #: Factor families of the self-calibration graph, each documented in ``factors/<name>.md``
 #: (``bone`` is the refinement's family, reused).
 SELFCAL_FAMILIES = ("camera_reprojection", "camera_prior", "focal_prior")
+
+@contextmanager
+def cheirality_to_log():
+    """Keep GTSAM's cheirality messages off the process's standard output, as one DEBUG record.
+
+    ``GeneralSFMFactor2Cal3Bundler`` (the focal free) prints ``CheiralityException: Landmark ...
+    behind Camera ...`` to C++'s ``std::cout`` whenever it is evaluated at a joint behind its
+    camera (an iterate of a run far off: dozens of lines per adjustment on the lab from 2 m off),
+    and gives that view a zero residual. For the duration, file descriptor 1 goes to a temporary
+    file; those lines are counted and logged, anything else written meanwhile (by another thread)
+    is passed on to ``sys.stdout`` afterwards. Without a file descriptor 1 nothing is redirected.
+    """
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError, AttributeError):
+        yield
+        return
+    libc = ctypes.CDLL(None)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 1)
+        try:
+            yield
+        finally:
+            libc.fflush(None)  # C++'s stdout goes through C's buffer when it is a file
+            os.dup2(saved, 1)
+            os.close(saved)
+            tmp.seek(0)
+            lines = tmp.read().decode(errors="replace").splitlines(keepends=True)
+    other = [line for line in lines if not line.startswith("CheiralityException")]
+    if len(other) < len(lines):
+        log.debug("GTSAM: %d views evaluated at a joint behind their camera (CheiralityException)",
+                  len(lines) - len(other))
+    if other:
+        sys.stdout.write("".join(other))
+        sys.stdout.flush()
+
 
 #: Sigma of a prior that holds a parameter at its start (rad, m, px).
 HOLD_SIGMA = 1e-6
@@ -383,9 +425,11 @@ def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarra
         if free_focal[c]:
             order.push_back(calibration_key(c))
     lm.setOrdering(order)
-    opt = gtsam.LevenbergMarquardtOptimizer(graph, values, lm)
-    e0 = graph.error(values)
-    result = opt.optimize()
+    with cheirality_to_log():
+        opt = gtsam.LevenbergMarquardtOptimizer(graph, values, lm)
+        e0 = graph.error(values)
+        result = opt.optimize()
+        e1 = graph.error(result)
     # A focal length through zero is no camera (the lab from 2 m off, 100 frames, seed 7: -533 px):
     # held at its start, and the adjustment again.
     ran = np.array([bool(free_focal[c]) and not result.atCal3Bundler(calibration_key(c)).fx() > 0 for c in range(C)])
@@ -402,7 +446,7 @@ def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarra
     refined = Rig(cams)
     points = np.full((n, J, 3), np.nan)
     points[present] = [result.atPoint3(int(k)) for k in keys[present].tolist()]
-    out = BundleResult(refined, float(e0), float(graph.error(result)), int(opt.iterations()), nf, int(present.sum()),
+    out = BundleResult(refined, float(e0), float(e1), int(opt.iterations()), nf, int(present.sum()),
                        time.perf_counter() - t0, points, np.zeros(C, dtype=bool), shared_views(seen), data, result,
                        np.asarray(free_focal, bool).copy(), keys[present])
     log.debug("bundle adjustment: %d points, %d reprojection factors, error %.4g -> %.4g in %d iterations, %.2f s",
@@ -428,7 +472,9 @@ def _reduced_camera_system(data, values, point_keys: np.ndarray):
     for k in keys:
         pts.push_back(k)
     try:
-        return data.linearize(values).eliminatePartialSequential(pts)[1]
+        with cheirality_to_log():
+            linear = data.linearize(values)
+        return linear.eliminatePartialSequential(pts)[1]
     except RuntimeError as exc:
         if "ndeterminant" not in str(exc) and "ndeterminate" not in str(exc):
             raise
@@ -438,7 +484,9 @@ def _reduced_camera_system(data, values, point_keys: np.ndarray):
     for k in keys:
         graph.add(gtsam.PriorFactorPoint3(k, values.atPoint3(k), model))
     log.debug("joints' elimination indeterminate: weak priors (%g m) on the %d joints", POINT_REGULARISER_M, len(keys))
-    return graph.linearize(values).eliminatePartialSequential(pts)[1]
+    with cheirality_to_log():
+        linear = graph.linearize(values)
+    return linear.eliminatePartialSequential(pts)[1]
 
 
 def camera_components(linked: np.ndarray) -> np.ndarray:
