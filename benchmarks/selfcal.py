@@ -297,6 +297,16 @@ def shelf_case(data_dir, seed: int) -> dict:
               + f" | PCP {v['pcp_published_refined']:.2f}; held-out reprojection {own.reproj_before_px:.2f} -> "
               f"{own.reproj_after_px:.2f} px")
         print(line("  the two refined rigs against each other", None, v["moved_vs_own"], {}))
+        # How far the published calibration is from the rig the detections determine, against how
+        # well they determine it (the adjustment's gauge-free standard deviations).
+        own_e = rig_errors(own.rig, published)
+        v["published_refined_cameras"] = [
+            {"camera": c.name, "rot_deg": float(own_e["rotation_deg"][i]), "std_rot_deg": c.std_rotation_deg,
+             "centre_cm": 100 * float(own_e["centre_m"][i]), "std_centre_cm": 100 * c.std_centre_m}
+            for i, c in enumerate(own.cameras)]
+        print("  published refined itself, per camera: " + "; ".join(
+            f"{c['camera']} {c['rot_deg']:.3f} deg (std {c['std_rot_deg']:.3f}), {c['centre_cm']:.2f} cm "
+            f"(std {c['std_centre_cm']:.2f})" for c in v["published_refined_cameras"]))
         print(res.format())
     sys.stdout.flush()
     return out
