@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
-import sys
-from contextlib import contextmanager
 from pathlib import Path
 
 from ..errors import InputError
@@ -64,29 +61,7 @@ def refine_calibration(seq, sync: bool, fix_intrinsics: bool, output) -> "object
 
     if Path(output).suffix.lower() != ".toml":
         raise InputError(f"the refined calibration is written as TOML: the name must end in .toml; got {str(output)!r}")
-    with _quiet_native_stdout():  # GTSAM's C++ prints a line per rejected point behind a camera
-        result = calibrate(seq, sync=sync, fix_intrinsics=fix_intrinsics)
+    result = calibrate(seq, sync=sync, fix_intrinsics=fix_intrinsics)  # GTSAM's own prints go to the log
     write_calibration_toml(result.rig, output)
     return result
 
-
-@contextmanager
-def _quiet_native_stdout():
-    """Send what native code writes to file descriptor 1 to /dev/null meanwhile (Python's own
-    ``print`` is flushed before and after; nothing of this command prints meanwhile)."""
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):  # no real stdout (a notebook, a test capture)
-        yield
-        return
-    sys.stdout.flush()
-    saved = os.dup(fd)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, fd)
-        yield
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved, fd)
-        os.close(saved)
-        os.close(devnull)
