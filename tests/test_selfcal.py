@@ -235,11 +235,13 @@ def test_no_worse_rule_keeps_the_input(monkeypatch, caplog):
 
 def test_a_wandering_association_restarts_from_the_refined_rig_and_then_warns(monkeypatch, caplog):
     scene = make_scene("lab", seed=1, frames=60, rotation_error_deg=1.0, translation_error_m=0.05)
-    real, calls = calibrate_module._rounds, []
+    real, calls, rounds = calibrate_module._rounds, [], []
 
     def unsettled(index, skeleton, start, init, *args, **kwargs):  # every pass ends with the association wandering
         calls.append(init)
-        return dataclasses.replace(real(index, skeleton, start, init, *args, **kwargs), converged=False, near=False)
+        run = real(index, skeleton, start, init, *args, **kwargs)
+        rounds.append(run.rounds)
+        return dataclasses.replace(run, converged=False, near=False)
 
     monkeypatch.setattr(calibrate_module, "_rounds", unsettled)
     with caplog.at_level(logging.WARNING, logger="skeletrack.selfcal"):
@@ -251,6 +253,7 @@ def test_a_wandering_association_restarts_from_the_refined_rig_and_then_warns(mo
     assert any("the rounds were run again from the refined rig" in n for n in result.notes)
     assert any("after 1 restart(s) too" in r.message and "may be wrong" in r.message for r in caplog.records)
     assert not result.converged and result.status == "refined"  # a warning, not a refusal
+    assert result.rounds == sum(rounds) and min(rounds) >= 1  # both passes' rounds
 
     calls.clear()
     caplog.clear()

@@ -9,8 +9,10 @@
 4. bundle adjustment of the cameras on every k-th frame of the matched people (:mod:`.bundle`),
    each round's joints starting from the last round's;
 5. back to 2 (offsets re-estimated once, with the refined rig) until the association no longer
-   changes; then what the data does not fix is held at its start, and the result is kept only if
-   it lowers the reprojection error of the held-out frames.
+   changes; an association that never came close to settling within ``max_rounds`` starts the
+   rounds again from the refined rig (``restarts``). Then what the data does not fix is held at
+   its start, and the result is kept only if it lowers the reprojection error of the held-out
+   frames.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from .ground import ground_costs
 from .matching import (PairCosts, TrackletIndex, cluster_tracklets, distinctive_pairs, person_frames, tracklet_costs,
                        tracklet_index)
 from .params import SelfCalParams
-from .bundle import BundleProblem, project, triangulate_problem
+from .bundle import BundleProblem, BundleResult, project, triangulate_problem
 from .report import CameraReport, SelfCalResult, reprojection_by_camera, rotation_angle_deg
 from .resection import grouped_share, lost_cameras, resect_camera
 from .sync import estimate_offsets
@@ -100,6 +102,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     bones = detections.skeleton.bone_array
     given_free = free.copy()
     run = _rounds(index, detections.skeleton, start, start, bones, params, sync, free, notes, timings)
+    rounds = run.rounds
     for _ in range(params.restarts):
         if run.converged or run.near:
             break
@@ -115,8 +118,9 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         notes.append(text)
         free = given_free.copy()
         run = _rounds(index, detections.skeleton, start, run.rig, bones, params, sync, free, notes, timings)
+        rounds += run.rounds
     rig, ba, problem, held_out, groups = run.rig, run.ba, run.problem, run.held_out, run.groups
-    converged, rounds, focal_on, prev, offsets = run.converged, run.rounds, run.focal_on, run.prev, run.offsets
+    converged, focal_on, prev, offsets = run.converged, run.focal_on, run.prev, run.offsets
     wandering = not (run.converged or run.near)
     if free.any() and not focal_on:
         if converged:  # back to an earlier round's grouping, never within focal_tolerance of the last
@@ -225,7 +229,7 @@ class _Run:
     """The state the rounds of :func:`_rounds` end in."""
 
     rig: Rig
-    ba: object
+    ba: BundleResult
     problem: BundleProblem
     held_out: np.ndarray
     groups: list
@@ -258,7 +262,7 @@ def _rounds(index: TrackletIndex, skeleton: Skeleton, start: Rig, init: Rig, bon
     resected: set = set()  # cameras placed again by resection (once each)
     for r in range(params.max_rounds + 1):
         t1 = clock()
-        if sync and r == 0:  # the tracklet scores, under the given rig
+        if sync and r == 0:  # the tracklet scores, under the rig the rounds start from
             est, _ = estimate_offsets(index, rig, params)
             lost = [start.names[c] for c in np.flatnonzero(~np.isfinite(est))]
             if lost:

@@ -75,7 +75,7 @@ class SelfCalResult:
         True when the refined calibration did not lower the held-out reprojection error (the
         input is returned, with the offsets when ``sync``).
     reproj_before_px, reproj_after_px : float, over all cameras.
-    rounds : int, association-calibration rounds run.
+    rounds : int, association-calibration rounds run (those of a restart included).
     converged : bool, the last round's association equalled the previous one's.
     person_frames : int, rows of the bundle adjustment.
     people : int, person-tracks used.
