@@ -82,11 +82,11 @@ def line(label: str, cal, cams: dict, run: dict, ref: dict | None = None) -> str
 
 
 def synthetic_case(name: str, preset: str, seed: int, frames: int, rot: float, trans: float, focal: float,
-                   offsets: int, fix: bool) -> dict:
+                   offsets: int, fix: bool, params: SelfCalParams = SelfCalParams()) -> dict:
     scene = make_scene(preset, seed=seed, frames=frames, rotation_error_deg=rot, translation_error_m=trans,
                        focal_error=focal, time_offset_max_frames=offsets)
     truth = scene.truth
-    result = calibrate(scene.detections, sync=offsets > 0, fix_intrinsics=fix)
+    result = calibrate(scene.detections, params, sync=offsets > 0, fix_intrinsics=fix)
     aligned = align_rig(result.rig, truth.rig)
     out = {"case": name, "preset": preset, "frames": frames, "seed": seed, "fix_intrinsics": fix,
            "given": camera_errors(scene.rig, truth.rig), "refined": camera_errors(result.rig, truth.rig),
@@ -262,7 +262,7 @@ def truth_recon(scene):
     return truth_reconstruction(scene)
 
 
-def shelf_case(data_dir, seed: int) -> dict:
+def shelf_case(data_dir, seed: int, params: SelfCalParams = SelfCalParams()) -> dict:
     seq = read_shelf(data_dir)
     gt = shelf_root(data_dir) / "gt.txt"
     published = seq.rig
@@ -281,11 +281,11 @@ def shelf_case(data_dir, seed: int) -> dict:
     print(line("moved 2 deg / 10 cm (today)", None, out["moved"], {}) + f" | PCP {out['pcp_moved']:.2f}")
     for fix in (False, True):
         v = out["variants"]["fix_intrinsics" if fix else "focal_free"] = {}
-        res = calibrate(with_rig(seq, moved), fix_intrinsics=fix)
+        res = calibrate(with_rig(seq, moved), params, fix_intrinsics=fix)
         v["refined"] = camera_errors(res.rig, published)
         v["pcp_refined"], v["pcp_refined_actors"] = pcp(align_rig(res.rig, published))
         v["calibrate_s"], v["status"] = res.timings["total"], res.status
-        own = calibrate(seq, fix_intrinsics=fix)
+        own = calibrate(seq, params, fix_intrinsics=fix)
         v["published_refined"] = camera_errors(own.rig, published)
         v["pcp_published_refined"], _ = pcp(align_rig(own.rig, published))
         v["moved_vs_own"] = camera_errors(res.rig, own.rig)
@@ -316,7 +316,7 @@ CURVE_LEVELS = {"lab": {"rotation": [0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 12.0], "trans
                 "pitch": {"rotation": [0.1, 0.25, 0.5, 1.0, 2.0], "translation": [0.1, 0.5, 1.0]}}
 
 
-def curves(preset: str, frames: int, seed: int) -> dict:
+def curves(preset: str, frames: int, seed: int, params: SelfCalParams = SelfCalParams()) -> dict:
     levels = CURVE_LEVELS[preset]
     out = {"preset": preset, "frames": frames, "rows": []}
     print(f"\n## criterion 6: breakdown curves, {preset}, {frames} frames, seed {seed} (today = the perturbed rig "
@@ -330,7 +330,7 @@ def curves(preset: str, frames: int, seed: int) -> dict:
             truth_rec = truth_recon(scene)
             today = score(scene.detections, scene.rig, truth_rec)
             try:
-                res = calibrate(scene.detections)
+                res = calibrate(scene.detections, params)
                 aligned = align_rig(res.rig, scene.truth.rig)
                 mine, cams, secs = score(scene.detections, aligned, truth_rec), camera_errors(res.rig, scene.truth.rig), \
                     res.timings["total"]
@@ -423,7 +423,7 @@ def plot(curve_sets: list, path: str) -> None:
     fig.savefig(path, dpi=110)
 
 
-def timing(seed: int, repeats: int) -> dict:
+def timing(seed: int, repeats: int, params: SelfCalParams = SelfCalParams()) -> dict:
     """Criterion 7 on its own: calibrate and reconstruct on the same input, alternately, the median of
     ``repeats`` runs each (lab 300 frames, 3 deg / 15 cm; pitch 250 frames, 1 deg / 50 cm)."""
     out = {}
@@ -434,7 +434,7 @@ def timing(seed: int, repeats: int) -> dict:
         cal, rec = [], []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            calibrate(scene.detections)
+            calibrate(scene.detections, params)
             cal.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             reconstruct(scene.detections)
@@ -484,9 +484,9 @@ def main(argv=None) -> int:
     ap.add_argument("--first-seed", type=int, default=0, help="the seed tables start at this seed (the noise tables at this noise_seed)")
     ap.add_argument("--seed-fix-intrinsics", action="store_true", help="the seed and noise tables with fix_intrinsics=True")
     ap.add_argument("--epipolar-iterations", type=int, default=SelfCalParams().epipolar_iterations,
-                    help="the seed and noise tables with SelfCalParams.epipolar_iterations = N (RANSAC's cap per essential matrix)")
+                    help="every calibrate of the run with SelfCalParams.epipolar_iterations = N (RANSAC's cap per essential matrix)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                    help="the seed and noise tables with this SelfCalParams field changed (repeatable), e.g. ba_person_frames=1200")
+                    help="every calibrate of the run with this SelfCalParams field changed (repeatable), e.g. ba_person_frames=1200")
     ap.add_argument("--scene", action="append", default=[], metavar="NAME=VALUE",
                     help="the seed and noise tables' scenes with this make_scene parameter (repeatable; a number or "
                          "true/false), e.g. swap_rate=0 or occlusion=false")
@@ -517,18 +517,18 @@ def main(argv=None) -> int:
     seed_params = dataclasses.replace(SelfCalParams(epipolar_iterations=args.epipolar_iterations),
                                       **dict(_param(a) for a in args.param))
     if args.param:
-        print(f"# seed tables with {', '.join(args.param)}")
+        print(f"# every calibrate with {', '.join(args.param)}")
     scene_overrides = dict(_scene_param(a) for a in args.scene)
     if scene_overrides:
         print(f"# seed tables' scenes with {', '.join(args.scene)}")
     if "1" in only:
-        report["cases"].append(synthetic_case("1", "lab", s, 300, 3.0, 0.15, 0.0, 0, fix=False))
-        report["cases"].append(synthetic_case("1", "lab", s, 300, 3.0, 0.15, 0.0, 0, fix=True))
+        report["cases"].append(synthetic_case("1", "lab", s, 300, 3.0, 0.15, 0.0, 0, fix=False, params=seed_params))
+        report["cases"].append(synthetic_case("1", "lab", s, 300, 3.0, 0.15, 0.0, 0, fix=True, params=seed_params))
     if "2" in only:
-        report["cases"].append(synthetic_case("2", "lab", s, 300, 2.0, 0.10, 0.03, 0, fix=False))
+        report["cases"].append(synthetic_case("2", "lab", s, 300, 2.0, 0.10, 0.03, 0, fix=False, params=seed_params))
     if "4" in only:
-        report["cases"].append(synthetic_case("4", "lab", s, 300, 2.0, 0.10, 0.0, 12, fix=False))
-        report["cases"].append(synthetic_case("4", "lab", s, 300, 2.0, 0.10, 0.0, 12, fix=True))
+        report["cases"].append(synthetic_case("4", "lab", s, 300, 2.0, 0.10, 0.0, 12, fix=False, params=seed_params))
+        report["cases"].append(synthetic_case("4", "lab", s, 300, 2.0, 0.10, 0.0, 12, fix=True, params=seed_params))
     for crit in "1234":
         if f"{crit}s" in only:
             report["cases"].append(seed_table(crit, args.seed_count, args.seed_fix_intrinsics, seed_params,
@@ -537,10 +537,10 @@ def main(argv=None) -> int:
             report["cases"].append(noise_table(crit, args.seed_count, s, args.seed_fix_intrinsics, seed_params,
                                                args.first_seed, scene_overrides))
     if "3" in only:
-        report["cases"].append(synthetic_case("3", "pitch", s, 250, 1.0, 0.50, 0.0, 0, fix=False))
+        report["cases"].append(synthetic_case("3", "pitch", s, 250, 1.0, 0.50, 0.0, 0, fix=False, params=seed_params))
     if "5" in only:
         if args.data_dir and shelf_root(args.data_dir).is_dir():
-            report["cases"].append(shelf_case(args.data_dir, s))
+            report["cases"].append(shelf_case(args.data_dir, s, seed_params))
         else:
             print("\n## criterion 5: skipped (no DATA_DIR with shelf/4da)")
     for preset in ("lab", "pitch"):
@@ -549,10 +549,10 @@ def main(argv=None) -> int:
             report["cases"].append(breakdown_table(preset, int(nframes[preset]), args.seed_count, args.first_seed,
                                                    seed_params, scene_overrides))
     if "7" in only:
-        report["timing"] = timing(s, args.repeats)
+        report["timing"] = timing(s, args.repeats, seed_params)
     if "6" in only:
         nframes = dict(item.split("=") for item in args.curve_frames.split(","))
-        report["curves"] = [curves(p, int(nframes[p]), s) for p in args.curve_presets.split(",")]
+        report["curves"] = [curves(p, int(nframes[p]), s, seed_params) for p in args.curve_presets.split(",")]
     print(f"\n# run took {(time.perf_counter() - t0) / 60:.1f} min")
     if args.plot and "curves" in report:
         plot(report["curves"], args.plot)
