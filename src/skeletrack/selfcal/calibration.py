@@ -150,8 +150,12 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
                 log.warning("%s", text)
                 notes.append(text)
                 continue
-            notes.append(f"{start.names[c]}: pose unobservable (gauge-free std {std['rotation_deg'][c]:.2f} deg, "
-                         f"{100 * std['centre_m'][c]:.1f} cm): held at its start")
+            # A WARNING: the rig is then a mix of refined cameras and this one as given (lab, 100
+            # frames, 50 cm off, seed 1: it ended 11 deg off with this as its only sign).
+            text = (f"{start.names[c]}: pose unobservable (gauge-free std {std['rotation_deg'][c]:.2f} deg, "
+                    f"{100 * std['centre_m'][c]:.1f} cm): held at its start")
+            log.warning("%s", text)
+            notes.append(text)
         for c in np.flatnonzero(unobs_focal):
             notes.append(f"{start.names[c]}: focal length unobservable (std {100 * std['focal'][c]:.1f} %): held")
         hold |= unobs_pose
