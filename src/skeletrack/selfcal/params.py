@@ -119,8 +119,8 @@ class SelfCalParams:
     prior_focal : float
         Relative sigma of the prior on each focal length at its starting value. A refined focal
         length further than this from the given one gets a WARNING: from 100 frames of the lab
-        (8 deg, 1 m and 2 m off) the runs whose focal lengths moved by 16-62 % were 5-36 deg
-        off, while the runs that came right moved them by 4 % at most, on Shelf too.
+        (8 deg, 1 m and 2 m off) the runs whose focal lengths moved by 16-55 % were tens of
+        degrees off, while the runs that came right moved them by 4 % at most, on Shelf too.
     misfit_factor, misfit_min_px : float
         After each bundle adjustment, a camera's views of a person-track whose median reprojection
         error exceeds both this many times the overall median and this many pixels are a wrong
@@ -159,12 +159,10 @@ class SelfCalParams:
         refined rig (the first round's floor, ground homographies and essential matrices refitted
         under it, the priors still at the given rig), at most this many times; still wandering, the
         result is reported as possibly wrong (a WARNING). From 100 frames of the lab 50 cm to 2 m
-        off, 6 runs wandered, each 4-163 deg off, and one restart brought all 6 back within
-        0.2 deg (with Huber's ``first_kernel``: 5 wandered, 4 of them wrong, 2 brought back;
-        ``benchmarks/selfcal.py --only 6s-lab --curve-frames lab=100,pitch=250``). An
+        off, 4 of the 5 runs that wandered were tens of degrees off, and one restart brought 2 of
+        them back (``benchmarks/selfcal.py --only 6s-lab --curve-frames lab=100,pitch=250``). An
         association that came within ``focal_tolerance`` but not within ``association_tolerance``
-        is not restarted (lab criterion 2, seed 0, ended so with Huber's first round, its rig
-        right).
+        (lab criterion 2, seed 0) is not restarted: its rig is right.
     lm_iterations : int
         Levenberg-Marquardt iterations per bundle adjustment, at most.
     lm_relative_tol : float
