@@ -100,13 +100,10 @@ class SelfCalParams:
     first_kernel : str
         Robust kernel of the first round's adjustment (the later rounds use ``kernel``), with the
         same choices. Its association comes from costs that cannot trust the starting extrinsics
-        and holds most of a run's wrong matches, which Huber's kernel pulls on linearly and
-        Tukey's leaves out. Tukey's left more associations wandering, which fail without
-        ``restarts``, but they come right in the restart: over the lab's 100-frame levels
-        (``benchmarks/selfcal.py --only 6s-lab --curve-frames lab=100,pitch=250 --param
-        first_kernel=huber``) 69 runs of 72 hold with Tukey's, 68 with Huber's (without the
-        restart 63 and 66), and lab criterion 2 at seed 0 comes within its bounds (0.064 deg,
-        1.36 cm, 0.35 %; 1.54 cm with Huber's), 5 seeds of 8 against 4.
+        and holds most of a run's wrong matches, which Huber's kernel pulls on linearly. Tukey's
+        there is not the default: over the lab's 100-frame levels (``benchmarks/selfcal.py --only
+        6s-lab --curve-frames lab=100,pitch=250 --param first_kernel=tukey``) it recovered 8 deg
+        for 8 seeds of 8 (7 with Huber's) but 1 m for 3 and 2 m for 5 (6 each with Huber's).
     huber_k : float
         Huber threshold of the reprojection factors, in sigmas.
     bone_sigma_m : float
@@ -209,7 +206,7 @@ class SelfCalParams:
     reprojection_sigma_m: float = 0.02
     reprojection_min_px: float = 1.0
     kernel: str = "huber"
-    first_kernel: str = "tukey"
+    first_kernel: str = "huber"
     huber_k: float = 1.345
     bone_sigma_m: float = 0.02
     prior_rotation_deg: float = 10.0
