@@ -116,8 +116,8 @@ class SelfCalParams:
     prior_focal : float
         Relative sigma of the prior on each focal length at its starting value. A refined focal
         length further than this from the given one gets a WARNING: from 100 frames of the lab
-        (8 deg, 1 m and 2 m off) the runs whose focal lengths moved by 16-55 % were tens of
-        degrees off, while the runs that came right moved them by 4 % at most, on Shelf too.
+        (8 deg, 1 m and 2 m off) the runs whose focal lengths moved by 16-55 % were 6-36 deg
+        off, while the runs that came right moved them by 4 % at most, on Shelf too.
     misfit_factor, misfit_min_px : float
         After each bundle adjustment, a camera's views of a person-track whose median reprojection
         error exceeds both this many times the overall median and this many pixels are a wrong
