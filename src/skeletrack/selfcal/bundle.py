@@ -59,6 +59,7 @@ log = logging.getLogger(__name__)
 #: (``bone`` is the refinement's family, reused).
 SELFCAL_FAMILIES = ("camera_reprojection", "camera_prior", "focal_prior")
 
+
 @contextmanager
 def cheirality_to_log():
     """Keep GTSAM's cheirality messages off the process's standard output, as one DEBUG record.
@@ -76,13 +77,17 @@ def cheirality_to_log():
     except (OSError, ValueError, AttributeError):
         yield
         return
-    libc = ctypes.CDLL(None)
+    try:
+        fflush = ctypes.CDLL(None).fflush  # C++'s stdout goes through C's buffer when it is a file
+    except (OSError, TypeError, AttributeError):  # no C library to open by None (Windows)
+        fflush = None
     with tempfile.TemporaryFile() as tmp:
         os.dup2(tmp.fileno(), 1)
         try:
             yield
         finally:
-            libc.fflush(None)  # C++'s stdout goes through C's buffer when it is a file
+            if fflush is not None:
+                fflush(None)
             os.dup2(saved, 1)
             os.close(saved)
             tmp.seek(0)
