@@ -85,20 +85,20 @@ def cheirality_to_log():
         os.dup2(tmp.fileno(), 1)
         try:
             yield
-        finally:
+        finally:  # also when GTSAM raises: stdout back, and what else was written passed on
             if fflush is not None:
                 fflush(None)
             os.dup2(saved, 1)
             os.close(saved)
             tmp.seek(0)
             lines = tmp.read().decode(errors="replace").splitlines(keepends=True)
-    other = [line for line in lines if not line.startswith("CheiralityException")]
-    if len(other) < len(lines):
-        log.debug("GTSAM: %d views evaluated at a joint behind their camera (CheiralityException)",
-                  len(lines) - len(other))
-    if other:
-        sys.stdout.write("".join(other))
-        sys.stdout.flush()
+            other = [line for line in lines if not line.startswith("CheiralityException")]
+            if len(other) < len(lines):
+                log.debug("GTSAM: %d views evaluated at a joint behind their camera (CheiralityException)",
+                          len(lines) - len(other))
+            if other:
+                sys.stdout.write("".join(other))
+                sys.stdout.flush()
 
 
 #: Sigma of a prior that holds a parameter at its start (rad, m, px).

@@ -104,7 +104,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     run = _rounds(index, detections.skeleton, start, start, bones, params, sync, free, notes, timings)
     rounds = run.rounds
     for _ in range(params.restarts):
-        if run.converged or run.near:
+        if not run.wandered:
             break
         # Still moving after max_rounds, by more than focal_tolerance every round: from 100 frames of
         # the lab 50 cm to 2 m off, 4 of the 5 runs that ended so were tens of degrees off (their
@@ -121,7 +121,6 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         rounds += run.rounds
     rig, ba, problem, held_out, groups = run.rig, run.ba, run.problem, run.held_out, run.groups
     converged, focal_on, prev, offsets = run.converged, run.focal_on, run.prev, run.offsets
-    wandering = not (run.converged or run.near)
     if free.any() and not focal_on:
         if converged:  # back to an earlier round's grouping, never within focal_tolerance of the last
             notes.append(f"the association alternated between groupings ({100 * _change(groups, prev):.0f} % of the "
@@ -131,12 +130,11 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
             notes.append(f"the association did not settle within max_rounds = {params.max_rounds}: focal lengths "
                          "not refined (held)")
         free[:] = False
-    if wandering:
+    if run.wandered:
         text = ("the association moved by more than focal_tolerance every round"
                 + (f", after {params.restarts} restart(s) too" if params.restarts else "")
                 + ": the refined calibration may be wrong (check how far each camera moved; a longer recording helps)")
-        log.warning("%s", text)
-        notes.append(text)
+        _warn(notes, text)
     std = ba.gauge_free_std()
     centre_bound = params.max_centre_std * _distance_to_people(ba.points_m, rig)
     unobs_pose = (std["rotation_deg"] > params.max_rotation_std_deg) | ~(std["centre_m"] <= centre_bound)
@@ -147,15 +145,13 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
                 text = (f"{start.names[c]}: shares no person-frame with {_names(start, std['component'] == 0)} in "
                         "the adjustment (the association split the rig): its pose relative to them is unobservable: "
                         "held at its start")
-                log.warning("%s", text)
-                notes.append(text)
+                _warn(notes, text)
                 continue
             # A WARNING: the rig is then a mix of refined cameras and this one as given (lab, 100
             # frames, 50 cm off, seed 1: it ended 11 deg off with this as its only sign).
             text = (f"{start.names[c]}: pose unobservable (gauge-free std {std['rotation_deg'][c]:.2f} deg, "
                     f"{100 * std['centre_m'][c]:.1f} cm): held at its start")
-            log.warning("%s", text)
-            notes.append(text)
+            _warn(notes, text)
         for c in np.flatnonzero(unobs_focal):
             notes.append(f"{start.names[c]}: focal length unobservable (std {100 * std['focal'][c]:.1f} %): held")
         hold |= unobs_pose
@@ -173,8 +169,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
             text = (f"{start.names[c]}: the association grouped only {100 * share[c]:.0f} % of its tracked poses "
                     f"(median camera {100 * float(np.nanmedian(share)):.0f} %): its calibration rests on few "
                     "matches, which may be wrong")
-            log.warning("%s", text)
-            notes.append(text)
+            _warn(notes, text)
     if sync:  # to a fraction of a frame, under the final rig and association
         t1 = clock()
         fine, _ = refine_offsets(index, groups, rig, offsets, params)
@@ -196,8 +191,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
                 text = (f"{start.names[c]}: its focal length moved by {100 * moved:+.0f} % from the given, more than "
                         f"prior_focal ({100 * params.prior_focal:.0f} %): the association may be wrong; with a "
                         "trusted focal length, fix the intrinsics")
-                log.warning("%s", text)
-                notes.append(text)
+                _warn(notes, text)
         out_rig = Rig(Camera(c.name, c.K, c.R, c.t, c.dist, c.size, c.fisheye, float(o))
                       for c, o in zip(rig, final_offsets))
     else:
@@ -243,6 +237,11 @@ class _Run:
     focal_on: bool
     prev: list | None
     offsets: np.ndarray
+
+    @property
+    def wandered(self) -> bool:
+        """Unsettled at ``max_rounds``, and never within ``focal_tolerance`` of the previous round."""
+        return not (self.converged or self.near)
 
 
 def _rounds(index: TrackletIndex, skeleton: Skeleton, start: Rig, init: Rig, bones: np.ndarray, params: SelfCalParams,
@@ -462,6 +461,12 @@ def _place_lost(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarr
                      f"({score:.0f} of its tracked poses explained, {now:.0f} before)")
         cams[c], found = cam, True
     return Rig(cams), found
+
+
+def _warn(notes: list[str], text: str) -> None:
+    """``text`` logged as a WARNING and added to the report's ``notes``."""
+    log.warning("%s", text)
+    notes.append(text)
 
 
 def _names(rig: Rig, which: np.ndarray) -> str:
