@@ -10,7 +10,9 @@ from skeletrack.camera import Camera, Rig
 from skeletrack.selfcal import SelfCalParams, calibrate, rig_errors
 from skeletrack.selfcal.matching import tracklet_index
 from skeletrack.selfcal.report import rotation_angle_deg, tracklet_people
-from skeletrack.selfcal.resection import grouped_share, lost_cameras, resect_camera
+from skeletrack.selfcal.matching import group_medians
+from skeletrack.selfcal.resection import (_correspondences, _explained, _median_within, _Scorer, grouped_share,
+                                       lost_cameras, resect_camera)
 from skeletrack.synthetic import make_scene, rotation_about
 
 
@@ -53,6 +55,37 @@ def test_resection_places_a_camera_from_the_others_people(lab):
     again, _, _ = resect_camera(index, groups, np.zeros(len(truth), np.int64), truth, cam, 2, params)
     if again is not None:
         assert rotation_angle_deg(again.R, cam.R) < 0.5
+
+
+def test_median_within_the_gate_without_sorting_is_the_median_test():
+    rng = np.random.default_rng(0)
+    sizes = rng.integers(1, 9, 400)  # odd and even blocks, one value upwards
+    err = rng.choice([0.5, 1.0, 1.5, 2.0, 2.5, 3.0, np.inf], sizes.sum())  # ties at the gate, and behind the camera
+    key = np.repeat(np.arange(len(sizes)), sizes)
+    starts = np.r_[0, np.cumsum(sizes)[:-1]]
+    for gate in (0.75, 1.5, 1.75, 2.0, 10.0):
+        _, med, _ = group_medians(key, err)
+        np.testing.assert_array_equal(_median_within(starts, err, gate), med <= gate)
+
+
+def test_scorer_scores_as_explained_and_leaves_only_poses_that_cannot_reach(lab):
+    scene, params, index, groups = lab
+    truth = scene.truth.rig
+    pair, track, X, uv = _correspondences(index, groups, np.zeros(len(truth), np.int64), truth, 2, params)
+    order = np.argsort(pair, kind="stable")
+    pair, track, X, uv = pair[order], track[order], X[order], uv[order]
+    length = np.array([len(t.poses) for t in index.tracklets], dtype=float)
+    gate = params.resect_gate * float(index.median_pose_size[2])
+    scorer = _Scorer(pair, track, X, uv, length, gate, chunks=3)
+    cam, scores = truth[2], []
+    for deg in (0.0, 0.5, 1.0, 2.0, 5.0):
+        moved = cam.with_pose(cam.R @ rotation_about(np.array([0.2, 1.0, 0.1]), np.deg2rad(deg)), cam.t)
+        full, _ = _explained(moved, pair, track, X, uv, length, gate)
+        assert scorer.score(moved) == full
+        assert scorer.score(moved, beat=full) == full  # it reaches what it explains
+        assert scorer.score(moved, beat=full + 1.0) is None  # and no more
+        scores.append(full)
+    assert scores[0] > 0 and scores[-1] < scores[0]  # the gate bites: the scores differ
 
 
 def test_calibrate_places_the_camera_its_first_round_lost_again():

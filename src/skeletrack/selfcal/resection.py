@@ -24,7 +24,7 @@ import numpy as np
 
 from ..camera import Camera, Rig
 from .bundle import triangulate_problem
-from .matching import TrackletIndex, group_medians, person_frames
+from .matching import TrackletIndex, person_frames
 from .params import SelfCalParams
 
 __all__ = ["grouped_share", "lost_cameras", "resect_camera"]
@@ -102,15 +102,77 @@ def _errors(cam: Camera, X: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return np.nan_to_num(np.linalg.norm(cam.project(X, distort=False) - uv, axis=1), nan=np.inf)
 
 
+def _median_within(starts: np.ndarray, err: np.ndarray, gate: float) -> np.ndarray:
+    """(P,) bool per block ``err[starts[i]:starts[i + 1]]`` (the last to the end; none empty):
+    whether its median (the mean of the two middle values of an even count) is within ``gate``.
+
+    Decided from counts, without sorting: an odd block's middle value is within the gate when
+    more than half its values are; an even block's two middle values are the largest value within
+    the gate and the smallest beyond it when exactly half are within.
+    """
+    n = np.diff(np.r_[starts, len(err)])
+    inside = err <= gate
+    count = np.add.reduceat(inside.astype(np.int64), starts)
+    ok = 2 * count > n
+    tie = (2 * count == n) & (count > 0)
+    if tie.any():
+        below = np.maximum.reduceat(np.where(inside, err, -np.inf), starts)
+        above = np.minimum.reduceat(np.where(inside, np.inf, err), starts)
+        ok[tie] = below[tie] + above[tie] <= 2.0 * gate
+    return ok
+
+
+class _Scorer:
+    """How many of the camera's tracklet poses a pose explains (see :func:`_explained`), decided
+    tracklet by tracklet, longest first, so that a pose that can no longer win is left early.
+
+    ``pair`` (sorted), ``track``, ``X``, ``uv``: the correspondences as :func:`_correspondences`
+    gives them; ``length`` (tracklets,) poses per tracklet.
+    """
+
+    def __init__(self, pair, track, X, uv, length, gate, chunks: int = 8):
+        starts = np.flatnonzero(np.r_[True, pair[1:] != pair[:-1]])
+        ends = np.r_[starts[1:], len(pair)]
+        owner = track[starts]
+        tracks, first = np.unique(owner, return_index=True)
+        size = length[tracks]
+        rank = np.argsort(-size, kind="stable")
+        # Tracklets, longest first, cut into about ``chunks`` parts of equal poses.
+        cum = np.cumsum(size[rank])
+        cut = np.minimum((chunks * (cum - size[rank]) / max(cum[-1], 1)).astype(np.int64), chunks - 1)
+        self.gate = gate
+        self.parts = []
+        for c in np.unique(cut):
+            mine = tracks[rank[cut == c]]
+            blocks = np.flatnonzero(np.isin(owner, mine))
+            idx = np.concatenate([np.arange(starts[b], ends[b]) for b in blocks])
+            lens = ends[blocks] - starts[blocks]
+            self.parts.append((X[idx], uv[idx], np.r_[0, np.cumsum(lens)[:-1]], owner[blocks],
+                               float(length[mine].sum())))
+        self.length = length
+        self.total = float(sum(p[4] for p in self.parts))
+
+    def score(self, cam: Camera, beat: float | None = None) -> float | None:
+        """The poses ``cam`` explains; None as soon as it cannot reach ``beat`` (when given)."""
+        got, left = 0.0, self.total
+        for X, uv, starts, owner, poses in self.parts:
+            ok = _median_within(starts, _errors(cam, X, uv), self.gate)
+            got += float(self.length[np.unique(owner[ok])].sum())
+            left -= poses
+            if beat is not None and got + left < beat:
+                return None
+        return got
+
+
 def _explained(cam: Camera, pair: np.ndarray, track: np.ndarray, X: np.ndarray, uv: np.ndarray, length: np.ndarray,
                gate_px: float) -> tuple[float, np.ndarray]:
     """How many of the camera's tracklet poses ``cam`` explains: the summed lengths of the tracklets
     with a person-track whose joints it projects within ``gate_px`` of theirs (median over their
     correspondences, ``pair`` sorted); and (m,) bool, the correspondences of those pairings."""
-    keys, med, _ = group_medians(pair, _errors(cam, X, uv))
-    good = keys[med <= gate_px]
-    tracks = np.unique(track[np.searchsorted(pair, good)]) if len(good) else np.zeros(0, np.int64)
-    return float(length[tracks].sum()), np.isin(pair, good)
+    starts = np.flatnonzero(np.r_[True, pair[1:] != pair[:-1]])
+    ok = _median_within(starts, _errors(cam, X, uv), gate_px)
+    good = np.repeat(ok, np.diff(np.r_[starts, len(pair)]))
+    return float(length[np.unique(track[good])].sum()), good
 
 
 def resect_camera(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, rig: Rig, start: Camera,
@@ -122,7 +184,12 @@ def resect_camera(index: TrackletIndex, groups: list[list[int]], offsets: np.nda
     Each pairing of one of its tracklets with one person-track (groups without ``camera``'s
     tracklets, triangulated per frame under ``rig``) gives a pose by PnP with RANSAC; the pose that
     explains the most of its tracklet poses (:func:`_explained`, gate ``resect_gate`` x the
-    camera's median pose size) wins.
+    camera's median pose size) wins, the first such pairing's on a tie.
+
+    The poses are scored in the order of what they explain on a few correspondences per pairing,
+    and each is left as soon as the tracklets still to score could not make it win
+    (:class:`_Scorer`): the same winner as scoring all on every correspondence, in a fraction of
+    the time (the pitch, 250 frames, two cameras resected: 328 s before).
 
     Returns ``(camera or None, poses explained by it, poses explained by the current camera)``;
     None when no pose explains more than the current one does.
@@ -136,10 +203,11 @@ def resect_camera(index: TrackletIndex, groups: list[list[int]], offsets: np.nda
     length = np.array([len(t.poses) for t in index.tracklets], dtype=float)
     size = float(index.median_pose_size[camera])
     gate = params.resect_gate * size
-    now, _ = _explained(current, pair, track, X, uv, length, gate)
-    best, best_score, best_pairs = None, now, None
+    scorer = _Scorer(pair, track, X, uv, length, gate)
+    now = scorer.score(current)
     starts = np.flatnonzero(np.r_[True, pair[1:] != pair[:-1]])
     ends = np.r_[starts[1:], len(pair)]
+    cands = []
     for s, e in zip(starts, ends):
         if e - s < 12:
             continue
@@ -149,14 +217,23 @@ def resect_camera(index: TrackletIndex, groups: list[list[int]], offsets: np.nda
         if not ok or inliers is None or len(inliers) < 0.5 * (e - s):
             continue
         R, _ = cv2.Rodrigues(rvec)
-        cand = start.with_pose(R, tvec.ravel())
-        score, which = _explained(cand, pair, track, X, uv, length, gate)
-        if score > best_score:
-            best, best_score, best_pairs = cand, score, which
+        cands.append(start.with_pose(R, tvec.ravel()))
+    best, best_i, best_score = None, -1, now
+    if cands:
+        # A few correspondences per pairing rank the poses, so that the likely winner is scored first.
+        few = np.concatenate([np.unique(np.linspace(s, e - 1, 9).astype(np.int64)) for s, e in zip(starts, ends)])
+        rough = [_explained(c, pair[few], track[few], X[few], uv[few], length, gate)[0] for c in cands]
+        for i in np.argsort(-np.asarray(rough), kind="stable").tolist():
+            # To win, a pose must explain more than the best so far, or as many at an earlier pairing.
+            tie = best is not None and i < best_i
+            score = scorer.score(cands[i], beat=best_score if tie else np.nextafter(best_score, np.inf))
+            if score is not None and (score > best_score or (tie and score == best_score)):
+                best, best_i, best_score = cands[i], i, score
     if best is None:
         return None, best_score, now
     # Refined (Levenberg-Marquardt) on the correspondences of every pairing it explains: one
     # pairing's EPnP is off by most of a degree.
+    _, best_pairs = _explained(best, pair, track, X, uv, length, gate)
     use = best_pairs & (_errors(best, X, uv) <= 2.0 * gate)
     rvec, tvec = cv2.Rodrigues(best.R)[0], best.t.reshape(3, 1).astype(np.float64)
     rvec, tvec = cv2.solvePnPRefineLM(X[use].astype(np.float64), uv[use].astype(np.float64), start.K, None, rvec, tvec)
