@@ -58,10 +58,6 @@ def test_resection_places_a_camera_from_the_others_people(lab):
     assert found is not None and score > 3 * before
     assert rotation_angle_deg(found.R, cam.R) < 0.2
     assert np.linalg.norm(found.center - cam.center) < 0.02
-    # Fitted and scored on a dozen correspondences per pairing, refined on all: as close.
-    few, _, _ = resect_camera(index, groups, np.zeros(len(truth), np.int64), rig, cam, 2,
-                              replace(params, resect_samples=12))
-    assert few is not None and rotation_angle_deg(few.R, cam.R) < 0.2
     # Its true pose explains its tracklets at least as well: nothing better to find there.
     again, _, _ = resect_camera(index, groups, np.zeros(len(truth), np.int64), truth, cam, 2, params)
     if again is not None:
@@ -118,8 +114,6 @@ def test_lost_share_is_validated():
         SelfCalParams(lost_share=1.0)
     with pytest.raises(ValueError, match="resect_gate"):
         SelfCalParams(resect_gate=0.0)
-    with pytest.raises(ValueError, match="resect_samples"):
-        SelfCalParams(resect_samples=11)
 
 
 def test_a_camera_still_lost_at_the_end_is_warned_about(monkeypatch, caplog):

@@ -146,12 +146,6 @@ class SelfCalParams:
     resect_gate : float
         A resected pose explains a tracklet whose joints it projects within this share of the
         camera's median pose size of a person-track's (median over their shared frames).
-    resect_samples : int
-        Resection fits and scores its candidate poses on at most this many of each pairing's
-        correspondences (tracklet joints beside a person-track's), spread evenly over their shared
-        frames and joints; the pose that wins is refined on all of them. On the pitch a lost camera
-        has thousands of pairings and millions of correspondences (BENCHMARKS, "Tukey's first
-        round, the default once resection was fast").
     min_rounds : int
         At least this many rounds (bundle adjustments) even when the association agrees at once:
         an adjustment from a rig degrees off stops at LM's relative tolerance short of the minimum,
@@ -229,7 +223,6 @@ class SelfCalParams:
     focal_tolerance: float = 0.12
     lost_share: float = 0.5
     resect_gate: float = 0.05
-    resect_samples: int = 96
     min_rounds: int = 2
     max_rounds: int = 4
     restarts: int = 1
@@ -243,7 +236,7 @@ class SelfCalParams:
         whole = {"min_joints": 1, "max_gap_frames": 0, "min_tracklet_frames": 2, "cost_frame_step": 1,
                  "min_shared_joints": 1, "min_overlap_samples": 1, "max_offset_frames": 0, "ba_person_frames": 10,
                  "min_rounds": 1, "max_rounds": 1, "restarts": 0, "lm_iterations": 1, "epipolar_iterations": 1,
-                 "ground_passes": 1, "floor_iterations": 1, "ground_min_tracklets": 1, "resect_samples": 12}
+                 "ground_passes": 1, "floor_iterations": 1, "ground_min_tracklets": 1}
         for name, low in whole.items():
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:

@@ -102,17 +102,6 @@ def _errors(cam: Camera, X: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return np.nan_to_num(np.linalg.norm(cam.project(X, distort=False) - uv, axis=1), nan=np.inf)
 
 
-def _spread(starts: np.ndarray, ends: np.ndarray, n: int) -> np.ndarray:
-    """Indices of at most ``n`` entries of each block ``[starts[i], ends[i])``, evenly spread, sorted."""
-    return np.concatenate([np.unique(np.linspace(s, e - 1, n).astype(np.int64)) for s, e in zip(starts, ends)])
-
-
-def _blocks(pair: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(starts, ends) of the runs of equal values of the sorted ``pair``."""
-    starts = np.flatnonzero(np.r_[True, pair[1:] != pair[:-1]])
-    return starts, np.r_[starts[1:], len(pair)]
-
-
 def _median_within(starts: np.ndarray, err: np.ndarray, gate: float) -> np.ndarray:
     """(P,) bool per block ``err[starts[i]:starts[i + 1]]`` (the last to the end; none empty):
     whether its median (the mean of the two middle values of an even count) is within ``gate``.
@@ -142,7 +131,8 @@ class _Scorer:
     """
 
     def __init__(self, pair, track, X, uv, length, gate, chunks: int = 8):
-        starts, ends = _blocks(pair)
+        starts = np.flatnonzero(np.r_[True, pair[1:] != pair[:-1]])
+        ends = np.r_[starts[1:], len(pair)]
         owner = track[starts]
         tracks, first = np.unique(owner, return_index=True)
         size = length[tracks]
@@ -179,8 +169,9 @@ def _explained(cam: Camera, pair: np.ndarray, track: np.ndarray, X: np.ndarray, 
     """How many of the camera's tracklet poses ``cam`` explains: the summed lengths of the tracklets
     with a person-track whose joints it projects within ``gate_px`` of theirs (median over their
     correspondences, ``pair`` sorted); and (m,) bool, the correspondences of those pairings."""
-    starts, ends = _blocks(pair)
-    good = np.repeat(_median_within(starts, _errors(cam, X, uv), gate_px), ends - starts)
+    starts = np.flatnonzero(np.r_[True, pair[1:] != pair[:-1]])
+    ok = _median_within(starts, _errors(cam, X, uv), gate_px)
+    good = np.repeat(ok, np.diff(np.r_[starts, len(pair)]))
     return float(length[np.unique(track[good])].sum()), good
 
 
@@ -193,15 +184,12 @@ def resect_camera(index: TrackletIndex, groups: list[list[int]], offsets: np.nda
     Each pairing of one of its tracklets with one person-track (groups without ``camera``'s
     tracklets, triangulated per frame under ``rig``) gives a pose by PnP with RANSAC; the pose that
     explains the most of its tracklet poses (:func:`_explained`, gate ``resect_gate`` x the
-    camera's median pose size) wins, the first such pairing's on a tie. Both steps use at most
-    ``resect_samples`` of each pairing's correspondences, spread over its frames and joints; the
-    winner is then refined on all the correspondences of the pairings it explains.
+    camera's median pose size) wins, the first such pairing's on a tie.
 
-    The poses are scored in the order of what they explain on nine correspondences per pairing,
+    The poses are scored in the order of what they explain on a few correspondences per pairing,
     and each is left as soon as the tracklets still to score could not make it win
-    (:class:`_Scorer`): the same winner as scoring every pose on all the samples, in a fraction of
-    the time (the pitch's timings: BENCHMARKS, "Tukey's first round, the default once resection
-    was fast").
+    (:class:`_Scorer`): the same winner as scoring all on every correspondence, in a fraction of
+    the time (the pitch, 250 frames, two cameras resected: 328 s before).
 
     Returns ``(camera or None, poses explained by it, poses explained by the current camera)``;
     None when no pose explains more than the current one does.
@@ -213,32 +201,29 @@ def resect_camera(index: TrackletIndex, groups: list[list[int]], offsets: np.nda
     order = np.argsort(pair, kind="stable")
     pair, track, X, uv = pair[order], track[order], X[order], uv[order]
     length = np.array([len(t.poses) for t in index.tracklets], dtype=float)
-    gate = params.resect_gate * float(index.median_pose_size[camera])
-    starts, ends = _blocks(pair)
-    few = _spread(starts, ends, params.resect_samples)
-    fp, ft, fX, fuv = pair[few], track[few], X[few], uv[few]
-    scorer = _Scorer(fp, ft, fX, fuv, length, gate)
+    size = float(index.median_pose_size[camera])
+    gate = params.resect_gate * size
+    scorer = _Scorer(pair, track, X, uv, length, gate)
     now = scorer.score(current)
+    starts = np.flatnonzero(np.r_[True, pair[1:] != pair[:-1]])
+    ends = np.r_[starts[1:], len(pair)]
     cands = []
-    for (s, e), (a, b) in zip(zip(starts, ends), zip(*_blocks(fp))):
+    for s, e in zip(starts, ends):
         if e - s < 12:
             continue
-        # 30 iterations: a right pairing's correspondences are mostly inliers, and RANSAC stops
-        # after a few; the wrong pairings, most of them, run them all (the pitch: 100 gave the
-        # same winners in 2.5 times the time).
-        ok, rvec, tvec, inliers = cv2.solvePnPRansac(fX[a:b].astype(np.float64), fuv[a:b].astype(np.float64), start.K,
-                                                     None, iterationsCount=30, reprojectionError=gate,
+        ok, rvec, tvec, inliers = cv2.solvePnPRansac(X[s:e].astype(np.float64), uv[s:e].astype(np.float64), start.K,
+                                                     None, iterationsCount=100, reprojectionError=gate,
                                                      flags=cv2.SOLVEPNP_EPNP)
-        if not ok or inliers is None or len(inliers) < 0.5 * (b - a):
+        if not ok or inliers is None or len(inliers) < 0.5 * (e - s):
             continue
         R, _ = cv2.Rodrigues(rvec)
         cands.append(start.with_pose(R, tvec.ravel()))
     best, best_i, best_score = None, -1, now
     if cands:
-        # Nine correspondences per pairing rank the poses, so that the likely winner is scored first.
-        rough = _spread(*_blocks(fp), 9)
-        guess = [_explained(c, fp[rough], ft[rough], fX[rough], fuv[rough], length, gate)[0] for c in cands]
-        for i in np.argsort(-np.asarray(guess), kind="stable").tolist():
+        # A few correspondences per pairing rank the poses, so that the likely winner is scored first.
+        few = np.concatenate([np.unique(np.linspace(s, e - 1, 9).astype(np.int64)) for s, e in zip(starts, ends)])
+        rough = [_explained(c, pair[few], track[few], X[few], uv[few], length, gate)[0] for c in cands]
+        for i in np.argsort(-np.asarray(rough), kind="stable").tolist():
             # To win, a pose must explain more than the best so far, or as many at an earlier pairing.
             tie = best is not None and i < best_i
             score = scorer.score(cands[i], beat=best_score if tie else np.nextafter(best_score, np.inf))
@@ -246,13 +231,13 @@ def resect_camera(index: TrackletIndex, groups: list[list[int]], offsets: np.nda
                 best, best_i, best_score = cands[i], i, score
     if best is None:
         return None, best_score, now
-    # Refined (Levenberg-Marquardt) on every correspondence of the pairings it explains: one
+    # Refined (Levenberg-Marquardt) on the correspondences of every pairing it explains: one
     # pairing's EPnP is off by most of a degree.
-    _, which = _explained(best, fp, ft, fX, fuv, length, gate)
-    use = np.isin(pair, fp[which]) & (_errors(best, X, uv) <= 2.0 * gate)
+    _, best_pairs = _explained(best, pair, track, X, uv, length, gate)
+    use = best_pairs & (_errors(best, X, uv) <= 2.0 * gate)
     rvec, tvec = cv2.Rodrigues(best.R)[0], best.t.reshape(3, 1).astype(np.float64)
     rvec, tvec = cv2.solvePnPRefineLM(X[use].astype(np.float64), uv[use].astype(np.float64), start.K, None, rvec, tvec)
     R, _ = cv2.Rodrigues(rvec)
     refined = start.with_pose(R, tvec.ravel())
-    score = scorer.score(refined)
+    score, _ = _explained(refined, pair, track, X, uv, length, gate)
     return (refined, score, now) if score >= best_score else (best, best_score, now)
