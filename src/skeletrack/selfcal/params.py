@@ -160,8 +160,9 @@ class SelfCalParams:
         refined rig (the first round's floor, ground homographies and essential matrices refitted
         under it, the priors still at the given rig), at most this many times; still wandering, the
         result is reported as possibly wrong (a WARNING). From 100 frames of the lab 50 cm to 2 m
-        off, 4 of the 5 runs that wandered were tens of degrees off, and one restart brought 2 of
-        them back (``benchmarks/selfcal.py --only 6s-lab --curve-frames lab=100,pitch=250``). An
+        off (``benchmarks/selfcal.py --only 6s-lab --curve-frames lab=100,pitch=250``), the 6 runs
+        that wandered were 4-163 deg off, and one restart brought all 6 back (with Huber's first
+        round 5 wandered, 4 of them tens of degrees off, and the restart brought 2 back). An
         association that came within ``focal_tolerance`` but not within ``association_tolerance``
         (lab criterion 2, seed 0) is not restarted: its rig is right.
     lm_iterations : int
