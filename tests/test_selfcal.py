@@ -264,10 +264,10 @@ def test_a_wandering_association_restarts_from_the_refined_rig_and_then_warns(mo
 
 
 def test_a_restart_brings_back_a_run_that_did_not_settle():
-    # Lab, 100 frames, every camera 1 m off, seed 3: four rounds leave the association wandering and
-    # the rig 7.1 deg / 33 cm off (held-out reprojection 85.2 -> 5.7 px, as low as a right rig's);
-    # the restart from that rig lands 0.19 deg / 4.0 cm from the truth.
-    scene = make_scene("lab", seed=3, frames=100, translation_error_m=1.0)
+    # Lab, 100 frames, every camera 50 cm off, seed 1: four rounds leave the association moving and
+    # the rig 13.9 deg off (held-out reprojection 59.1 -> 6.8 px); the restart from that rig lands
+    # 0.09 deg / 1.5 cm from the truth.
+    scene = make_scene("lab", seed=1, frames=100, translation_error_m=0.5)
     result = calibrate(scene.detections)
     e = rig_errors(result.rig, scene.truth.rig)
     assert e["rotation_deg"].max() < 0.5 and e["centre_m"].max() < 0.05

@@ -3,8 +3,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
@@ -16,11 +14,6 @@ from skeletrack.selfcal.matching import group_medians
 from skeletrack.selfcal.resection import (_correspondences, _explained, _median_within, _Scorer, grouped_share,
                                        lost_cameras, resect_camera)
 from skeletrack.synthetic import make_scene, rotation_about
-
-# The scenes below lose a camera (or split the rig) in a first round with Huber's kernel; Tukey's,
-# the default since resection was made fast, matches them right (BENCHMARKS, "Tukey's kernel in
-# the first round"), so the mechanism is tested under Huber's.
-HUBER_FIRST = SelfCalParams(first_kernel="huber")
 
 
 @pytest.fixture(scope="module")
@@ -100,11 +93,11 @@ def test_calibrate_places_the_camera_its_first_round_lost_again():
     # without resection the adjustment fits cam_03 to them (44 deg and 42 % focal off; held-out
     # reprojection 67 -> 5.8 px, so the "no worse" rule cannot tell).
     scene = make_scene("lab", seed=1, frames=150, translation_error_m=0.5)
-    result = calibrate(scene.detections, HUBER_FIRST)
+    result = calibrate(scene.detections)
     e = rig_errors(result.rig, scene.truth.rig)
     assert e["rotation_deg"].max() < 0.5 and e["centre_m"].max() < 0.05
     assert any("cam_03" in n and "placed again by resection" in n for n in result.notes)
-    off = calibrate(scene.detections, replace(HUBER_FIRST, lost_share=0.0))  # resection off: the silent failure
+    off = calibrate(scene.detections, SelfCalParams(lost_share=0.0))  # resection off: the silent failure
     assert rig_errors(off.rig, scene.truth.rig)["rotation_deg"].max() > 10.0 and off.status == "refined"
 
 
@@ -122,7 +115,7 @@ def test_a_camera_still_lost_at_the_end_is_warned_about(monkeypatch, caplog):
     monkeypatch.setattr(calibrate_module, "resect_camera", lambda *a, **k: (None, 0.0, 0.0))  # finds nothing
     scene = make_scene("lab", seed=1, frames=150, translation_error_m=0.5)
     with caplog.at_level("WARNING", logger="skeletrack.selfcal.calibration"):
-        result = calibrate(scene.detections, HUBER_FIRST)
+        result = calibrate(scene.detections)
     assert any(n.startswith("cam_03: the association grouped only") for n in result.notes)
     assert any("cam_03" in r.getMessage() and "rests on few matches" in r.getMessage() for r in caplog.records)
 
@@ -137,7 +130,7 @@ def split_scene():
 
 
 def test_calibrate_joins_a_rig_the_association_split(split_scene):
-    result = calibrate(split_scene.detections, HUBER_FIRST)
+    result = calibrate(split_scene.detections)
     e = rig_errors(result.rig, split_scene.truth.rig)
     assert e["rotation_deg"].max() < 0.5 and e["centre_m"].max() < 0.05
     for name in ("cam_04", "cam_05"):
@@ -151,7 +144,7 @@ def test_a_rig_still_split_at_the_end_is_held_and_warned_about(split_scene, monk
     monkeypatch.setattr(calibrate_module, "resect_camera", lambda *a, **k: (None, 0.0, 0.0))  # finds nothing
     with caplog.at_level("WARNING", logger="skeletrack.selfcal.calibration"):
         # Without the restart, which from this unsettled run's rig joins the rig by itself.
-        result = calibrate(split_scene.detections, replace(HUBER_FIRST, restarts=0))
+        result = calibrate(split_scene.detections, SelfCalParams(restarts=0))
     start = split_scene.detections.rig
     for c, name in ((3, "cam_04"), (4, "cam_05")):
         assert any(n.startswith(f"{name}: shares no person-frame with") and "held at its start" in n

@@ -100,14 +100,13 @@ class SelfCalParams:
     first_kernel : str
         Robust kernel of the first round's adjustment (the later rounds use ``kernel``), with the
         same choices. Its association comes from costs that cannot trust the starting extrinsics
-        and holds most of a run's wrong matches, which Huber's kernel pulls on linearly and
-        Tukey's leaves out. Tukey's leaves more associations wandering, which fail without
-        ``restarts`` but come right in the restart: over the lab's 100-frame levels
-        (``benchmarks/selfcal.py --only 6s-lab --curve-frames lab=100,pitch=250``, and with
-        ``--param first_kernel=huber``) 69 runs of 72 hold with Tukey's, 68 with Huber's, and lab
-        criterion 2 at seed 0 comes within its bounds (0.064 deg, 1.36 cm, 0.35 %; 1.54 cm with
-        Huber's). It became the default once resection was fast: on the pitch at 2 deg its first
-        round loses a camera, which took minutes to place again before.
+        and holds most of a run's wrong matches, which Huber's kernel pulls on linearly. Tukey's
+        there is not the default: over the lab's 100-frame levels (``benchmarks/selfcal.py --only
+        6s-lab --curve-frames lab=100,pitch=250 --param first_kernel=tukey``) it recovered 8 deg
+        for 8 seeds of 8 (7 with Huber's) but 1 m for 3 and 2 m for 5 (6 each with Huber's).
+        With ``restarts`` those losses come back (69 of the 72 runs hold, 68 with Huber's) and
+        lab criterion 2 is met at seed 0, but on the pitch at 2 deg its first round lost a camera
+        whose resection took minutes (BENCHMARKS, "With the restart, measured again").
     huber_k : float
         Huber threshold of the reprojection factors, in sigmas.
     bone_sigma_m : float
@@ -160,9 +159,8 @@ class SelfCalParams:
         refined rig (the first round's floor, ground homographies and essential matrices refitted
         under it, the priors still at the given rig), at most this many times; still wandering, the
         result is reported as possibly wrong (a WARNING). From 100 frames of the lab 50 cm to 2 m
-        off (``benchmarks/selfcal.py --only 6s-lab --curve-frames lab=100,pitch=250``), the 6 runs
-        that wandered were 4-163 deg off, and one restart brought all 6 back (with Huber's first
-        round 5 wandered, 4 of them tens of degrees off, and the restart brought 2 back). An
+        off, 4 of the 5 runs that wandered were tens of degrees off, and one restart brought 2 of
+        them back (``benchmarks/selfcal.py --only 6s-lab --curve-frames lab=100,pitch=250``). An
         association that came within ``focal_tolerance`` but not within ``association_tolerance``
         (lab criterion 2, seed 0) is not restarted: its rig is right.
     lm_iterations : int
@@ -211,7 +209,7 @@ class SelfCalParams:
     reprojection_sigma_m: float = 0.02
     reprojection_min_px: float = 1.0
     kernel: str = "huber"
-    first_kernel: str = "tukey"
+    first_kernel: str = "huber"
     huber_k: float = 1.345
     bone_sigma_m: float = 0.02
     prior_rotation_deg: float = 10.0
