@@ -104,9 +104,12 @@ class SelfCalParams:
         there is not the default: over the lab's 100-frame levels (``benchmarks/selfcal.py --only
         6s-lab --curve-frames lab=100,pitch=250 --param first_kernel=tukey``) it recovered 8 deg
         for 8 seeds of 8 (7 with Huber's) but 1 m for 3 and 2 m for 5 (6 each with Huber's).
-        With ``restarts`` those losses come back (69 of the 72 runs hold, 68 with Huber's) and
-        lab criterion 2 is met at seed 0, but on the pitch at 2 deg its first round lost a camera
-        whose resection took minutes (BENCHMARKS, "With the restart, measured again").
+        With ``restarts`` those losses come back (69 of the 72 runs hold, 68 with Huber's; at 150
+        frames 71 against 72) and lab criterion 2 is met at seed 0, but it costs time: an extra
+        round and a slower first adjustment on the lab (``--only 7``: calibrate twice as long, as
+        long as reconstruct) and minutes on the pitch seeds where it leaves a
+        camera for resection (BENCHMARKS, "Resection made fast, and Tukey's first round measured
+        as the default").
     huber_k : float
         Huber threshold of the reprojection factors, in sigmas.
     bone_sigma_m : float
