@@ -8,9 +8,8 @@ import pytest
 
 from skeletrack.camera import Camera, Rig
 from skeletrack.selfcal import SelfCalParams, calibrate, rig_errors
-from skeletrack.selfcal.matching import tracklet_index
+from skeletrack.selfcal.matching import group_medians, tracklet_index
 from skeletrack.selfcal.report import rotation_angle_deg, tracklet_people
-from skeletrack.selfcal.matching import group_medians
 from skeletrack.selfcal.resection import (_correspondences, _explained, _median_within, _Scorer, grouped_share,
                                        lost_cameras, resect_camera)
 from skeletrack.synthetic import make_scene, rotation_about

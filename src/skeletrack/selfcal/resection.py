@@ -102,6 +102,12 @@ def _errors(cam: Camera, X: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return np.nan_to_num(np.linalg.norm(cam.project(X, distort=False) - uv, axis=1), nan=np.inf)
 
 
+def _blocks(pair: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(starts, ends) of the runs of equal values of the sorted ``pair``."""
+    starts = np.flatnonzero(np.r_[True, pair[1:] != pair[:-1]])
+    return starts, np.r_[starts[1:], len(pair)]
+
+
 def _median_within(starts: np.ndarray, err: np.ndarray, gate: float) -> np.ndarray:
     """(P,) bool per block ``err[starts[i]:starts[i + 1]]`` (the last to the end; none empty):
     whether its median (the mean of the two middle values of an even count) is within ``gate``.
@@ -131,10 +137,9 @@ class _Scorer:
     """
 
     def __init__(self, pair, track, X, uv, length, gate, chunks: int = 8):
-        starts = np.flatnonzero(np.r_[True, pair[1:] != pair[:-1]])
-        ends = np.r_[starts[1:], len(pair)]
+        starts, ends = _blocks(pair)
         owner = track[starts]
-        tracks, first = np.unique(owner, return_index=True)
+        tracks = np.unique(owner)
         size = length[tracks]
         rank = np.argsort(-size, kind="stable")
         # Tracklets, longest first, cut into about ``chunks`` parts of equal poses.
@@ -169,9 +174,8 @@ def _explained(cam: Camera, pair: np.ndarray, track: np.ndarray, X: np.ndarray, 
     """How many of the camera's tracklet poses ``cam`` explains: the summed lengths of the tracklets
     with a person-track whose joints it projects within ``gate_px`` of theirs (median over their
     correspondences, ``pair`` sorted); and (m,) bool, the correspondences of those pairings."""
-    starts = np.flatnonzero(np.r_[True, pair[1:] != pair[:-1]])
-    ok = _median_within(starts, _errors(cam, X, uv), gate_px)
-    good = np.repeat(ok, np.diff(np.r_[starts, len(pair)]))
+    starts, ends = _blocks(pair)
+    good = np.repeat(_median_within(starts, _errors(cam, X, uv), gate_px), ends - starts)
     return float(length[np.unique(track[good])].sum()), good
 
 
@@ -206,8 +210,7 @@ def resect_camera(index: TrackletIndex, groups: list[list[int]], offsets: np.nda
     gate = params.resect_gate * size
     scorer = _Scorer(pair, track, X, uv, length, gate)
     now = scorer.score(current)
-    starts = np.flatnonzero(np.r_[True, pair[1:] != pair[:-1]])
-    ends = np.r_[starts[1:], len(pair)]
+    starts, ends = _blocks(pair)
     cands = []
     for s, e in zip(starts, ends):
         if e - s < 12:
