@@ -514,45 +514,45 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     report = {"machine": machine(), "source": source_state(), "cases": []}
     s = args.seed
-    seed_params = dataclasses.replace(SelfCalParams(epipolar_iterations=args.epipolar_iterations),
-                                      **dict(_param(a) for a in args.param))
+    calib_params = dataclasses.replace(SelfCalParams(epipolar_iterations=args.epipolar_iterations),
+                                       **dict(_param(a) for a in args.param))
     if args.param:
         print(f"# every calibrate with {', '.join(args.param)}")
     scene_overrides = dict(_scene_param(a) for a in args.scene)
     if scene_overrides:
         print(f"# seed tables' scenes with {', '.join(args.scene)}")
     if "1" in only:
-        report["cases"].append(synthetic_case("1", "lab", s, 300, 3.0, 0.15, 0.0, 0, fix=False, params=seed_params))
-        report["cases"].append(synthetic_case("1", "lab", s, 300, 3.0, 0.15, 0.0, 0, fix=True, params=seed_params))
+        report["cases"].append(synthetic_case("1", "lab", s, 300, 3.0, 0.15, 0.0, 0, fix=False, params=calib_params))
+        report["cases"].append(synthetic_case("1", "lab", s, 300, 3.0, 0.15, 0.0, 0, fix=True, params=calib_params))
     if "2" in only:
-        report["cases"].append(synthetic_case("2", "lab", s, 300, 2.0, 0.10, 0.03, 0, fix=False, params=seed_params))
+        report["cases"].append(synthetic_case("2", "lab", s, 300, 2.0, 0.10, 0.03, 0, fix=False, params=calib_params))
     if "4" in only:
-        report["cases"].append(synthetic_case("4", "lab", s, 300, 2.0, 0.10, 0.0, 12, fix=False, params=seed_params))
-        report["cases"].append(synthetic_case("4", "lab", s, 300, 2.0, 0.10, 0.0, 12, fix=True, params=seed_params))
+        report["cases"].append(synthetic_case("4", "lab", s, 300, 2.0, 0.10, 0.0, 12, fix=False, params=calib_params))
+        report["cases"].append(synthetic_case("4", "lab", s, 300, 2.0, 0.10, 0.0, 12, fix=True, params=calib_params))
     for crit in "1234":
         if f"{crit}s" in only:
-            report["cases"].append(seed_table(crit, args.seed_count, args.seed_fix_intrinsics, seed_params,
+            report["cases"].append(seed_table(crit, args.seed_count, args.seed_fix_intrinsics, calib_params,
                                               args.first_seed, scene_overrides))
         if f"{crit}n" in only:
-            report["cases"].append(noise_table(crit, args.seed_count, s, args.seed_fix_intrinsics, seed_params,
+            report["cases"].append(noise_table(crit, args.seed_count, s, args.seed_fix_intrinsics, calib_params,
                                                args.first_seed, scene_overrides))
     if "3" in only:
-        report["cases"].append(synthetic_case("3", "pitch", s, 250, 1.0, 0.50, 0.0, 0, fix=False, params=seed_params))
+        report["cases"].append(synthetic_case("3", "pitch", s, 250, 1.0, 0.50, 0.0, 0, fix=False, params=calib_params))
     if "5" in only:
         if args.data_dir and shelf_root(args.data_dir).is_dir():
-            report["cases"].append(shelf_case(args.data_dir, s, seed_params))
+            report["cases"].append(shelf_case(args.data_dir, s, calib_params))
         else:
             print("\n## criterion 5: skipped (no DATA_DIR with shelf/4da)")
     for preset in ("lab", "pitch"):
         if f"6s-{preset}" in only:
             nframes = dict(item.split("=") for item in args.curve_frames.split(","))
             report["cases"].append(breakdown_table(preset, int(nframes[preset]), args.seed_count, args.first_seed,
-                                                   seed_params, scene_overrides))
+                                                   calib_params, scene_overrides))
     if "7" in only:
-        report["timing"] = timing(s, args.repeats, seed_params)
+        report["timing"] = timing(s, args.repeats, calib_params)
     if "6" in only:
         nframes = dict(item.split("=") for item in args.curve_frames.split(","))
-        report["curves"] = [curves(p, int(nframes[p]), s, seed_params) for p in args.curve_presets.split(",")]
+        report["curves"] = [curves(p, int(nframes[p]), s, calib_params) for p in args.curve_presets.split(",")]
     print(f"\n# run took {(time.perf_counter() - t0) / 60:.1f} min")
     if args.plot and "curves" in report:
         plot(report["curves"], args.plot)
