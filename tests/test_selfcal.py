@@ -301,6 +301,22 @@ def test_one_person_standing_still_is_unobservable_and_held():
             assert c.rotation_deg < 1e-3 and c.centre_cm < 1e-3
 
 
+def test_a_held_pose_holds_its_focal_length_too():
+    # Two people standing, 60 frames: cam_04's centre is unobservable while its focal length's std
+    # is under max_focal_std; fitted under the held pose, that focal length would take up its error.
+    scene = make_scene("lab", seed=0, frames=60, people=2, activity=(1.0, 0.0, 0.0), rotation_error_deg=1.0,
+                       translation_error_m=0.05)
+    result = calibrate(scene.detections)
+    posed = [c for c in result.cameras if "pose" in c.held]
+    assert result.status == "refined" and 0 < len(posed) < len(result.cameras)
+    assert any(c.std_focal <= SelfCalParams().max_focal_std for c in posed)  # what the rule is for
+    for c in posed:
+        assert "focal" in c.held and c.focal_pct == 0.0 and c.rotation_deg < 1e-3 and c.centre_cm < 1e-3
+        assert any(n.startswith(f"{c.name}: focal length held with its pose") for n in result.notes) \
+            or c.std_focal > SelfCalParams().max_focal_std
+    assert any(not c.held and c.focal_pct != 0.0 for c in result.cameras)
+
+
 def test_two_cameras_hold_their_focal_lengths():
     scene = make_scene("lab", seed=1, frames=60, cameras=2, rotation_error_deg=0.5, translation_error_m=0.02)
     result = calibrate(scene.detections)

@@ -139,6 +139,11 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     centre_bound = params.max_centre_std * _distance_to_people(ba.points_m, rig)
     unobs_pose = (std["rotation_deg"] > params.max_rotation_std_deg) | ~(std["centre_m"] <= centre_bound)
     unobs_focal = free & (np.nan_to_num(std["focal"], nan=0.0) > params.max_focal_std)
+    # A focal length fitted under a pose held at its start takes up that pose's error along the
+    # focal-distance valley (Pose2Sim's demo session from 2 deg / 10 cm off: every pose held, two
+    # focal lengths moved by -13 and -14 % and the held-out reprojection still fell): held with it.
+    with_pose = free & unobs_pose & ~unobs_focal
+    unobs_focal |= with_pose
     if unobs_pose.any() or unobs_focal.any():
         for c in np.flatnonzero(unobs_pose):
             if std["component"][c] > 0:  # split off: its pose relative to the rig is unobservable
@@ -152,8 +157,11 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
             text = (f"{start.names[c]}: pose unobservable (gauge-free std {std['rotation_deg'][c]:.2f} deg, "
                     f"{100 * std['centre_m'][c]:.1f} cm): held at its start")
             _warn(notes, text)
-        for c in np.flatnonzero(unobs_focal):
+        for c in np.flatnonzero(unobs_focal & ~with_pose):
             notes.append(f"{start.names[c]}: focal length unobservable (std {100 * std['focal'][c]:.1f} %): held")
+        for c in np.flatnonzero(with_pose):
+            notes.append(f"{start.names[c]}: focal length held with its pose (fitted under a pose held at its start, "
+                         "it would take up that pose's error)")
         hold |= unobs_pose
         free &= ~unobs_focal
         reset = Rig(s if (unobs_pose[c] or unobs_focal[c]) else rig[c] for c, s in enumerate(start))
