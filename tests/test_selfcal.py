@@ -297,24 +297,24 @@ def test_one_person_standing_still_is_unobservable_and_held():
         assert result.kept_input and result.rig is scene.rig
     for c in held:
         assert c.std_rotation_deg > 0.3 or c.std_centre_m > 0.045 or c.std_focal > 0.02  # 1 % of >= 4.5 m
-        if "pose" in c.held:
-            assert c.rotation_deg < 1e-3 and c.centre_cm < 1e-3
+        if "pose" in c.held:  # and its focal length with it: fitted under a held pose, it takes up its error
+            assert c.rotation_deg < 1e-3 and c.centre_cm < 1e-3 and "focal" in c.held and c.focal_pct == 0.0
 
 
-def test_a_held_pose_holds_its_focal_length_too():
-    # Two people standing, 60 frames: cam_04's centre is unobservable while its focal length's std
-    # is under max_focal_std; fitted under the held pose, that focal length would take up its error.
+def test_a_pose_unobservable_with_its_focal_free_is_refined_with_the_focal_held():
+    # Two people standing, 60 frames: with the focal lengths free, cam_04's centre is unobservable
+    # (along the focal-distance valley); with its focal length held at the given it is not.
     scene = make_scene("lab", seed=0, frames=60, people=2, activity=(1.0, 0.0, 0.0), rotation_error_deg=1.0,
                        translation_error_m=0.05)
     result = calibrate(scene.detections)
-    posed = [c for c in result.cameras if "pose" in c.held]
-    assert result.status == "refined" and 0 < len(posed) < len(result.cameras)
-    assert any(c.std_focal <= SelfCalParams().max_focal_std for c in posed)  # what the rule is for
-    for c in posed:
-        assert "focal" in c.held and c.focal_pct == 0.0 and c.rotation_deg < 1e-3 and c.centre_cm < 1e-3
-        assert any(n.startswith(f"{c.name}: focal length held with its pose") for n in result.notes) \
-            or c.std_focal > SelfCalParams().max_focal_std
-    assert any(not c.held and c.focal_pct != 0.0 for c in result.cameras)
+    retried = [n for n in result.notes if n.startswith("pose unobservable with the focal length free (")]
+    assert result.status == "refined" and len(retried) == 1 and "cam_04 std" in retried[0]
+    by_name = {c.name: c for c in result.cameras}
+    assert by_name["cam_04"].held == ("focal",) and by_name["cam_04"].focal_pct == 0.0
+    assert not any("pose" in c.held for c in result.cameras)
+    assert any(c.focal_pct != 0.0 for c in result.cameras)  # the others' focal lengths are refined
+    start, end = rig_errors(scene.rig, scene.truth.rig), rig_errors(result.rig, scene.truth.rig)
+    assert end["rotation_deg"][3] < 0.5 * start["rotation_deg"][3]  # cam_04's pose is refined
 
 
 def test_two_cameras_hold_their_focal_lengths():

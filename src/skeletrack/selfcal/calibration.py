@@ -100,49 +100,39 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
                      "meet near the people, a degenerate configuration for two-view focal lengths): held")
     hold = np.zeros(C, dtype=bool)
     bones = detections.skeleton.bone_array
-    given_free = free.copy()
-    run = _rounds(index, detections.skeleton, start, start, bones, params, sync, free, notes, timings)
-    rounds = run.rounds
-    for _ in range(params.restarts):
-        if not run.wandered:
-            break
-        # Still moving after max_rounds, by more than focal_tolerance every round: from 100 frames of
-        # the lab 50 cm to 2 m off, 4 of the 5 runs that ended so were tens of degrees off (their
-        # first round matched several cameras to the wrong people), and the rounds run again from
-        # the refined rig, its floor and essential matrices refitted, bring 2 of them back
-        # (BENCHMARKS, "A restart"). The priors stay at the given rig.
-        text = (f"the association did not settle within max_rounds = {params.max_rounds}, moving by more than "
-                f"focal_tolerance ({100 * params.focal_tolerance:.0f} %) every round: the rounds were run again "
-                "from the refined rig")
+    run, rounds, free, run_notes = _attempt(index, detections.skeleton, start, bones, params, sync, free, timings)
+    std = run.ba.gauge_free_std()
+    unobs_pose, unobs_focal = _unobservable(std, run.ba, run.rig, free, params)
+    # A pose the data does not fix with its focal length free lies along the focal-distance valley,
+    # and the given focal length (the user's own prior) picks a point in it: the rounds are run
+    # again with those focal lengths held at the given, as with fix_intrinsics (Pose2Sim's demo
+    # session, 100 frames: every pose unobservable with the focal lengths free, three of four
+    # observable with them held). A focal length is never refined under a pose held at its start:
+    # it takes up that pose's error (the demo from 2 deg / 10 cm off: every pose held, two focal
+    # lengths moved by -13 and -14 %, and the held-out reprojection still fell).
+    retry = free & unobs_pose & (std["component"] == 0)
+    if retry.any():
+        text = ("pose unobservable with the focal length free ("
+                + ", ".join(f"{start.names[c]} std {std['rotation_deg'][c]:.2f} deg, {100 * std['centre_m'][c]:.1f} cm"
+                            for c in np.flatnonzero(retry))
+                + "): the rounds were run again with the focal lengths of "
+                + _names(start, retry | unobs_focal) + " held at the given")
         log.info("%s", text)
         notes.append(text)
-        free = given_free.copy()
-        run = _rounds(index, detections.skeleton, start, run.rig, bones, params, sync, free, notes, timings)
-        rounds += run.rounds
+        run, more, free, run_notes = _attempt(index, detections.skeleton, start, bones, params, sync,
+                                              free & ~(retry | unobs_focal), timings)
+        rounds += more
+        std = run.ba.gauge_free_std()
+        unobs_pose, unobs_focal = _unobservable(std, run.ba, run.rig, free, params)
+    notes.extend(run_notes)
     rig, ba, problem, held_out, groups = run.rig, run.ba, run.problem, run.held_out, run.groups
-    converged, focal_on, prev, offsets = run.converged, run.focal_on, run.prev, run.offsets
-    if free.any() and not focal_on:
-        if converged:  # back to an earlier round's grouping, never within focal_tolerance of the last
-            notes.append(f"the association alternated between groupings ({100 * _change(groups, prev):.0f} % of the "
-                         f"tracklet pairs differ; focal_tolerance {100 * params.focal_tolerance:.0f} %): focal "
-                         "lengths not refined (held)")
-        else:
-            notes.append(f"the association did not settle within max_rounds = {params.max_rounds}: focal lengths "
-                         "not refined (held)")
-        free[:] = False
+    converged, offsets = run.converged, run.offsets
     if run.wandered:
         text = ("the association moved by more than focal_tolerance every round"
                 + (f", after {params.restarts} restart(s) too" if params.restarts else "")
                 + ": the refined calibration may be wrong (check how far each camera moved; a longer recording helps)")
         _warn(notes, text)
-    std = ba.gauge_free_std()
-    centre_bound = params.max_centre_std * _distance_to_people(ba.points_m, rig)
-    unobs_pose = (std["rotation_deg"] > params.max_rotation_std_deg) | ~(std["centre_m"] <= centre_bound)
-    unobs_focal = free & (np.nan_to_num(std["focal"], nan=0.0) > params.max_focal_std)
-    # A focal length fitted under a pose held at its start takes up that pose's error along the
-    # focal-distance valley (Pose2Sim's demo session from 2 deg / 10 cm off: every pose held, two
-    # focal lengths moved by -13 and -14 % and the held-out reprojection still fell): held with it.
-    with_pose = free & unobs_pose & ~unobs_focal
+    with_pose = free & unobs_pose & ~unobs_focal  # a camera split off the rig: held whole
     unobs_focal |= with_pose
     if unobs_pose.any() or unobs_focal.any():
         for c in np.flatnonzero(unobs_pose):
@@ -160,8 +150,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         for c in np.flatnonzero(unobs_focal & ~with_pose):
             notes.append(f"{start.names[c]}: focal length unobservable (std {100 * std['focal'][c]:.1f} %): held")
         for c in np.flatnonzero(with_pose):
-            notes.append(f"{start.names[c]}: focal length held with its pose (fitted under a pose held at its start, "
-                         "it would take up that pose's error)")
+            notes.append(f"{start.names[c]}: focal length held with its pose")
         hold |= unobs_pose
         free &= ~unobs_focal
         reset = Rig(s if (unobs_pose[c] or unobs_focal[c]) else rig[c] for c, s in enumerate(start))
@@ -250,6 +239,47 @@ class _Run:
     def wandered(self) -> bool:
         """Unsettled at ``max_rounds``, and never within ``focal_tolerance`` of the previous round."""
         return not (self.converged or self.near)
+
+
+def _attempt(index: TrackletIndex, skeleton: Skeleton, start: Rig, bones: np.ndarray, params: SelfCalParams,
+             sync: bool, free: np.ndarray, timings: dict) -> tuple[_Run, int, np.ndarray, list[str]]:
+    """The rounds from the given rig (:func:`_rounds`), and again from the refined rig while they
+    wander (``restarts``), with the focal lengths ``free`` may join.
+
+    Returns the last run, the rounds of them all, the focal lengths free in its last adjustment
+    (none when the association never settled enough for them to join) and its notes.
+    """
+    notes: list[str] = []
+    given = free.copy()
+    free = given.copy()
+    run = _rounds(index, skeleton, start, start, bones, params, sync, free, notes, timings)
+    rounds = run.rounds
+    for _ in range(params.restarts):
+        if not run.wandered:
+            break
+        # Still moving after max_rounds, by more than focal_tolerance every round: from 100 frames of
+        # the lab 50 cm to 2 m off, 4 of the 5 runs that ended so were tens of degrees off (their
+        # first round matched several cameras to the wrong people), and the rounds run again from
+        # the refined rig, its floor and essential matrices refitted, bring 2 of them back
+        # (BENCHMARKS, "A restart"). The priors stay at the given rig.
+        text = (f"the association did not settle within max_rounds = {params.max_rounds}, moving by more than "
+                f"focal_tolerance ({100 * params.focal_tolerance:.0f} %) every round: the rounds were run again "
+                "from the refined rig")
+        log.info("%s", text)
+        notes.append(text)
+        free = given.copy()
+        run = _rounds(index, skeleton, start, run.rig, bones, params, sync, free, notes, timings)
+        rounds += run.rounds
+    if free.any() and not run.focal_on:
+        if run.converged:  # back to an earlier round's grouping, never within focal_tolerance of the last
+            notes.append(f"the association alternated between groupings ({100 * _change(run.groups, run.prev):.0f} % "
+                         f"of the tracklet pairs differ; focal_tolerance {100 * params.focal_tolerance:.0f} %): focal "
+                         "lengths not refined (held)")
+        else:
+            notes.append(f"the association did not settle within max_rounds = {params.max_rounds}: focal lengths "
+                         "not refined (held)")
+        free[:] = False
+    return run, rounds, free, notes
 
 
 def _rounds(index: TrackletIndex, skeleton: Skeleton, start: Rig, init: Rig, bones: np.ndarray, params: SelfCalParams,
@@ -416,6 +446,15 @@ def _adjust(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, 
     log.info("%s: %d person-tracks, %d person-frames; bundle error %.4g -> %.4g", label, len(groups),
              int(problem.use.sum()), ba.initial_error, ba.final_error)
     return ba, problem, held_out, groups
+
+
+def _unobservable(std: dict, ba: BundleResult, rig: Rig, free: np.ndarray,
+                  params: SelfCalParams) -> tuple[np.ndarray, np.ndarray]:
+    """(C,) bool each: the poses and the free focal lengths whose gauge-free standard deviations
+    (``std``, of the adjustment ``ba``) exceed the bounds of ``params``."""
+    centre_bound = params.max_centre_std * _distance_to_people(ba.points_m, rig)
+    pose = (std["rotation_deg"] > params.max_rotation_std_deg) | ~(std["centre_m"] <= centre_bound)
+    return pose, free & (np.nan_to_num(std["focal"], nan=0.0) > params.max_focal_std)
 
 
 def _hold_runaway(ba, free: np.ndarray, start: Rig, notes: list[str]) -> None:
