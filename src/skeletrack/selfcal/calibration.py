@@ -10,9 +10,10 @@
    each round's joints starting from the last round's;
 5. back to 2 (offsets re-estimated once, with the refined rig) until the association no longer
    changes; an association that never came close to settling within ``max_rounds`` starts the
-   rounds again from the refined rig (``restarts``). Then what the data does not fix is held at
-   its start, and the result is kept only if it lowers the reprojection error of the held-out
-   frames.
+   rounds again from the refined rig (``restarts``). A pose that the data does not fix with its
+   focal length free starts them again from the given rig with that focal length held at the
+   given. Then what the data does not fix is held at its start, and the result is kept only if it
+   lowers the reprojection error of the held-out frames.
 """
 
 from __future__ import annotations
@@ -132,7 +133,9 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
                 + (f", after {params.restarts} restart(s) too" if params.restarts else "")
                 + ": the refined calibration may be wrong (check how far each camera moved; a longer recording helps)")
         _warn(notes, text)
-    with_pose = free & unobs_pose & ~unobs_focal  # a camera split off the rig: held whole
+    # Still free with its pose unobservable (split off the rig, or left so by the second attempt):
+    # its focal length is held with its pose.
+    with_pose = free & unobs_pose & ~unobs_focal
     unobs_focal |= with_pose
     if unobs_pose.any() or unobs_focal.any():
         for c in np.flatnonzero(unobs_pose):
@@ -250,8 +253,7 @@ def _attempt(index: TrackletIndex, skeleton: Skeleton, start: Rig, bones: np.nda
     (none when the association never settled enough for them to join) and its notes.
     """
     notes: list[str] = []
-    given = free.copy()
-    free = given.copy()
+    given, free = free.copy(), free.copy()
     run = _rounds(index, skeleton, start, start, bones, params, sync, free, notes, timings)
     rounds = run.rounds
     for _ in range(params.restarts):

@@ -172,7 +172,9 @@ class SelfCalParams:
         It stops when an iteration lowers the error by less than this share.
     max_rotation_std_deg, max_centre_std, max_focal_std : float
         A camera parameter whose gauge-free standard deviation (from the reduced camera system of
-        the data factors) exceeds this is unobservable: it is reported and held at its start.
+        the data factors) exceeds this is unobservable: it is reported and held at its start. A
+        pose unobservable with its focal length free is first tried with that focal length held
+        at the given (the rounds run again so); a focal length is held with a held pose.
         ``max_centre_std`` is a share of the camera's distance to the people (the centroid of the
         joints the adjustment used): 5 cm in a lab, 40-65 cm for the pitch's cameras 40-65 m away,
         whose well-observed centres have stds of 5-18 cm.
