@@ -9,6 +9,7 @@ import logging
 import numpy as np
 import pytest
 
+from helpers import data_dir
 from skeletrack.camera import Camera, Rig
 from skeletrack.errors import InputError
 from skeletrack.io import read_calibration, write_calibration_toml
@@ -427,3 +428,26 @@ def test_calibrate_synchronises_a_rig_two_degrees_off():
     result = calibrate(scene.detections, sync=True)
     np.testing.assert_array_equal(np.rint(result.time_offsets_frames), scene.truth.time_offsets_frames)
     assert np.abs(result.time_offsets_frames - scene.truth.time_offsets_frames).max() < 0.3
+
+
+DEMO_TRIAL = "pose2sim_demo/S00_Demo_Session/S00_P01_MultiParticipants/S00_P01_T02_Participants1-2"
+
+
+@pytest.mark.skipif(data_dir() is None or not (data_dir() / DEMO_TRIAL).is_dir(),
+                    reason="Pose2Sim's demo session is not in the shared data")
+def test_pose2sim_demo_refines_poses_with_the_given_focal_lengths():
+    # 1.7 s of people barely moving: no pose is observable with the focal lengths free; with them
+    # held at the given, three of four are, and the held-out reprojection falls from 8.5 to 1.75 px
+    # (BENCHMARKS, "A second real recording").
+    from skeletrack.io import read_detections
+    from skeletrack.io.session import read_trial
+    from skeletrack.skeleton import get_skeleton
+
+    trial = read_trial(data_dir() / DEMO_TRIAL)
+    seq = read_detections(trial.pose, read_calibration(trial.calibration), skeleton=get_skeleton(trial.skeleton))
+    result = calibrate(seq)
+    assert result.status == "refined" and any(n.startswith("pose unobservable with the focal length free (")
+                                              for n in result.notes)
+    assert all(c.focal_pct == 0.0 and "focal" in c.held for c in result.cameras)
+    assert [c.name for c in result.cameras if "pose" in c.held] == ["cam_03"]
+    assert result.reproj_after_px < 0.3 * result.reproj_before_px
