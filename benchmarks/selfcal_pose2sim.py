@@ -73,6 +73,11 @@ def cameras(estimate, reference) -> dict:
             "focal_pct": [round(100 * float(v), 2) for v in e["focal"]]}
 
 
+def held_of(result) -> dict[str, list[str]]:
+    """camera -> what ``calibrate`` held of it (pose, focal), for the cameras it held anything of."""
+    return {c.name: list(c.held) for c in result.cameras if c.held}
+
+
 def associated_rows(seq, rig, min_confidence: float) -> tuple[np.ndarray, np.ndarray]:
     """The person-frames of ``reconstruct`` under ``rig`` seen by two cameras or more.
 
@@ -185,7 +190,7 @@ def main(argv=None) -> int:
             refined[label, fix] = res.rig
             run = {"start": label, "fix_intrinsics": fix, "status": res.status, "calibrate_s": round(seconds, 2),
                    "start_vs_published": cameras(start, published), "refined_vs_published": cameras(res.rig, published),
-                   "held": {c.name: list(c.held) for c in res.cameras if c.held},
+                   "held": held_of(res),
                    "reproj_before_px": round(res.reproj_before_px, 2), "reproj_after_px": round(res.reproj_after_px, 2),
                    "person_frames": res.person_frames, "person_tracks": res.people, "notes": list(res.notes)}
             report["runs"].append(run)
@@ -215,7 +220,7 @@ def main(argv=None) -> int:
             res = calibrate(with_rig(seq.select(parts[train]), published), params, fix_intrinsics=fix)
             score, score_c = reprojection_by_camera(res.rig, obs, conf)
             row = {"train": train, "test": test, "fix_intrinsics": fix, "status": res.status,
-                   "held": {c.name: list(c.held) for c in res.cameras if c.held},
+                   "held": held_of(res),
                    "refined_vs_published": cameras(res.rig, published), "test_rows": int(len(obs)),
                    "published_px": round(base, 2), "refined_px": round(score, 2),
                    "published_px_per_camera": [round(float(v), 2) for v in base_c],
