@@ -308,8 +308,8 @@ def test_a_pose_unobservable_with_its_focal_free_is_refined_with_the_focal_held(
     scene = make_scene("lab", seed=0, frames=60, people=2, activity=(1.0, 0.0, 0.0), rotation_error_deg=1.0,
                        translation_error_m=0.05)
     result = calibrate(scene.detections)
-    retried = [n for n in result.notes if n.startswith("pose unobservable with the focal length free (")]
-    assert result.status == "refined" and len(retried) == 1 and "cam_04 std" in retried[0]
+    retried = [n for n in result.notes if n.startswith("with the focal lengths free, the pose")]
+    assert result.status == "refined" and len(retried) == 1 and "cam_04 (std" in retried[0]
     by_name = {c.name: c for c in result.cameras}
     assert by_name["cam_04"].held == ("focal",) and by_name["cam_04"].focal_pct == 0.0
     assert not any("pose" in c.held for c in result.cameras)
@@ -446,7 +446,7 @@ def test_pose2sim_demo_refines_poses_with_the_given_focal_lengths():
     trial = read_trial(data_dir() / DEMO_TRIAL)
     seq = read_detections(trial.pose, read_calibration(trial.calibration), skeleton=get_skeleton(trial.skeleton))
     result = calibrate(seq)
-    assert result.status == "refined" and any(n.startswith("pose unobservable with the focal length free (")
+    assert result.status == "refined" and any(n.startswith("with the focal lengths free, the pose")
                                               for n in result.notes)
     assert all(c.focal_pct == 0.0 and "focal" in c.held for c in result.cameras)
     assert [c.name for c in result.cameras if "pose" in c.held] == ["cam_03"]

@@ -113,10 +113,11 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     # lengths moved by -13 and -14 %, and the held-out reprojection still fell).
     retry = free & unobs_pose & (std["component"] == 0)
     if retry.any():
-        text = ("pose unobservable with the focal length free ("
-                + ", ".join(f"{start.names[c]} std {std['rotation_deg'][c]:.2f} deg, {100 * std['centre_m'][c]:.1f} cm"
+        many = int(retry.sum()) > 1
+        text = (f"with the focal lengths free, the pose{'s' if many else ''} of "
+                + ", ".join(f"{start.names[c]} (std {std['rotation_deg'][c]:.2f} deg, {100 * std['centre_m'][c]:.1f} cm)"
                             for c in np.flatnonzero(retry))
-                + "): the rounds were run again with the focal lengths of "
+                + f" {'are' if many else 'is'} unobservable: the rounds were run again with the focal lengths of "
                 + _names(start, retry | unobs_focal) + " held at the given")
         log.info("%s", text)
         notes.append(text)
