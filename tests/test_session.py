@@ -327,7 +327,7 @@ def test_pose2sim_page_commands_run_as_printed(scene, tmp_path, monkeypatch, cap
     import shlex
 
     commands = _page_commands()
-    assert len(commands) == 2 and all("S00_Demo_Session" in c for c in commands)
+    assert len(commands) == 4 and all("S00_Demo_Session" in c for c in commands)
     session = write_session(scene, tmp_path, trials=(DEMO_TRIAL.name,),
                             names=(DEMO_SESSION.name, DEMO_TRIAL.parent.name, "Calib_qualisys.toml"))
     trial = session / DEMO_TRIAL
@@ -339,3 +339,4 @@ def test_pose2sim_page_commands_run_as_printed(scene, tmp_path, monkeypatch, cap
         assert main(shlex.split(command)[1:]) == 0, command
         assert (trial / "pose-3d" / f"{trial.name}_P1_0-{FRAMES}.trc").is_file()
     assert f"{trial.name}_P2_0-{FRAMES}.trc" in capsys.readouterr().out
+    assert (tmp_path / "Calib_refined.toml").is_file() and (trial / "pose-3d" / "skeletrack.calibration.toml").is_file()
