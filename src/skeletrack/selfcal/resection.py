@@ -193,8 +193,8 @@ def resect_camera(index: TrackletIndex, groups: list[list[int]], offsets: np.nda
     The poses are scored in the order of what they explain on a few correspondences per pairing,
     and each is left as soon as the tracklets still to score could not make it win
     (:class:`_Scorer`): the same winner as scoring all on every correspondence, in a fraction of
-    the time (BENCHMARKS, "With the restart, measured again": the pitch's seeds whose first round
-    loses a camera, with Tukey's first round).
+    the time (BENCHMARKS, "Resection made fast, and Tukey's first round measured as the default":
+    the pitch's seeds whose first round loses a camera, with Tukey's first round).
 
     Returns ``(camera or None, poses explained by it, poses explained by the current camera)``;
     None when no pose explains more than the current one does.
