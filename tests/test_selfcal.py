@@ -185,6 +185,56 @@ def test_bundle_adjustment_started_from_its_own_joints_stays_there():
     assert moved["rotation_deg"].max() < 0.05 and moved["centre_m"].max() < 0.005, moved
 
 
+def test_limb_swaps_finds_the_views_whose_arms_or_legs_were_exchanged():
+    from skeletrack.selfcal.bundle import bundle_adjust, limb_swaps
+
+    scene = make_scene("lab", seed=1, frames=60, swap_rate=0.0, split_rate=0.0, fuse_rate=0.0, fp_rate=0.0,
+                       outlier_rate=0.0)
+    params = SelfCalParams()
+    C = len(scene.rig)
+    problem = _true_problem(scene, params)
+    skeleton = scene.detections.skeleton
+    pairs, perms = skeleton.limb_pairs, skeleton.limb_orientations()
+    rows = np.flatnonzero(problem.use)
+    seen = (problem.obs_conf[rows] > 0).all(axis=1)  # (n, C): views with every joint
+    rng = np.random.default_rng(0)
+    r, c = np.nonzero(seen)
+    pick = rng.choice(len(r), size=12, replace=False)
+    want = np.zeros((len(rows), C, len(pairs)), dtype=bool)
+    for k, i in enumerate(pick):
+        bit = k % 2  # arms, then legs
+        row, cam = rows[r[i]], c[i]
+        problem.obs_px[row, :, cam] = problem.obs_px[row, perms[1 << bit], cam]
+        problem.obs_conf[row, :, cam] = problem.obs_conf[row, perms[1 << bit], cam]
+        want[r[i], cam, bit] = True
+    ba = bundle_adjust(problem, scene.truth.rig, scene.truth.rig, skeleton.bone_array, params,
+                       free_focal=np.zeros(C, bool), hold_pose=np.zeros(C, bool))
+    found = limb_swaps(problem.obs_px[rows], problem.obs_conf[rows], ba.points_m, ba.rig, pairs, 0.5, 3.0)
+    assert found.shape == want.shape
+    assert not (found & ~want).any(), np.argwhere(found & ~want)  # no view exchanged that was right
+    assert found.sum() >= 9, np.argwhere(want & ~found)  # (10: two swapped views pulled their joints)
+    assert not limb_swaps(problem.obs_px[rows], problem.obs_conf[rows], ba.points_m, ba.rig, pairs, 0.5,
+                          1e6).any()  # nothing beyond that floor
+    # Exchanged back, the next adjustment's joints show one more (as the rounds do).
+    for n, cam, bit in np.argwhere(found):
+        problem.obs_px[rows[n], :, cam] = problem.obs_px[rows[n], perms[1 << bit], cam]
+        problem.obs_conf[rows[n], :, cam] = problem.obs_conf[rows[n], perms[1 << bit], cam]
+    again = bundle_adjust(problem, ba.rig, scene.truth.rig, skeleton.bone_array, params, init_points=ba.points_m,
+                          free_focal=np.zeros(C, bool), hold_pose=np.zeros(C, bool))
+    more = limb_swaps(problem.obs_px[rows], problem.obs_conf[rows], again.points_m, again.rig, pairs, 0.5, 3.0)
+    assert more.any() and not (more & ~(want & ~found)).any(), (np.argwhere(more), np.argwhere(want & ~found))
+
+
+def test_calibrate_exchanges_the_detectors_left_right_swaps(caplog):
+    scene = make_scene("lab", seed=1, frames=90, rotation_error_deg=1.5, translation_error_m=0.08, swap_rate=0.1)
+    with caplog.at_level(logging.INFO, logger="skeletrack.selfcal.calibration"):
+        result = calibrate(scene.detections, fix_intrinsics=True)
+    assert "left/right swaps" in caplog.text
+    off = calibrate(scene.detections, dataclasses.replace(SelfCalParams(), swap_ratio=0.0), fix_intrinsics=True)
+    err, err_off = rig_errors(result.rig, scene.truth.rig), rig_errors(off.rig, scene.truth.rig)
+    assert err["centre_m"].max() < err_off["centre_m"].max(), (err, err_off)
+
+
 def test_a_focal_length_through_zero_is_held_and_the_adjustment_rerun(monkeypatch):
     # (The lab from 2 m off, 100 frames, seed 7, drove one to -533 px, and Camera refused it.)
     import gtsam

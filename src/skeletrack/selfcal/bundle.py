@@ -47,8 +47,8 @@ from ..triangulation import triangulate_rays
 from .params import SelfCalParams
 from .tracklets import pixels_to_normalised
 
-__all__ = ["SELFCAL_FAMILIES", "BundleProblem", "BundleResult", "pose_key", "calibration_key", "gtsam_pose",
-           "camera_from_gtsam", "square_calibration", "focal_calibration", "square_pixels",
+__all__ = ["SELFCAL_FAMILIES", "BundleProblem", "BundleResult", "limb_swaps", "pose_key", "calibration_key",
+           "gtsam_pose", "camera_from_gtsam", "square_calibration", "focal_calibration", "square_pixels",
            "add_camera_reprojection_factors", "add_camera_prior_factors",
            "add_focal_prior_factors", "triangulate_problem", "bundle_adjust", "camera_components", "shared_views",
            "gauge_free_std", "cheirality_to_log"]
@@ -264,6 +264,45 @@ def triangulate_problem(rig: Rig, obs_px: np.ndarray, obs_conf: np.ndarray,
     front = np.all((depth > 0) | (w == 0), axis=-1) & np.all(np.isfinite(X), axis=-1)
     X[~front] = np.nan
     return X, np.where(front[..., None], w, 0.0)
+
+
+def limb_swaps(obs_px: np.ndarray, obs_conf: np.ndarray, points: np.ndarray, rig: Rig,
+               limb_pairs: dict[str, np.ndarray], ratio: float, min_px: float) -> np.ndarray:
+    """The views whose left/right limb groups fit the adjusted joints better exchanged.
+
+    The paper's swap test (Eq. 7) with reprojection errors: for each view and limb group (arms,
+    legs), the summed pixel distance of the group's joints to the projections of their own 3D
+    joints (``d``) and of the opposite side's (``d_swapped``). The group is exchanged where
+    ``d_swapped < ratio * d`` and ``d`` exceeds ``min_px`` per joint pair (beyond the noise).
+
+    Parameters
+    ----------
+    obs_px : (n, J, C, 2) undistorted pixels (NaN where unseen)
+    obs_conf : (n, J, C) confidences (0 where unseen)
+    points : (n, J, 3) adjusted joints, metres (NaN where none)
+    rig : Rig, the adjusted cameras
+    limb_pairs : group name -> (P, 2) (left, right) joint indices, :attr:`Skeleton.limb_pairs`
+    ratio : float, in (0, 1]
+    min_px : float, px
+
+    Returns
+    -------
+    (n, C, G) bool, G = len(limb_pairs), in its order
+    """
+    uv, _ = project(rig, points)
+    seen = (obs_conf > 0) & np.all(np.isfinite(obs_px), axis=-1) & np.all(np.isfinite(uv), axis=-1)
+    n, _, C = seen.shape
+    out = np.zeros((n, C, len(limb_pairs)), dtype=bool)
+    for g, pairs in enumerate(limb_pairs.values()):
+        L, R = pairs[:, 0], pairs[:, 1]
+        ok = seen[:, L] & seen[:, R]  # (n, P, C)
+        with np.errstate(invalid="ignore"):
+            own = np.linalg.norm(obs_px[:, L] - uv[:, L], axis=-1) + np.linalg.norm(obs_px[:, R] - uv[:, R], axis=-1)
+            other = np.linalg.norm(obs_px[:, L] - uv[:, R], axis=-1) + np.linalg.norm(obs_px[:, R] - uv[:, L], axis=-1)
+        d = np.where(ok, own, 0.0).sum(axis=1)  # (n, C)
+        d_swapped = np.where(ok, other, 0.0).sum(axis=1)
+        out[..., g] = (d_swapped < ratio * d) & (d > min_px * ok.sum(axis=1))
+    return out
 
 
 def add_camera_reprojection_factors(graph, obs_px: np.ndarray, sigma_px: np.ndarray, seen: np.ndarray,

@@ -34,7 +34,7 @@ from .ground import ground_costs
 from .matching import (PairCosts, TrackletIndex, cluster_tracklets, distinctive_pairs, person_frames, tracklet_costs,
                        tracklet_index)
 from .params import SelfCalParams
-from .bundle import BundleProblem, BundleResult, project, triangulate_problem
+from .bundle import BundleProblem, BundleResult, limb_swaps, project, triangulate_problem
 from .report import CameraReport, SelfCalResult, reprojection_by_camera, rotation_angle_deg
 from .resection import grouped_share, lost_cameras, resect_camera
 from .sync import estimate_offsets
@@ -302,6 +302,7 @@ def _rounds(index: TrackletIndex, skeleton: Skeleton, start: Rig, init: Rig, bon
     focal_on = False
     groups: list[list[int]] = []
     warm: dict = {}  # the joints of the person-frames adjusted so far (_adjust)
+    flips: dict = {}  # the views' left/right limb groups exchanged so far (_adjust)
     seen: set = set()  # the associations of the rounds since the focal lengths joined (or since the start)
     resected: set = set()  # cameras placed again by resection (once each)
     for r in range(params.max_rounds + 1):
@@ -353,7 +354,7 @@ def _rounds(index: TrackletIndex, skeleton: Skeleton, start: Rig, init: Rig, bon
         t1 = clock()
         ba, problem, held_out, groups = _adjust(index, groups, d, rig, start, bones,
                                                 replace(params, kernel=params.first_kernel) if r == 0 else params,
-                                                free & focal_on, hold, f"round {r + 1}", warm)
+                                                free & focal_on, hold, f"round {r + 1}", warm, skeleton, flips)
         timings["bundle"] = timings.get("bundle", 0.0) + clock() - t1
         rig = ba.rig
         _hold_runaway(ba, free, start, notes)
@@ -417,20 +418,27 @@ def _first_round_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, cost
 
 
 def _adjust(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, rig: Rig, start: Rig, bones: np.ndarray,
-            params: SelfCalParams, free_focal: np.ndarray, hold: np.ndarray, label: str, warm: dict):
+            params: SelfCalParams, free_focal: np.ndarray, hold: np.ndarray, label: str, warm: dict,
+            skeleton: Skeleton, flips: dict):
     """One bundle adjustment of the person-tracks ``groups`` on ``ba_person_frames``, and
     again without the views the refined rig cannot explain (:func:`_misfits`: wrong matches).
 
     ``warm`` maps a person-frame's views (the bytes of its row of pose indices) to its joints in
     the last adjustment that had it: those start there instead of triangulated afresh (the
     rounds after the first mostly adjust the same person-frames again). Updated in place.
+    ``flips`` maps a view (camera, pose index) to the left/right limb groups exchanged in it, as a
+    row of ``skeleton.limb_orientations()``: the adjustment's views are taken so, and the views
+    whose limb groups fit its joints better exchanged (:func:`.bundle.limb_swaps`) are added for
+    the next adjustment. Updated in place.
 
     Returns ``(BundleResult, BundleProblem, held-out rows, groups)``, the groups without the misfits.
     """
     C = len(rig)
+    perms = skeleton.limb_orientations()
 
     def run(groups):
         problem, views, held_out = person_frames(index, groups, offsets, C, params.ba_person_frames)
+        _exchange_views(problem, views, flips, perms)
         used = views[problem.use]
         J = problem.obs_px.shape[1]
         init = np.stack([warm.get(v.tobytes(), np.full((J, 3), np.nan)) for v in used]) if len(used) else None
@@ -439,6 +447,8 @@ def _adjust(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, 
         return problem, used, held_out, ba
 
     problem, used, held_out, ba = run(groups)
+    if params.swap_ratio > 0:
+        _find_swaps(problem, used, ba, skeleton, flips, perms, params, label)
     wrong = _misfits(problem, ba.rig, params)
     if wrong:
         log.info("%s: %d views of %d person-tracks do not fit the refined rig: left out", label, len(wrong),
@@ -449,6 +459,40 @@ def _adjust(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, 
     log.info("%s: %d person-tracks, %d person-frames; bundle error %.4g -> %.4g", label, len(groups),
              int(problem.use.sum()), ba.initial_error, ba.final_error)
     return ba, problem, held_out, groups
+
+
+def _exchange_views(problem: BundleProblem, views: np.ndarray, flips: dict, perms: np.ndarray) -> None:
+    """Exchange, in ``problem`` (in place), the limb groups ``flips`` holds for its views ((n, C)
+    pose rows, -1 where unseen): row ``flips[(c, pose)]`` of ``perms``."""
+    if not flips:
+        return
+    for c in range(views.shape[1]):
+        for r in np.flatnonzero(views[:, c] >= 0).tolist():
+            v = flips.get((c, int(views[r, c])), 0)
+            if v:
+                problem.obs_px[r, :, c] = problem.obs_px[r, perms[v], c]
+                problem.obs_conf[r, :, c] = problem.obs_conf[r, perms[v], c]
+
+
+def _find_swaps(problem: BundleProblem, used: np.ndarray, ba: BundleResult, skeleton: Skeleton, flips: dict,
+                perms: np.ndarray, params: SelfCalParams, label: str) -> None:
+    """The used views whose limb groups fit the adjustment ``ba`` better exchanged
+    (:func:`.bundle.limb_swaps`): recorded in ``flips`` and exchanged in ``problem``, in place.
+    A left/right swap the detector made pulls the cameras with every joint it moves (Huber's
+    kernel weighs a gross error linearly); the adjustment's joints, fixed by the other views,
+    show which way round the limbs are."""
+    rows = np.flatnonzero(problem.use)
+    swap = limb_swaps(problem.obs_px[rows], problem.obs_conf[rows], ba.points_m, ba.rig, skeleton.limb_pairs,
+                      params.swap_ratio, params.misfit_min_px)
+    r, c, g = np.nonzero(swap)
+    for i, cam, bit in zip(r.tolist(), c.tolist(), g.tolist()):
+        key = (cam, int(used[i, cam]))
+        flips[key] = flips.get(key, 0) ^ (1 << bit)
+        problem.obs_px[rows[i], :, cam] = problem.obs_px[rows[i], perms[1 << bit], cam]
+        problem.obs_conf[rows[i], :, cam] = problem.obs_conf[rows[i], perms[1 << bit], cam]
+    if len(r):
+        log.info("%s: %d limb groups of %d views exchanged (left/right swaps)", label, len(r),
+                 len({(i, cam) for i, cam in zip(r.tolist(), c.tolist())}))
 
 
 def _unobservable(std: dict, ba: BundleResult, rig: Rig, free: np.ndarray,

@@ -110,6 +110,11 @@ class SelfCalParams:
         long as reconstruct) and minutes on the pitch seeds where it leaves a
         camera for resection (BENCHMARKS, "Resection made fast, and Tukey's first round measured
         as the default").
+    swap_ratio : float
+        After each adjustment, a view's left/right limb group (arms, legs) is exchanged when that
+        lowers the group's reprojection error under the adjusted joints and cameras to below this
+        fraction (the paper's tau_flip, Eq. 7, with reprojection errors), and its error exceeds
+        ``misfit_min_px`` per joint pair; the next adjustment takes the view so. 0: never.
     huber_k : float
         Huber threshold of the reprojection factors, in sigmas.
     bone_sigma_m : float
@@ -215,6 +220,7 @@ class SelfCalParams:
     reprojection_min_px: float = 1.0
     kernel: str = "huber"
     first_kernel: str = "huber"
+    swap_ratio: float = 0.5
     huber_k: float = 1.345
     bone_sigma_m: float = 0.02
     prior_rotation_deg: float = 10.0
@@ -255,7 +261,7 @@ class SelfCalParams:
             if f.name in whole or f.name in ("kernel", "first_kernel", "first_round"):
                 continue
             v = getattr(self, f.name)
-            zero_ok = f.name in ("min_confidence", "bone_sigma_m", "lost_share")
+            zero_ok = f.name in ("min_confidence", "bone_sigma_m", "lost_share", "swap_ratio")
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or v < 0 or (v == 0 and not zero_ok):
                 raise ValueError(f"SelfCalParams.{f.name} must be a finite number > 0; got {v!r}")
@@ -263,6 +269,8 @@ class SelfCalParams:
                      "focal_tolerance", "lost_share"):
             if getattr(self, name) >= 1:
                 raise ValueError(f"SelfCalParams.{name} must be < 1; got {getattr(self, name)!r}")
+        if self.swap_ratio > 1:
+            raise ValueError(f"SelfCalParams.swap_ratio must be in [0, 1]; got {self.swap_ratio!r}")
         if self.min_rounds > self.max_rounds:
             raise ValueError(f"SelfCalParams: min_rounds ({self.min_rounds}) must not exceed max_rounds "
                              f"({self.max_rounds})")
