@@ -314,6 +314,39 @@ def test_a_wandering_association_restarts_from_the_refined_rig_and_then_warns(mo
     assert any(r.message.startswith("the association moved by more than focal_tolerance every round: ") for r in caplog.records)
 
 
+def test_an_alternating_association_lets_the_focal_lengths_join_on_what_both_groupings_agree_on(monkeypatch):
+    # A few tracklets going back and forth between two person-tracks, every round, by more than
+    # focal_tolerance: before, the focal lengths stayed held at the given (3 % off here).
+    scene = make_scene("lab", seed=1, frames=90, rotation_error_deg=1.0, translation_error_m=0.05, focal_error=0.03)
+    real, first = calibrate_module.cluster_tracklets, []
+
+    def alternating(index, costs, offsets, params, *args):
+        if not first:
+            first.append(real(index, costs, offsets, params, *args)[0])
+        groups = [list(g) for g in first[0]]
+        if len(first) % 2 == 0:  # every other round: half the longest group's tracklets join the next
+            groups.sort(key=len, reverse=True)
+            half = len(groups[0]) // 2
+            groups[1] += groups[0][:half]
+            groups[0] = groups[0][half:]
+        first.append(None)
+        return groups, None
+
+    monkeypatch.setattr(calibrate_module, "cluster_tracklets", alternating)
+    result = calibrate(scene.detections)
+    assert any("the association alternated between groupings" in n and "focal lengths joined" in n
+               for n in result.notes), result.notes
+    assert result.status == "refined" and all("focal" not in c.held for c in result.cameras)
+    assert rig_errors(result.rig, scene.truth.rig)["focal"].max() < 0.01  # from 3 %
+    assert calibrate_module._common([[0, 1, 2, 3], [4, 5]], [[0, 1, 4], [2, 3, 5]], _Cameras([0, 1, 0, 1, 0, 1])) \
+        == [[0, 1], [2, 3]]  # the parts of one camera ([4], [5]) go
+
+
+class _Cameras:
+    def __init__(self, cameras):
+        self.camera = np.asarray(cameras)
+
+
 def test_a_restart_brings_back_a_run_that_did_not_settle():
     # Lab, 100 frames, every camera 50 cm off, seed 1: four rounds leave the association moving and
     # the rig 13.9 deg off (held-out reprojection 59.1 -> 6.8 px); the restart from that rig lands

@@ -236,7 +236,6 @@ class _Run:
     near: bool  # some round's association came within focal_tolerance of the previous round's
     rounds: int
     focal_on: bool
-    prev: list | None
     offsets: np.ndarray
 
     @property
@@ -273,14 +272,9 @@ def _attempt(index: TrackletIndex, skeleton: Skeleton, start: Rig, bones: np.nda
         free = given.copy()
         run = _rounds(index, skeleton, start, run.rig, bones, params, sync, free, notes, timings)
         rounds += run.rounds
-    if free.any() and not run.focal_on:
-        if run.converged:  # back to an earlier round's grouping, never within focal_tolerance of the last
-            notes.append(f"the association alternated between groupings ({100 * _change(run.groups, run.prev):.0f} % "
-                         f"of the tracklet pairs differ; focal_tolerance {100 * params.focal_tolerance:.0f} %): focal "
-                         "lengths not refined (held)")
-        else:
-            notes.append(f"the association did not settle within max_rounds = {params.max_rounds}: focal lengths "
-                         "not refined (held)")
+    if free.any() and not run.focal_on:  # (an association back to an earlier one lets them join: _rounds)
+        notes.append(f"the association did not settle within max_rounds = {params.max_rounds}: focal lengths "
+                     "not refined (held)")
         free[:] = False
     return run, rounds, free, notes
 
@@ -334,6 +328,19 @@ def _rounds(index: TrackletIndex, skeleton: Skeleton, start: Rig, init: Rig, bon
             break
         state = frozenset(frozenset(g) for g in groups)
         close = prev is not None and _agree(groups, prev, params.focal_tolerance)
+        if not close and prev is not None and state in seen and free.any() and not focal_on:
+            # Back to an earlier round's grouping, never within focal_tolerance of the last: a few
+            # tracklets go back and forth between two person-tracks (the lab's criterion 2 under a
+            # noise draw: 6 of 144, 13 % of the pairs, the focal lengths then held 3 % off). The
+            # focal lengths join on the pairs of tracklets that both groupings put together.
+            common = _common(groups, prev, index)
+            text = (f"the association alternated between groupings ({100 * _change(groups, prev):.0f} % of the "
+                    f"tracklet pairs differ; focal_tolerance {100 * params.focal_tolerance:.0f} %): the focal "
+                    f"lengths joined on the tracklets both put together ({sum(map(len, common))} of "
+                    f"{len({k for g in groups + prev for k in g})})")
+            log.info("%s", text)
+            notes.append(text)
+            groups, close = common, True
         near |= close
         if close and free.any() and not focal_on:
             focal_on = True  # the association has nearly settled: the focal lengths join
@@ -364,7 +371,7 @@ def _rounds(index: TrackletIndex, skeleton: Skeleton, start: Rig, init: Rig, bon
             timings["resect"] = timings.get("resect", 0.0) + clock() - t1
             if found:  # the association starts afresh under the new rig
                 prev, seen = None, set()
-    return _Run(rig, ba, problem, held_out, groups, converged, near, rounds, focal_on, prev, offsets)
+    return _Run(rig, ba, problem, held_out, groups, converged, near, rounds, focal_on, offsets)
 
 
 def _first_round_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, costs: PairCosts, skeleton: Skeleton,
@@ -585,6 +592,20 @@ def _change(a: list[list[int]], b: list[list[int]]) -> float:
 
     pa, pb = pairs(a), pairs(b)
     return len(pa ^ pb) / max(len(pa | pb), 1)
+
+
+def _common(a: list[list[int]], b: list[list[int]], index: TrackletIndex) -> list[list[int]]:
+    """The tracklets that two associations put together: each group of ``a`` split by the groups
+    of ``b`` (the parts seen by one camera only go)."""
+    where = {k: i for i, g in enumerate(b) for k in g}
+    out = []
+    for g in a:
+        parts: dict[int, list[int]] = {}
+        for k in g:
+            if k in where:
+                parts.setdefault(where[k], []).append(k)
+        out.extend(p for p in parts.values() if len({int(index.camera[k]) for k in p}) >= 2)
+    return out
 
 
 def _agree(a: list[list[int]], b: list[list[int]], tolerance: float) -> bool:
