@@ -16,7 +16,8 @@ bundle adjustment's own gauge-free standard deviations of the centres and focal 
 one seed per cell hides how often a scene fails. ``1n``-``4n``: criteria 1-4's scene at ``--seed``
 under ``--seed-count`` independent draws of the detector's noise (``noise_seed`` from ``--first-seed``;
 people, cameras, occlusion and detector errors unchanged): each camera centre's RMS error over the
-draws against the adjustment's std, i.e. whether that std is the spread of the errors.
+draws against the adjustment's std, i.e. whether that std is the spread of the errors (with
+``--noise-mpjpe``, each draw also reconstructed with its refined rig, aligned, and its true one).
 ``6s-lab``, ``6s-pitch``: criterion 6's levels over ``--seed-count`` seeds (``--curve-frames``), calibrate only:
 how many seeds hold at each level, and for each seed that does not, its camera errors, status,
 held-out reprojection before and after, and notes (a silent failure is one whose reprojection fell).
@@ -24,7 +25,7 @@ held-out reprojection before and after, and notes (a silent failure is one whose
 Usage::
 
     python benchmarks/selfcal.py [DATA_DIR] [--only 1,2,3,4,5,6,7,1s,2s,3s,4s,1n,2n,3n,4n,6s-lab,6s-pitch] [--repeats 3] [--seed 0]
-        [--seed-count 8] [--first-seed 0] [--seed-fix-intrinsics] [--epipolar-iterations N] [--param NAME=VALUE]
+        [--seed-count 8] [--first-seed 0] [--seed-fix-intrinsics] [--noise-mpjpe] [--epipolar-iterations N] [--param NAME=VALUE]
         [--scene NAME=VALUE] [--numpy-ray-distance]
         [--json out.json]
         [--curve-presets lab,pitch] [--curve-frames lab=150,pitch=100] [--plot PNG]
@@ -134,6 +135,9 @@ SEED_CASES = {  # criterion -> (preset, frames, deg, metres, focal, offsets)
 BOUNDS = {"1": (0.1, 1.0, None), "2": (0.15, 1.5, 0.5), "3": (0.05, 10.0, None), "4": (0.1, 1.0, None)}
 """Criterion -> the cameras' bounds: rotation deg, centre cm, focal % (None: not bounded)."""
 
+MPJPE_BOUNDS = {"1": (1.1, 0.5), "2": (1.15, 0.5), "3": (1.15, 1.0), "4": (1.1, 0.5)}
+"""Criterion -> its MPJPE bound: (factor, mm) on the true (synchronised) rig's MPJPE."""
+
 
 def _case_title(crit: str, fix: bool) -> str:
     preset, frames, rot, trans, focal, offsets = SEED_CASES[crit]
@@ -142,9 +146,11 @@ def _case_title(crit: str, fix: bool) -> str:
             + "; calibrate only")
 
 
-def _calibrate_row(crit: str, scene, params: SelfCalParams, fix: bool) -> tuple[dict, str]:
+def _calibrate_row(crit: str, scene, params: SelfCalParams, fix: bool, mpjpe: bool = False) -> tuple[dict, str]:
     """Calibrate criterion ``crit``'s ``scene``: the row of camera errors (with the per-camera
-    centre errors and stds), and its line of text (without the leading label)."""
+    centre errors and stds), and its line of text (without the leading label). With ``mpjpe``,
+    also reconstruct with the refined rig (aligned) and with the true one, as the criterion rows
+    do, and score both."""
     offsets = SEED_CASES[crit][5]
     t0 = time.perf_counter()
     result = calibrate(scene.detections, params, sync=offsets > 0, fix_intrinsics=fix)
@@ -170,6 +176,16 @@ def _calibrate_row(crit: str, scene, params: SelfCalParams, fix: bool) -> tuple[
         text += (f"; offsets true {[int(v) for v in true]}, estimated {np.round(est, 2).tolist()} -> "
                  f"{'exact' if row['exact'] else 'WRONG by up to %d frames' % row['whole_frames_off_max']}, "
                  f"error max {row['subframe_err_max']:.2f} frame")
+    if mpjpe:
+        truth_rec = truth_recon(scene)
+        true_rig = Rig(dataclasses.replace(c, time_offset_frames=float(d))
+                       for c, d in zip(scene.truth.rig, scene.truth.time_offsets_frames))
+        row["true_rig"] = score(scene.detections, true_rig, truth_rec)
+        row["self"] = score(scene.detections, align_rig(result.rig, scene.truth.rig), truth_rec)
+        factor, plus = MPJPE_BOUNDS[crit]
+        row["mpjpe_bound_mm"] = factor * row["true_rig"]["mpjpe_mm"] + plus
+        text += (f"; MPJPE {row['self']['mpjpe_mm']:.2f} mm (true rig {row['true_rig']['mpjpe_mm']:.2f}, bound "
+                 f"{row['mpjpe_bound_mm']:.2f}), switches {row['self']['switches']}")
     text += (f"; calibrate {row['calibrate_s']:.1f} s, {row['rounds']} rounds"
              + (f"; notes: {'; '.join(row['notes'])}" if row["notes"] else ""))
     return row, text
@@ -208,15 +224,17 @@ def seed_table(crit: str, count: int, fix: bool = False, params: SelfCalParams =
 
 
 def noise_table(crit: str, count: int, seed: int, fix: bool = False, params: SelfCalParams = SelfCalParams(),
-                first: int = 0, scene_overrides: dict | None = None) -> dict:
+                first: int = 0, scene_overrides: dict | None = None, mpjpe: bool = False) -> dict:
     """Criterion ``crit``'s scene at ``seed`` under ``count`` independent draws of its detector noise
     (``noise_seed`` first..first+count-1; people, cameras, occlusion and detector errors unchanged):
     whether the adjustment's gauge-free std of each camera centre is the spread of its errors (their
-    RMS over the draws), and how many draws meet the criterion's bounds."""
+    RMS over the draws), and how many draws meet the criterion's bounds. With ``mpjpe``, each draw is also
+    reconstructed with its refined and its true rig (the criterion's MPJPE bound, over the draws)."""
     print(f"\n## criterion {crit}, seed {seed}, under noise draws {first}..{first + count - 1}: {_case_title(crit, fix)}")
     rows = []
     for draw in range(first, first + count):
-        row, text = _calibrate_row(crit, _scene(crit, seed, noise_seed=draw, **(scene_overrides or {})), params, fix)
+        row, text = _calibrate_row(crit, _scene(crit, seed, noise_seed=draw, **(scene_overrides or {})), params, fix,
+                                   mpjpe)
         row = {"seed": seed, "noise_seed": draw, **row}
         print(f"noise draw {draw}: {text}; centres {np.round(row['centre_cm'], 2).tolist()} cm, "
               f"std {np.round(row['std_centre_cm'], 2).tolist()} cm", flush=True)
@@ -228,8 +246,19 @@ def noise_table(crit: str, count: int, seed: int, fix: bool = False, params: Sel
     print(f"per camera over the draws: centre error RMS {np.round(rms, 2).tolist()} cm against the adjustment's "
           f"std {np.round(mean_std, 2).tolist()} cm (mean; ratio {np.round(rms / mean_std, 2).tolist()}); "
           f"within the criterion's bounds: {meets} of {count} draws")
-    return {"case": f"{crit}n", "rows": rows, "centre_rms_cm": rms.tolist(), "std_centre_mean_cm": mean_std.tolist(),
-            "meets": meets}
+    out = {"case": f"{crit}n", "rows": rows, "centre_rms_cm": rms.tolist(), "std_centre_mean_cm": mean_std.tolist(),
+           "meets": meets}
+    if mpjpe:
+        got = np.array([r["self"]["mpjpe_mm"] for r in rows])
+        true = np.array([r["true_rig"]["mpjpe_mm"] for r in rows])
+        within = np.array([r["self"]["mpjpe_mm"] <= r["mpjpe_bound_mm"] for r in rows])
+        both = int(sum(w and _meets(crit, r) for w, r in zip(within, rows)))
+        print(f"MPJPE over the draws: mean {got.mean():.2f} mm against the true rig's {true.mean():.2f} mm (ratio "
+              f"{np.mean(got / true):.3f}, worst {np.max(got / true):.3f}); within the MPJPE bound: {int(within.sum())} "
+              f"of {count} draws, within it and the cameras' bounds: {both}")
+        out.update(mpjpe_mean_mm=float(got.mean()), true_mpjpe_mean_mm=float(true.mean()),
+                   mpjpe_within=int(within.sum()), meets_all=both)
+    return out
 
 
 def _scene_param(text: str) -> tuple[str, object]:
@@ -483,6 +512,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed-count", type=int, default=8)
     ap.add_argument("--first-seed", type=int, default=0, help="the seed tables start at this seed (the noise tables at this noise_seed)")
     ap.add_argument("--seed-fix-intrinsics", action="store_true", help="the seed and noise tables with fix_intrinsics=True")
+    ap.add_argument("--noise-mpjpe", action="store_true",
+                    help="the noise tables also reconstruct each draw with its refined and its true rig (MPJPE)")
     ap.add_argument("--epipolar-iterations", type=int, default=SelfCalParams().epipolar_iterations,
                     help="every calibrate of the run with SelfCalParams.epipolar_iterations = N (RANSAC's cap per essential matrix)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
@@ -535,7 +566,7 @@ def main(argv=None) -> int:
                                               args.first_seed, scene_overrides))
         if f"{crit}n" in only:
             report["cases"].append(noise_table(crit, args.seed_count, s, args.seed_fix_intrinsics, calib_params,
-                                               args.first_seed, scene_overrides))
+                                               args.first_seed, scene_overrides, args.noise_mpjpe))
     if "3" in only:
         report["cases"].append(synthetic_case("3", "pitch", s, 250, 1.0, 0.50, 0.0, 0, fix=False, params=calib_params))
     if "5" in only:
