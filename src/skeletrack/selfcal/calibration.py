@@ -7,7 +7,8 @@
    distances under essential matrices (:mod:`.epipolar`), both fitted to the likely matches, then
    by the ray-to-ray costs of the refined rig (:mod:`.matching`);
 4. bundle adjustment of the cameras on every k-th frame of the matched people (:mod:`.bundle`),
-   each round's joints starting from the last round's;
+   each round's joints starting from the last round's, the views whose left/right limbs fit its
+   joints better swapped taken so by the next round's;
 5. back to 2 (offsets re-estimated once, with the refined rig) until the association no longer
    changes; an association that never came close to settling within ``max_rounds`` starts the
    rounds again from the refined rig (``restarts``). A pose that the data does not fix with its
@@ -331,7 +332,7 @@ def _rounds(index: TrackletIndex, skeleton: Skeleton, start: Rig, init: Rig, bon
         if not close and prev is not None and state in seen and free.any() and not focal_on:
             # Back to an earlier round's grouping, never within focal_tolerance of the last: a few
             # tracklets go back and forth between two person-tracks (the lab's criterion 2 under a
-            # noise draw: 6 of 144, 13 % of the pairs, the focal lengths then held 3 % off). The
+            # noise draw: about 6 of 144, 13 % of the pairs, the focal lengths then held 3 % off). The
             # focal lengths join on the pairs of tracklets that both groupings put together.
             common = _common(groups, prev, index)
             text = (f"the association alternated between groupings ({100 * _change(groups, prev):.0f} % of the "
@@ -477,8 +478,13 @@ def _exchange_views(problem: BundleProblem, views: np.ndarray, flips: dict, perm
         for r in np.flatnonzero(views[:, c] >= 0).tolist():
             v = flips.get((c, int(views[r, c])), 0)
             if v:
-                problem.obs_px[r, :, c] = problem.obs_px[r, perms[v], c]
-                problem.obs_conf[r, :, c] = problem.obs_conf[r, perms[v], c]
+                _exchange(problem, r, c, perms[v])
+
+
+def _exchange(problem: BundleProblem, row: int, camera: int, perm: np.ndarray) -> None:
+    """Camera ``camera``'s view of row ``row`` of ``problem`` with its joints permuted by ``perm``, in place."""
+    problem.obs_px[row, :, camera] = problem.obs_px[row, perm, camera]
+    problem.obs_conf[row, :, camera] = problem.obs_conf[row, perm, camera]
 
 
 def _find_swaps(problem: BundleProblem, used: np.ndarray, ba: BundleResult, skeleton: Skeleton, flips: dict,
@@ -495,8 +501,7 @@ def _find_swaps(problem: BundleProblem, used: np.ndarray, ba: BundleResult, skel
     for i, cam, bit in zip(r.tolist(), c.tolist(), g.tolist()):
         key = (cam, int(used[i, cam]))
         flips[key] = flips.get(key, 0) ^ (1 << bit)
-        problem.obs_px[rows[i], :, cam] = problem.obs_px[rows[i], perms[1 << bit], cam]
-        problem.obs_conf[rows[i], :, cam] = problem.obs_conf[rows[i], perms[1 << bit], cam]
+        _exchange(problem, rows[i], cam, perms[1 << bit])
     if len(r):
         log.info("%s: %d limb groups of %d views exchanged (left/right swaps)", label, len(r),
                  len({(i, cam) for i, cam in zip(r.tolist(), c.tolist())}))
