@@ -51,7 +51,7 @@ __all__ = ["SELFCAL_FAMILIES", "BundleProblem", "BundleResult", "limb_swaps", "p
            "gtsam_pose", "camera_from_gtsam", "square_calibration", "focal_calibration", "square_pixels",
            "add_camera_reprojection_factors", "add_camera_prior_factors",
            "add_focal_prior_factors", "triangulate_problem", "bundle_adjust", "camera_components", "shared_views",
-           "gauge_free_std", "cheirality_to_log"]
+           "gauge_free_std", "cheirality_to_log", "joint_noise_scale"]
 
 log = logging.getLogger(__name__)
 
@@ -305,6 +305,67 @@ def limb_swaps(obs_px: np.ndarray, obs_conf: np.ndarray, points: np.ndarray, rig
     return out
 
 
+#: A joint type with fewer reprojection residuals than this keeps the scale 1 (:func:`joint_noise_scale`).
+MIN_JOINT_RESIDUALS = 50
+
+
+def _noise(params: SelfCalParams) -> FactorNoise:
+    """The reprojection factors' noise model of ``params``."""
+    return FactorNoise(reprojection_sigma_m=params.reprojection_sigma_m,
+                       reprojection_min_px=params.reprojection_min_px,
+                       min_confidence=max(params.min_confidence, 0.05))
+
+
+def joint_noise_scale(obs_px: np.ndarray, obs_conf: np.ndarray, points: np.ndarray, rig: Rig,
+                      params: SelfCalParams) -> np.ndarray:
+    """Each joint type's image noise relative to the others', from an adjustment's residuals.
+
+    A detector is not as precise on every joint: an eye is found to a fraction of a hip's error
+    (COCO's per-keypoint OKS constants span a factor of four). The reprojection factors' sigma
+    (:func:`skeletrack.factors.reprojection_sigmas`: the depth and the confidence) is the same for
+    every joint type; this measures, per joint type, the median of the reprojection errors
+    whitened by that sigma, relative to their geometric mean over the joint types. The next
+    adjustment multiplies each factor's sigma by its joint type's scale, so that a precise joint
+    weighs more (a weighted least squares closer to the efficient one). The median leaves the
+    gross errors (wrong matches, swaps) out of the estimate; the adjusted joints' own fit shrinks
+    every joint type's residuals alike.
+
+    Parameters
+    ----------
+    obs_px : (n, J, C, 2) undistorted pixels (NaN where unseen)
+    obs_conf : (n, J, C) confidences (0 where unseen)
+    points : (n, J, 3) adjusted joints, metres (NaN where none)
+    rig : Rig, the adjusted cameras
+    params : SelfCalParams, the noise model and ``joint_noise_range``
+
+    Returns
+    -------
+    (J,) float64, clipped to [1 / joint_noise_range, joint_noise_range] and rounded to 5 % steps;
+    1 for a joint type with fewer than :data:`MIN_JOINT_RESIDUALS` residuals, and everywhere when
+    the range is 1.
+    """
+    J = obs_px.shape[1]
+    if params.joint_noise_range <= 1.0:
+        return np.ones(J)
+    uv, depth = project(rig, points)
+    sigma = reprojection_sigmas(rig.focal_px, depth, obs_conf, _noise(params))
+    with np.errstate(invalid="ignore"):
+        e = np.linalg.norm(obs_px - uv, axis=-1) / sigma
+    ok = (obs_conf > 0) & np.isfinite(e)
+    med = np.full(J, np.nan)
+    for j in range(J):
+        if ok[:, j].sum() >= MIN_JOINT_RESIDUALS:
+            med[j] = np.median(e[:, j][ok[:, j]])
+    est = np.isfinite(med) & (med > 0)
+    if not est.any():
+        return np.ones(J)
+    log_scale = np.zeros(J)
+    log_scale[est] = np.log(med[est]) - np.mean(np.log(med[est]))
+    step = math.log(1.05)  # the sigmas' 5 % steps (reprojection_sigmas): the products stay on them
+    bound = math.floor(math.log(params.joint_noise_range) / step + 1e-9)
+    return np.exp(np.clip(np.round(log_scale / step), -bound, bound) * step)
+
+
 def add_camera_reprojection_factors(graph, obs_px: np.ndarray, sigma_px: np.ndarray, seen: np.ndarray,
                                     point_keys: np.ndarray, calibrations: list, free_focal: np.ndarray,
                                     huber_k: float, kernel: str = "huber") -> int:
@@ -395,7 +456,8 @@ def _bone_factors(graph, problem: BundleProblem, rows: np.ndarray, points: np.nd
 
 
 def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarray, params: SelfCalParams, *,
-                  free_focal: np.ndarray, hold_pose: np.ndarray, init_points: np.ndarray | None = None) -> BundleResult:
+                  free_focal: np.ndarray, hold_pose: np.ndarray, init_points: np.ndarray | None = None,
+                  joint_scale: np.ndarray | None = None) -> BundleResult:
     """Refine the cameras on the used rows of ``problem``, starting from ``rig``.
 
     Parameters
@@ -410,6 +472,9 @@ def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarra
     init_points : (n_used, J, 3) float64, metres, optional
         Starting joints of the used rows where finite (a previous adjustment's); the others are
         triangulated under ``rig``.
+    joint_scale : (J,) float64, optional
+        Multiplies the reprojection factors' sigma of each joint type (:func:`joint_noise_scale`);
+        none: 1.
 
     Returns
     -------
@@ -430,10 +495,9 @@ def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarra
     present &= seen.any(axis=-1)
     X[~present] = np.nan
     _, depth = project(rig, X)
-    noise = FactorNoise(reprojection_sigma_m=params.reprojection_sigma_m,
-                        reprojection_min_px=params.reprojection_min_px,
-                        min_confidence=max(params.min_confidence, 0.05))
-    sigma = reprojection_sigmas(rig.focal_px, depth, np.where(seen, conf, 0.0), noise)
+    sigma = reprojection_sigmas(rig.focal_px, depth, np.where(seen, conf, 0.0), _noise(params))
+    if joint_scale is not None:
+        sigma = sigma * np.asarray(joint_scale, dtype=float)[None, :, None]
     seen &= np.isfinite(sigma)
     keys = (np.arange(n)[:, None] * J + np.arange(J)[None, :]).astype(np.int64)
     # Fixed cameras keep the start's K; a free one's f is relative to the start's square pixels.
@@ -481,7 +545,7 @@ def bundle_adjust(problem: BundleProblem, rig: Rig, start: Rig, bones: np.ndarra
         log.info("bundle adjustment: the focal length of %s went through zero: held at its start",
                  ", ".join(start.names[c] for c in np.flatnonzero(ran)))
         out = bundle_adjust(problem, rig, start, bones, params, free_focal=np.asarray(free_focal, bool) & ~ran,
-                            hold_pose=hold_pose, init_points=init_points)
+                            hold_pose=hold_pose, init_points=init_points, joint_scale=joint_scale)
         out.focal_held = out.focal_held | ran
         return out
     cams = [camera_from_gtsam(s, result.atPose3(pose_key(c)),

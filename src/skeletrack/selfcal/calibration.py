@@ -35,7 +35,7 @@ from .ground import ground_costs
 from .matching import (PairCosts, TrackletIndex, cluster_tracklets, distinctive_pairs, person_frames, tracklet_costs,
                        tracklet_index)
 from .params import SelfCalParams
-from .bundle import BundleProblem, BundleResult, limb_swaps, project, triangulate_problem
+from .bundle import BundleProblem, BundleResult, joint_noise_scale, limb_swaps, project, triangulate_problem
 from .report import CameraReport, SelfCalResult, reprojection_by_camera, rotation_angle_deg
 from .resection import grouped_share, lost_cameras, resect_camera
 from .sync import estimate_offsets
@@ -160,7 +160,8 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         free &= ~unobs_focal
         reset = Rig(s if (unobs_pose[c] or unobs_focal[c]) else rig[c] for c, s in enumerate(start))
         t1 = clock()
-        ba = bundle_adjust(problem, reset, start, bones, params, free_focal=free, hold_pose=hold)
+        ba = bundle_adjust(problem, reset, start, bones, params, free_focal=free, hold_pose=hold,
+                           joint_scale=run.joint_scale)
         timings["bundle"] += clock() - t1
         rig = ba.rig
         _hold_runaway(ba, free, start, notes)
@@ -238,6 +239,7 @@ class _Run:
     rounds: int
     focal_on: bool
     offsets: np.ndarray
+    joint_scale: np.ndarray | None  # each joint type's noise scale, from the last adjustment (none: unsettled)
 
     @property
     def wandered(self) -> bool:
@@ -298,6 +300,11 @@ def _rounds(index: TrackletIndex, skeleton: Skeleton, start: Rig, init: Rig, bon
     groups: list[list[int]] = []
     warm: dict = {}  # the joints of the person-frames adjusted so far (_adjust)
     flips: dict = {}  # the views' left/right limb groups exchanged so far (_adjust)
+    # Each joint type's noise scale, measured on the last adjustment (_adjust) and used once the
+    # association has nearly settled: before, the residuals hold the rig's error as much as the
+    # detector's (lab, 100 frames, 50 cm off, seed 1: used from the second round, the restart
+    # ended 9.4 deg off instead of 0.1).
+    scale = None
     seen: set = set()  # the associations of the rounds since the focal lengths joined (or since the start)
     resected: set = set()  # cameras placed again by resection (once each)
     for r in range(params.max_rounds + 1):
@@ -360,9 +367,10 @@ def _rounds(index: TrackletIndex, skeleton: Skeleton, start: Rig, init: Rig, bon
         prev = groups
         rounds += 1
         t1 = clock()
-        ba, problem, held_out, groups = _adjust(index, groups, d, rig, start, bones,
-                                                replace(params, kernel=params.first_kernel) if r == 0 else params,
-                                                free & focal_on, hold, f"round {r + 1}", warm, skeleton, flips)
+        ba, problem, held_out, groups, scale = _adjust(index, groups, d, rig, start, bones,
+                                                       replace(params, kernel=params.first_kernel) if r == 0 else params,
+                                                       free & focal_on, hold, f"round {r + 1}", warm, skeleton, flips,
+                                                       scale if near else None)
         timings["bundle"] = timings.get("bundle", 0.0) + clock() - t1
         rig = ba.rig
         _hold_runaway(ba, free, start, notes)
@@ -372,7 +380,8 @@ def _rounds(index: TrackletIndex, skeleton: Skeleton, start: Rig, init: Rig, bon
             timings["resect"] = timings.get("resect", 0.0) + clock() - t1
             if found:  # the association starts afresh under the new rig
                 prev, seen = None, set()
-    return _Run(rig, ba, problem, held_out, groups, converged, near, rounds, focal_on, offsets)
+    return _Run(rig, ba, problem, held_out, groups, converged, near, rounds, focal_on, offsets,
+                scale if near else None)
 
 
 def _first_round_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, costs: PairCosts, skeleton: Skeleton,
@@ -427,7 +436,7 @@ def _first_round_costs(index: TrackletIndex, rig: Rig, offsets: np.ndarray, cost
 
 def _adjust(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, rig: Rig, start: Rig, bones: np.ndarray,
             params: SelfCalParams, free_focal: np.ndarray, hold: np.ndarray, label: str, warm: dict,
-            skeleton: Skeleton, flips: dict):
+            skeleton: Skeleton, flips: dict, joint_scale: np.ndarray | None):
     """One bundle adjustment of the person-tracks ``groups`` on ``ba_person_frames``, and
     again without the views the refined rig cannot explain (:func:`_misfits`: wrong matches).
 
@@ -437,9 +446,11 @@ def _adjust(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, 
     ``flips`` maps a view (camera, pose index) to the left/right limb groups exchanged in it, as a
     row of ``skeleton.limb_orientations()``: the adjustment's views are taken so, and the views
     whose limb groups fit its joints better exchanged (:func:`.bundle.limb_swaps`) are added for
-    the next adjustment. Updated in place.
+    the next adjustment. Updated in place. ``joint_scale`` scales each joint type's sigmas in both
+    adjustments (an earlier adjustment's :func:`.bundle.joint_noise_scale`; none: 1).
 
-    Returns ``(BundleResult, BundleProblem, held-out rows, groups)``, the groups without the misfits.
+    Returns ``(BundleResult, BundleProblem, held-out rows, groups, joint scale)``, the groups
+    without the misfits and the joint scale measured on the first adjustment here.
     """
     C = len(rig)
     perms = skeleton.limb_orientations()
@@ -451,10 +462,13 @@ def _adjust(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, 
         J = problem.obs_px.shape[1]
         init = np.stack([warm.get(v.tobytes(), np.full((J, 3), np.nan)) for v in used]) if len(used) else None
         ba = bundle_adjust(problem, rig, start, bones, params, free_focal=free_focal, hold_pose=hold,
-                           init_points=init)
+                           init_points=init, joint_scale=joint_scale)
         return problem, used, held_out, ba
 
     problem, used, held_out, ba = run(groups)
+    rows = np.flatnonzero(problem.use)
+    measured = joint_noise_scale(problem.obs_px[rows], problem.obs_conf[rows], ba.points_m, ba.rig, params)
+    log.debug("%s: joint noise scales %s", label, np.round(measured, 2).tolist())
     if params.swap_ratio > 0:
         _find_swaps(problem, used, ba, skeleton, flips, perms, params, label)
     wrong = _misfits(problem, ba.rig, params)
@@ -466,7 +480,7 @@ def _adjust(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, 
     warm.update((v.tobytes(), X) for v, X in zip(used, ba.points_m))
     log.info("%s: %d person-tracks, %d person-frames; bundle error %.4g -> %.4g", label, len(groups),
              int(problem.use.sum()), ba.initial_error, ba.final_error)
-    return ba, problem, held_out, groups
+    return ba, problem, held_out, groups, measured
 
 
 def _exchange_views(problem: BundleProblem, views: np.ndarray, flips: dict, perms: np.ndarray) -> None:

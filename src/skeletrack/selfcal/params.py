@@ -115,6 +115,12 @@ class SelfCalParams:
         lowers the group's reprojection error under the adjusted joints and cameras to below this
         fraction (the paper's tau_flip, Eq. 7, with reprojection errors), and its error exceeds
         ``misfit_min_px`` per joint pair; the next adjustment takes the view so. 0: never.
+    joint_noise_range : float
+        After each adjustment, each joint type's image noise relative to the others' is measured on
+        its reprojection errors (:func:`.bundle.joint_noise_scale`) and the next adjustment's
+        sigmas are scaled by it, within [1 / this, this]; 1: the same noise model for every joint
+        type. On the lab's detector (an eye 0.6, a hip 1.3 times the mean noise) it finds those
+        factors and lowers the camera centres' error (BENCHMARKS, "Each joint's noise, measured").
     huber_k : float
         Huber threshold of the reprojection factors, in sigmas.
     bone_sigma_m : float
@@ -221,6 +227,7 @@ class SelfCalParams:
     kernel: str = "huber"
     first_kernel: str = "huber"
     swap_ratio: float = 0.5
+    joint_noise_range: float = 2.0
     huber_k: float = 1.345
     bone_sigma_m: float = 0.02
     prior_rotation_deg: float = 10.0
@@ -269,6 +276,8 @@ class SelfCalParams:
                      "focal_tolerance", "lost_share"):
             if getattr(self, name) >= 1:
                 raise ValueError(f"SelfCalParams.{name} must be < 1; got {getattr(self, name)!r}")
+        if self.joint_noise_range < 1:
+            raise ValueError(f"SelfCalParams.joint_noise_range must be >= 1; got {self.joint_noise_range!r}")
         if self.swap_ratio > 1:
             raise ValueError(f"SelfCalParams.swap_ratio must be in [0, 1]; got {self.swap_ratio!r}")
         if self.min_rounds > self.max_rounds:
