@@ -231,7 +231,7 @@ def test_joint_noise_scale_finds_which_joints_the_detector_finds_precisely():
     from skeletrack.synthetic.detector import _JOINT_NOISE
 
     scene = make_scene("lab", seed=1, frames=60)
-    params = SelfCalParams()
+    params = SelfCalParams(joint_noise_range=2.0)
     C = len(scene.rig)
     problem = _true_problem(scene, params)
     skeleton = scene.detections.skeleton
@@ -367,7 +367,7 @@ def test_an_alternating_association_lets_the_focal_lengths_join_on_what_both_gro
     assert any("the association alternated between groupings" in n and "focal lengths joined" in n
                for n in result.notes), result.notes
     assert result.status == "refined" and all("focal" not in c.held for c in result.cameras)
-    assert rig_errors(result.rig, scene.truth.rig)["focal"].max() < 0.015  # held: 3 %; joined: 1.04 %
+    assert rig_errors(result.rig, scene.truth.rig)["focal"].max() < 0.01  # from 3 %
     assert calibrate_module._common([[0, 1, 2, 3], [4, 5]], [[0, 1, 4], [2, 3, 5]], _Cameras([0, 1, 0, 1, 0, 1])) \
         == [[0, 1], [2, 3]]  # the parts of one camera ([4], [5]) go
 

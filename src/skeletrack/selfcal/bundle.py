@@ -324,11 +324,12 @@ def joint_noise_scale(obs_px: np.ndarray, obs_conf: np.ndarray, points: np.ndarr
     (COCO's per-keypoint OKS constants span a factor of four). The reprojection factors' sigma
     (:func:`skeletrack.factors.reprojection_sigmas`: the depth and the confidence) is the same for
     every joint type; this measures, per joint type, the median of the reprojection errors
-    whitened by that sigma, relative to their geometric mean over the joint types. The next
-    adjustment multiplies each factor's sigma by its joint type's scale, so that a precise joint
-    weighs more (a weighted least squares closer to the efficient one). The median leaves the
-    gross errors (wrong matches, swaps) out of the estimate; the adjusted joints' own fit shrinks
-    every joint type's residuals alike.
+    whitened by that sigma, relative to their geometric mean over the joint types. With
+    ``joint_noise_range`` above 1, the adjustments after the association has nearly settled
+    multiply each factor's sigma by its joint type's scale, so that a precise joint weighs more
+    (a weighted least squares closer to the efficient one). The median leaves the gross errors
+    (wrong matches, swaps) out of the estimate; the adjusted joints' own fit shrinks every joint
+    type's residuals about alike.
 
     Parameters
     ----------

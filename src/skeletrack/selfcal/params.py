@@ -116,11 +116,13 @@ class SelfCalParams:
         fraction (the paper's tau_flip, Eq. 7, with reprojection errors), and its error exceeds
         ``misfit_min_px`` per joint pair; the next adjustment takes the view so. 0: never.
     joint_noise_range : float
-        After each adjustment, each joint type's image noise relative to the others' is measured on
-        its reprojection errors (:func:`.bundle.joint_noise_scale`) and the next adjustment's
-        sigmas are scaled by it, within [1 / this, this]; 1: the same noise model for every joint
-        type. On the lab's detector (an eye 0.6, a hip 1.3 times the mean noise) it finds those
-        factors and lowers the camera centres' error (BENCHMARKS, "Each joint's noise, measured").
+        1 (the default): the same noise model for every joint type. Above 1: after each adjustment,
+        each joint type's image noise relative to the others' is measured on its reprojection
+        errors (:func:`.bundle.joint_noise_scale`), and once the association has nearly settled
+        the adjustments' sigmas are scaled by it, within [1 / this, this] (2 is the setting
+        measured). It finds the lab detector's factors (an eye 0.6, a hip 1.3 times the mean) and
+        lowers the mean camera errors on the lab, the pitch and Shelf, but not every seed's; not
+        the default (BENCHMARKS, "Each joint's noise, measured (option)").
     huber_k : float
         Huber threshold of the reprojection factors, in sigmas.
     bone_sigma_m : float
@@ -227,7 +229,7 @@ class SelfCalParams:
     kernel: str = "huber"
     first_kernel: str = "huber"
     swap_ratio: float = 0.5
-    joint_noise_range: float = 2.0
+    joint_noise_range: float = 1.0
     huber_k: float = 1.345
     bone_sigma_m: float = 0.02
     prior_rotation_deg: float = 10.0
