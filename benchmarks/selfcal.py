@@ -192,9 +192,12 @@ def _calibrate_row(crit: str, scene, params: SelfCalParams, fix: bool, mpjpe: bo
 
 
 def _scene(crit: str, seed: int, **overrides):
+    """Criterion ``crit``'s scene at ``seed``; ``overrides`` (``--scene``) may change any
+    ``make_scene`` parameter, the criterion's own errors too (e.g. ``focal_error=0.005``)."""
     preset, frames, rot, trans, focal, offsets = SEED_CASES[crit]
-    return make_scene(preset, seed=seed, frames=frames, rotation_error_deg=rot, translation_error_m=trans,
-                      focal_error=focal, time_offset_max_frames=offsets, **overrides)
+    kw = dict(frames=frames, rotation_error_deg=rot, translation_error_m=trans, focal_error=focal,
+              time_offset_max_frames=offsets)
+    return make_scene(preset, seed=seed, **{**kw, **overrides})
 
 
 def _meets(crit: str, row: dict) -> bool:
