@@ -417,10 +417,12 @@ def test_one_person_standing_still_is_unobservable_and_held():
 
 def test_a_pose_unobservable_with_its_focal_free_is_refined_with_the_focal_held():
     # Two people standing, 60 frames: with the focal lengths free, cam_04's centre is unobservable
-    # (along the focal-distance valley); with its focal length held at the given it is not.
+    # (along the focal-distance valley); with its focal length held at the given it is not. The
+    # focal lengths are exact here: the chi-square test would hold them all (focal_hold_level), so it
+    # is off to see the others refined.
     scene = make_scene("lab", seed=0, frames=60, people=2, activity=(1.0, 0.0, 0.0), rotation_error_deg=1.0,
                        translation_error_m=0.05)
-    result = calibrate(scene.detections)
+    result = calibrate(scene.detections, SelfCalParams(focal_hold_level=0.0))
     retried = [n for n in result.notes if n.startswith("with the focal lengths free, the pose")]
     assert result.status == "refined" and len(retried) == 1 and "cam_04 (std" in retried[0]
     by_name = {c.name: c for c in result.cameras}
@@ -429,6 +431,28 @@ def test_a_pose_unobservable_with_its_focal_free_is_refined_with_the_focal_held(
     assert any(c.focal_pct != 0.0 for c in result.cameras)  # the others' focal lengths are refined
     start, end = rig_errors(scene.rig, scene.truth.rig), rig_errors(result.rig, scene.truth.rig)
     assert end["rotation_deg"][3] < 0.5 * start["rotation_deg"][3]  # cam_04's pose is refined
+
+
+def test_focal_lengths_the_data_do_not_contradict_are_held_at_the_given():
+    # Exact focal lengths: refined, they move by what chance explains (a squared Mahalanobis distance
+    # within the chi-square bound), and the poses took the moves up along the focal-distance valley:
+    # held at the given, the rig comes out several times closer. 3 % off, they move far beyond it.
+    exact = make_scene("lab", seed=2, frames=120, rotation_error_deg=2.0, translation_error_m=0.1)
+    held = calibrate(exact.detections)
+    free = calibrate(exact.detections, SelfCalParams(focal_hold_level=0.0))
+    note = [n for n in held.notes if n.startswith("focal lengths held at the given")]
+    assert len(note) == 1 and "within the chi-square bound 15.1" in note[0], held.notes
+    assert all(c.held == ("focal",) and c.focal_pct == 0.0 for c in held.cameras)
+    assert all(c.held == () and c.focal_pct != 0.0 for c in free.cameras)
+    e_held, e_free = rig_errors(held.rig, exact.truth.rig), rig_errors(free.rig, exact.truth.rig)
+    assert e_held["centre_m"].max() < 0.006 < 0.5 * e_free["centre_m"].max()  # measured 0.35 and 1.36 cm
+    assert e_held["rotation_deg"].max() < e_free["rotation_deg"].max()
+    off = make_scene("lab", seed=2, frames=120, rotation_error_deg=2.0, translation_error_m=0.1, focal_error=0.03)
+    result = calibrate(off.detections)
+    assert not any(n.startswith("focal lengths held") for n in result.notes)
+    assert all(c.held == () for c in result.cameras) and rig_errors(result.rig, off.truth.rig)["focal"].max() < 0.01
+    with pytest.raises(ValueError, match="focal_hold_level must be < 1"):
+        SelfCalParams(focal_hold_level=1.0)
 
 
 def test_two_cameras_hold_their_focal_lengths():

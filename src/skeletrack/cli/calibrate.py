@@ -39,7 +39,8 @@ def add_calibration_flags(parser) -> None:
     parser.add_argument("--sync", action="store_true",
                         help="also find each camera's time offset to the first camera, from the people's motion")
     parser.add_argument("--fix-intrinsics", action="store_true",
-                        help="keep every camera's K as given (else the focal lengths are refined)")
+                        help="keep every camera's K as given (else the focal lengths are refined, and kept as given "
+                             "when the refined ones are within chance of them: a chi-square test)")
 
 
 def cmd_calibrate(args) -> int:

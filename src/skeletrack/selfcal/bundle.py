@@ -643,14 +643,17 @@ def gauge_free_std(data, values, rig: Rig, free_focal: np.ndarray, point_keys: n
     Returns
     -------
     dict with (C,) arrays ``rotation_deg``, ``centre_m``, ``focal`` (relative, NaN when fixed),
-    and ``component`` (:func:`camera_components` of the cameras that share joints).
+    and ``component`` (:func:`camera_components` of the cameras that share joints); and the (C, C)
+    covariance of the relative focal lengths ``focal_cov`` (NaN outside the rig's component and
+    where fixed).
     """
     C = len(rig)
     reduced = _reduced_camera_system(data, values, point_keys)
     have = set(reduced.keys())
     seen = np.array([pose_key(c) in have for c in range(C)])
     out = {"rotation_deg": np.full(C, np.inf), "centre_m": np.full(C, np.inf),
-           "focal": np.where(free_focal, np.inf, np.nan), "component": np.full(C, -1, dtype=np.int64)}
+           "focal": np.where(free_focal, np.inf, np.nan), "component": np.full(C, -1, dtype=np.int64),
+           "focal_cov": np.full((C, C), np.nan)}
     if not seen.any():
         return out
     order = gtsam.Ordering()
@@ -682,6 +685,7 @@ def gauge_free_std(data, values, rig: Rig, free_focal: np.ndarray, point_keys: n
         part = _component_std(H[np.ix_(sel, sel)], [(k, c) for k, c, _ in dims if c in cams], rig, cams)
         if label == 0:  # the rig; the other components' poses stay unobservable relative to it
             out["rotation_deg"][cams], out["centre_m"][cams] = part["rotation_deg"], part["centre_m"]
+            out["focal_cov"][np.ix_(cams, cams)] = part["focal_cov"]
         out["focal"][cams] = np.where(np.isnan(out["focal"][cams]), np.nan, part["focal"])  # fixed: NaN
     return out
 
@@ -715,15 +719,16 @@ def _component_std(H: np.ndarray, dims: list[tuple[str, int]], rig: Rig, cams: n
     Q = u[:, 7:]
     S = Q @ np.linalg.pinv(Q.T @ Hn @ Q, hermitian=True) @ Q.T
     S = S / D[:, None] / D[None, :]
-    rot, cen, foc = np.zeros(n), np.zeros(n), np.full(n, np.nan)
+    rot, cen = np.zeros(n), np.zeros(n)
     for i in range(n):
         b = 6 * i
         rot[i] = math.degrees(math.sqrt(max(np.linalg.eigvalsh(S[b:b + 3, b:b + 3]).max(), 0.0)))
         cen[i] = math.sqrt(max(np.linalg.eigvalsh(S[b + 3:b + 6, b + 3:b + 6]).max(), 0.0))
     where = {int(c): i for i, c in enumerate(cams)}
-    k = 6 * n
-    for kind, c in dims:
-        if kind == "cal":
-            foc[where[c]] = math.sqrt(max(S[k, k], 0.0)) / rig[c].K[0, 0]
-            k += 1
-    return {"rotation_deg": rot, "centre_m": cen, "focal": foc}
+    free = [int(c) for kind, c in dims if kind == "cal"]  # in S's order, after the 6 n pose rows
+    at, f = np.array([where[c] for c in free], dtype=np.int64), np.array([rig[c].K[0, 0] for c in free])
+    cov = np.full((n, n), np.nan)  # of the relative focal lengths
+    block = S[6 * n:6 * n + len(free), 6 * n:6 * n + len(free)]
+    cov[np.ix_(at, at)] = block / np.outer(f, f)
+    foc = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return {"rotation_deg": rot, "centre_m": cen, "focal": foc, "focal_cov": cov}

@@ -20,10 +20,12 @@
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.stats import chi2
 
 from ..camera import Camera, Rig
 from ..errors import InputError
@@ -60,7 +62,9 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     sync : bool
         Estimate each camera's time offset relative to the first camera.
     fix_intrinsics : bool
-        Keep K as given (else the focal lengths are refined; skew and principal point are held).
+        Keep K as given (else the focal lengths are refined, skew and principal point held; refined
+        focal lengths within chance of the given ones are then held at the given:
+        ``SelfCalParams.focal_hold_level``).
 
     Returns
     -------
@@ -139,7 +143,9 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     # its focal length is held with its pose.
     with_pose = free & unobs_pose & ~unobs_focal
     unobs_focal |= with_pose
-    if unobs_pose.any() or unobs_focal.any():
+    moved = np.array([e.focal_px / s.focal_px - 1.0 for e, s in zip(rig, start)])
+    consistent, d2, bound = _consistent_focal(moved, std, free & ~unobs_focal, params)
+    if unobs_pose.any() or unobs_focal.any() or consistent.any():
         for c in np.flatnonzero(unobs_pose):
             if std["component"][c] > 0:  # split off: its pose relative to the rig is unobservable
                 text = (f"{start.names[c]}: shares no person-frame with {_names(start, std['component'] == 0)} in "
@@ -156,15 +162,23 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
             notes.append(f"{start.names[c]}: focal length unobservable (std {100 * std['focal'][c]:.1f} %): held")
         for c in np.flatnonzero(with_pose):
             notes.append(f"{start.names[c]}: focal length held with its pose")
+        if consistent.any():
+            notes.append("focal lengths held at the given: their refined values ("
+                         + ", ".join(f"{start.names[c]} {100 * moved[c]:+.2f} %" for c in np.flatnonzero(consistent))
+                         + f") are {d2:.1f} from it in the adjustment's covariance (squared Mahalanobis distance), "
+                         f"within the chi-square bound {bound:.1f} (focal_hold_level {params.focal_hold_level:g}): "
+                         "the data do not contradict the given focal lengths")
         hold |= unobs_pose
-        free &= ~unobs_focal
-        reset = Rig(s if (unobs_pose[c] or unobs_focal[c]) else rig[c] for c, s in enumerate(start))
+        free &= ~(unobs_focal | consistent)
+        reset = Rig(s if (unobs_pose[c] or unobs_focal[c])
+                    else replace(rig[c], K=s.K) if consistent[c] else rig[c] for c, s in enumerate(start))
         t1 = clock()
         ba = bundle_adjust(problem, reset, start, bones, params, free_focal=free, hold_pose=hold,
                            joint_scale=run.joint_scale)
         timings["bundle"] += clock() - t1
         rig = ba.rig
         _hold_runaway(ba, free, start, notes)
+        std = ba.gauge_free_std()  # of the cameras as they are now adjusted
     still = lost_cameras(index, groups, params)
     if still.any():
         share = grouped_share(index, groups)
@@ -450,7 +464,8 @@ def _adjust(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, 
     adjustments (an earlier adjustment's :func:`.bundle.joint_noise_scale`; none: 1).
 
     Returns ``(BundleResult, BundleProblem, held-out rows, groups, joint scale)``, the groups
-    without the misfits and the joint scale measured on the first adjustment here.
+    without the misfits and the joint scale measured on the first adjustment here (None with
+    ``joint_noise_range`` 1).
     """
     C = len(rig)
     perms = skeleton.limb_orientations()
@@ -466,9 +481,11 @@ def _adjust(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarray, 
         return problem, used, held_out, ba
 
     problem, used, held_out, ba = run(groups)
-    rows = np.flatnonzero(problem.use)
-    measured = joint_noise_scale(problem.obs_px[rows], problem.obs_conf[rows], ba.points_m, ba.rig, params)
-    log.debug("%s: joint noise scales %s", label, np.round(measured, 2).tolist())
+    measured = None  # the option off (joint_noise_range 1): nothing to measure, no copies of the rows
+    if params.joint_noise_range > 1:
+        rows = np.flatnonzero(problem.use)
+        measured = joint_noise_scale(problem.obs_px[rows], problem.obs_conf[rows], ba.points_m, ba.rig, params)
+        log.debug("%s: joint noise scales %s", label, np.round(measured, 2).tolist())
     if params.swap_ratio > 0:
         _find_swaps(problem, used, ba, skeleton, flips, perms, params, label)
     wrong = _misfits(problem, ba.rig, params)
@@ -528,6 +545,32 @@ def _unobservable(std: dict, ba: BundleResult, rig: Rig, free: np.ndarray,
     centre_bound = params.max_centre_std * _distance_to_people(ba.points_m, rig)
     pose = (std["rotation_deg"] > params.max_rotation_std_deg) | ~(std["centre_m"] <= centre_bound)
     return pose, free & (np.nan_to_num(std["focal"], nan=0.0) > params.max_focal_std)
+
+
+def _consistent_focal(moved: np.ndarray, std: dict, free: np.ndarray,
+                      params: SelfCalParams) -> tuple[np.ndarray, float, float]:
+    """The free focal lengths to hold at the given: all of them when their refined values are no
+    further from it than the data's own uncertainty says chance takes them, none otherwise.
+
+    ``moved`` (C,) relative moves from the given, ``std`` the adjustment's :func:`.bundle.gauge_free_std`,
+    ``free`` the focal lengths to test (those of the rig's component with a covariance). The
+    statistic is the squared Mahalanobis distance of the moves under ``std["focal_cov"]``, chi-square
+    with one degree of freedom per focal length if the given ones are right; they are held when it
+    is within the quantile ``params.focal_hold_level`` (0: never).
+
+    Returns ``(hold (C,) bool, distance, bound)`` (NaN, NaN when nothing was tested).
+    """
+    hold = np.zeros(len(moved), dtype=bool)
+    cams = np.flatnonzero(free & np.isfinite(np.diag(std["focal_cov"])))
+    if params.focal_hold_level == 0 or len(cams) == 0:
+        return hold, math.nan, math.nan
+    cov = std["focal_cov"][np.ix_(cams, cams)]
+    d2 = float(moved[cams] @ np.linalg.pinv(cov, hermitian=True) @ moved[cams])
+    bound = float(chi2.ppf(params.focal_hold_level, len(cams)))
+    log.info("focal lengths: refined %s %% from the given, squared Mahalanobis distance %.1f, chi-square bound %.1f",
+             np.round(100 * moved[cams], 2).tolist(), d2, bound)
+    hold[cams] = d2 <= bound
+    return hold, d2, bound
 
 
 def _hold_runaway(ba, free: np.ndarray, start: Rig, notes: list[str]) -> None:

@@ -137,6 +137,15 @@ class SelfCalParams:
         length further than this from the given one gets a WARNING: from 100 frames of the lab
         (8 deg, 1 m and 2 m off) the runs whose focal lengths moved by 16-55 % were 6-36 deg
         off, while the runs that came right moved them by 4 % at most, on Shelf too.
+    focal_hold_level : float
+        After the rounds, the refined focal lengths are held at the given ones and the cameras
+        adjusted once more when the moves from the given are within what chance explains: their
+        squared Mahalanobis distance under the adjustment's gauge-free covariance is below the
+        chi-square quantile at this level (one degree of freedom per focal length). Estimating
+        focal lengths the data do not move costs the poses their precision along the
+        focal-distance valley; given ones that are wrong are moved by far more than chance (lab,
+        300 frames, every focal length 3 % off: each by 9-18 of its standard deviations). 0: never
+        held so.
     misfit_factor, misfit_min_px : float
         After each bundle adjustment, a camera's views of a person-track whose median reprojection
         error exceeds both this many times the overall median and this many pixels are a wrong
@@ -235,6 +244,7 @@ class SelfCalParams:
     prior_rotation_deg: float = 10.0
     prior_centre_m: float = 1.0
     prior_focal: float = 0.1
+    focal_hold_level: float = 0.99
     misfit_factor: float = 3.0
     misfit_min_px: float = 3.0
     min_improvement: float = 0.01
@@ -270,12 +280,12 @@ class SelfCalParams:
             if f.name in whole or f.name in ("kernel", "first_kernel", "first_round"):
                 continue
             v = getattr(self, f.name)
-            zero_ok = f.name in ("min_confidence", "bone_sigma_m", "lost_share", "swap_ratio")
+            zero_ok = f.name in ("min_confidence", "bone_sigma_m", "lost_share", "swap_ratio", "focal_hold_level")
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or v < 0 or (v == 0 and not zero_ok):
                 raise ValueError(f"SelfCalParams.{f.name} must be a finite number > 0; got {v!r}")
         for name in ("min_confidence", "link_ambiguity", "match_ratio", "min_improvement", "association_tolerance",
-                     "focal_tolerance", "lost_share"):
+                     "focal_tolerance", "lost_share", "focal_hold_level"):
             if getattr(self, name) >= 1:
                 raise ValueError(f"SelfCalParams.{name} must be < 1; got {getattr(self, name)!r}")
         if self.joint_noise_range < 1:
