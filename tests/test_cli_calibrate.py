@@ -70,6 +70,50 @@ def test_reconstruct_refine_calibration_writes_it_beside_the_output(wrong_rig_pr
     refined = evaluate_scene(read_reconstruction(out), truth)
     given = evaluate_scene(read_reconstruction(plain), truth)
     assert refined.association.f1 > 0.98 and refined.mpjpe_m < 0.5 * given.mpjpe_m
+    # evaluate scores in the refined rig's own frame (the given one's gauge) and says how to align
+    r = run("evaluate", str(out), "--truth", str(wrong_rig_project / "truth.json"))
+    assert r.returncode == 0 and "--align" in r.stdout and "out.calibration.toml" in r.stdout
+    r = run("evaluate", str(out), "--truth", str(wrong_rig_project / "truth.json"),
+            "--align", str(tmp_path / "out.calibration.toml"), str(wrong_rig_project / "truth_calibration.toml"))
+    assert r.returncode == 0 and r.stdout.startswith("aligned: ") and "note:" not in r.stdout
+    aligned = float(r.stdout.split("MPJPE: ")[1].split(" mm")[0])
+    assert aligned < 1000 * refined.mpjpe_m
+
+
+def test_align_reconstruction_undoes_a_known_similarity(wrong_rig_project):
+    from skeletrack.errors import InputError
+    from skeletrack.selfcal import align_reconstruction, transform_rig
+    from skeletrack.structures import Track
+
+    truth = read_reconstruction(wrong_rig_project / "truth.json")
+    true = read_calibration(wrong_rig_project / "truth_calibration.toml")
+    a = np.radians(5.0)
+    Q = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    s, p = 1.02, np.array([0.3, -0.2, 0.1])
+    moved_rig = Rig(reversed(list(transform_rig(true, s, Q, p))))  # another camera order: matched by name
+    moved = dataclasses.replace(truth, tracks=[Track(t.id, t.frames, s * t.points @ Q.T + p) for t in truth.tracks])
+    back, (s2, Q2, p2), err = align_reconstruction(moved, moved_rig, true)
+    assert s2 == pytest.approx(1 / s) and np.allclose(Q2, Q.T) and err["centre_m"].max() < 1e-9
+    for t, u in zip(back.tracks, truth.tracks):
+        np.testing.assert_allclose(t.points, u.points, atol=1e-9)
+    assert evaluate_scene(back, truth).mpjpe_m < 1e-6 < 0.05 < evaluate_scene(moved, truth).mpjpe_m
+    with pytest.raises(InputError, match=r"different cameras: only the reference has \['cam_05'\]"):
+        align_reconstruction(moved, Rig(list(moved_rig)[1:]), true)
+    two = Rig(list(true)[:2])
+    with pytest.raises(InputError, match="three cameras or more"):
+        align_reconstruction(moved, two, two)
+
+
+def test_evaluate_align_names_a_missing_calibration(wrong_rig_project, tmp_path):
+    r = run("evaluate", str(wrong_rig_project / "truth.json"), "--truth", str(wrong_rig_project / "truth.json"),
+            "--align", str(tmp_path / "nope.toml"), str(wrong_rig_project / "truth_calibration.toml"))
+    assert r.returncode == 2 and "nope.toml: --align: no such calibration" in r.stderr and "Traceback" not in r.stderr
+    two = tmp_path / "two.toml"
+    from skeletrack.io import write_calibration_toml
+    write_calibration_toml(Rig(list(read_calibration(wrong_rig_project / "truth_calibration.toml"))[:2]), two)
+    r = run("evaluate", str(wrong_rig_project / "truth.json"), "--truth", str(wrong_rig_project / "truth.json"),
+            "--align", str(two), str(wrong_rig_project / "truth_calibration.toml"))
+    assert r.returncode == 2 and "are not those" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_calibration_flags_belong_to_refine_calibration(wrong_rig_project, tmp_path):

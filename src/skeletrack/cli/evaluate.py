@@ -28,6 +28,10 @@ def add_evaluate(sub, shared: Parents) -> None:
                    help="truth frame = reconstruction frame + N (300 for actorsGT.mat with 4D Association's detections)")
     e.add_argument("--head", choices=("facing", "axis"), default="facing",
                    help="Shelf/Campus head model (skeletrack.skeleton.HeadModel): 'facing' (the field's, default) or 'axis'")
+    e.add_argument("--align", nargs=2, metavar=("USED", "REFERENCE"),
+                   help="first carry the skeletons from the frame of the calibration USED for the reconstruction "
+                   "(e.g. OUT.calibration.toml from --refine-calibration) into REFERENCE's (the true or "
+                   "published calibration): the similarity that maps USED's camera centres onto REFERENCE's")
     e.set_defaults(func=cmd_evaluate)
 
 
@@ -35,9 +39,47 @@ def cmd_evaluate(args) -> int:
     from ..evaluation import evaluate_files
     from ..skeleton import HEAD_MODELS
 
-    report = evaluate_files(args.reconstruction, args.truth, frame_offset=args.frame_offset, head=HEAD_MODELS[args.head])
+    rec, out = args.reconstruction, Path(args.reconstruction)
+    if args.align:
+        rec, line = _aligned(out, *args.align)
+        print(line)
+    report = evaluate_files(rec, args.truth, frame_offset=args.frame_offset, head=HEAD_MODELS[args.head])
     print(_report_text(report))
+    refined = out.with_name(out.stem + ".calibration.toml")
+    if not args.align and refined.is_file():
+        print(f"note: {refined} beside it is a self-calibrated rig, which keeps its starting calibration's "
+              f"position, orientation and scale; to score in the truth's frame: --align {refined} REFERENCE")
     return 0
+
+
+def _aligned(out: Path, used: str, reference: str):
+    """``--align USED REFERENCE``: OUT.json's reconstruction carried into REFERENCE's frame, and a
+    line saying by what similarity and how far USED's cameras are from REFERENCE's after it."""
+    import numpy as np
+
+    from ..io import read_calibration
+    from ..io.reconstruction import read_reconstruction
+    from ..selfcal import align_reconstruction
+    from ..selfcal.report import rotation_angle_deg
+
+    rigs = []
+    for path in (used, reference):
+        if not Path(path).exists():
+            raise InputError(f"{path}: --align: no such calibration")
+        rigs.append(read_calibration(path))
+    rec = read_reconstruction(out)
+    if set(rec.cameras) != set(rigs[0].names):
+        raise InputError(f"--align {used}: its cameras {list(rigs[0].names)} are not those {out} was "
+                         f"reconstructed with ({list(rec.cameras)})")
+    try:
+        rec, (s, Q, p), err = align_reconstruction(rec, *rigs)
+    except InputError as exc:
+        raise InputError(f"--align {used} {reference}: {exc}") from None
+    angle = rotation_angle_deg(Q, np.eye(3))
+    return rec, (f"aligned: the skeletons carried from {used}'s frame into {reference}'s (scale {s:.4f}, "
+                 f"rotation {angle:.3f} deg, translation {100 * np.linalg.norm(p):.1f} cm); {used}'s cameras are "
+                 f"then within {err['rotation_deg'].max():.3f} deg, {100 * err['centre_m'].max():.2f} cm and "
+                 f"focal {100 * err['focal'].max():.2f} % of {reference}'s")
 
 
 def _report_text(report) -> str:

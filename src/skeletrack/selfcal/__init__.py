@@ -17,10 +17,10 @@ bundle adjustment), :mod:`.report` (result records, gauge-free rig comparison) a
 from .bundle import SELFCAL_FAMILIES
 from .calibration import calibrate
 from .params import SelfCalParams
-from .report import CameraReport, SelfCalResult, align_rig, rig_errors, transform_rig, umeyama
+from .report import CameraReport, SelfCalResult, align_reconstruction, align_rig, rig_errors, transform_rig, umeyama
 from .sync import apply_time_offsets, assignments_in_first_timeline, estimate_offsets, with_rig
 
 __all__ = ["calibrate", "SelfCalParams", "SelfCalResult", "CameraReport", "apply_time_offsets", "estimate_offsets",
-           "with_rig", "assignments_in_first_timeline", "align_rig", "rig_errors", "transform_rig", "umeyama",
+           "with_rig", "assignments_in_first_timeline", "align_rig", "align_reconstruction", "rig_errors", "transform_rig", "umeyama",
            "SELFCAL_FAMILIES"]
 

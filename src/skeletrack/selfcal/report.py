@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from ..camera import Camera, Rig
+from ..errors import InputError
+from ..structures import Reconstruction, Track
 from .bundle import project, triangulate_problem
 
 __all__ = ["CameraReport", "SelfCalResult", "reprojection_by_camera", "rotation_angle_deg", "umeyama",
@@ -179,6 +181,42 @@ def align_rig(estimate: Rig, reference: Rig) -> Rig:
     """``estimate`` carried into ``reference``'s frame by the Umeyama similarity of the centres."""
     s, Q, p = umeyama(estimate.centers, reference.centers)
     return transform_rig(estimate, s, Q, p)
+
+
+def align_reconstruction(rec: Reconstruction, estimate: Rig, reference: Rig,
+                         ) -> tuple[Reconstruction, tuple[float, np.ndarray, np.ndarray], dict[str, np.ndarray]]:
+    """``rec``, reconstructed with the cameras ``estimate``, carried into ``reference``'s frame.
+
+    A self-calibrated rig keeps its starting calibration's mean position, orientation and scale
+    (the gauge), so its skeletons are in that frame, not the truth's or a published calibration's.
+    The similarity is the Umeyama one that maps ``estimate``'s camera centres onto ``reference``'s,
+    the cameras matched by name; the skeletons' points (metres) go through it.
+
+    Returns
+    -------
+    ``(Reconstruction, (s, Q, p), errors)``: the carried reconstruction, the similarity ``x -> s Q x + p``
+    and :func:`rig_errors` of the estimate after it (in ``reference``'s camera order).
+
+    Raises
+    ------
+    InputError
+        If the two rigs name different cameras, or their centres cannot fix a similarity (fewer
+        than three cameras, or all on one line).
+    """
+    missing, extra = sorted(set(reference.names) - set(estimate.names)), sorted(set(estimate.names) - set(reference.names))
+    if missing or extra:
+        raise InputError("the two calibrations name different cameras: "
+                         + "; ".join(t for t in (f"only the reference has {missing}" if missing else "",
+                                                 f"only the estimate has {extra}" if extra else "") if t))
+    est = Rig(estimate[n] for n in reference.names)
+    centres = est.centers - est.centers.mean(axis=0)
+    sv = np.linalg.svd(centres, compute_uv=False) if len(est) >= 3 else np.zeros(1)
+    if len(est) < 3 or sv[1] <= 1e-9 * max(sv[0], 1e-12):
+        raise InputError(f"aligning two calibrations needs three cameras or more whose centres are not on one "
+                         f"line; these have {len(est)}")
+    s, Q, p = umeyama(est.centers, reference.centers)
+    tracks = [Track(t.id, t.frames, s * t.points @ Q.T + p) for t in rec.tracks]
+    return replace(rec, tracks=tracks), (s, Q, p), rig_errors(transform_rig(est, s, Q, p), reference, align=False)
 
 
 def rig_errors(estimate: Rig, reference: Rig, align: bool = True) -> dict[str, np.ndarray]:
