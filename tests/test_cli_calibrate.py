@@ -59,6 +59,23 @@ def test_calibrate_writes_a_rig_closer_to_the_truth(wrong_rig_project, tmp_path,
     assert after["centre_m"].max() < 0.02 < before["centre_m"].min()
 
 
+def test_a_camera_without_detections_is_written_as_given(wrong_rig_project, tmp_path, capsys):
+    import shutil
+
+    project = tmp_path / "lab"
+    shutil.copytree(wrong_rig_project, project)
+    shutil.rmtree(project / "pose" / "cam_03_json")
+    refined = tmp_path / "refined.toml"
+    assert main(["calibrate", "-q", str(project), "-o", str(refined), "--fix-intrinsics"]) == 0
+    text = capsys.readouterr().out
+    assert "note: cam_03: no detections, so not refined: written as given" in text
+    given, out = read_calibration(project / "calibration" / "Calib_scene.toml"), read_calibration(refined)
+    assert out.names == given.names  # every camera of the input, in its order
+    np.testing.assert_allclose(out["cam_03"].R, given["cam_03"].R, atol=1e-9)
+    np.testing.assert_allclose(out["cam_03"].t, given["cam_03"].t, atol=1e-9)
+    assert not np.allclose(out["cam_02"].R, given["cam_02"].R, atol=1e-6)
+
+
 def test_reconstruct_refine_calibration_writes_it_beside_the_output(wrong_rig_project, tmp_path):
     out = tmp_path / "out.json"
     plain = tmp_path / "plain.json"

@@ -44,25 +44,39 @@ def add_calibration_flags(parser) -> None:
 
 
 def cmd_calibrate(args) -> int:
-    seq = load_inputs(args)
-    result = refine_calibration(seq, args.sync, args.fix_intrinsics, args.output)
+    seq, rig = load_inputs(args, full_rig=True)
+    result = refine_calibration(seq, args.sync, args.fix_intrinsics, args.output, given=rig)
     print(result.format())
     print(f"wrote {args.output}")
     return 0
 
 
-def refine_calibration(seq, sync: bool, fix_intrinsics: bool, output) -> "object":
+def refine_calibration(seq, sync: bool, fix_intrinsics: bool, output, given=None) -> "object":
     """Calibrate (``selfcal.calibrate``) and write the refined rig as TOML to ``output``.
 
+    ``given`` is the whole calibration read (``seq.rig`` holds only the cameras with detections):
+    its cameras without any are written as given, in its order, with a note in the result.
     Nothing is written when the run fails (one InputError line, exit 2). The report says when the
     input was kept (the refined calibration did not lower the held-out reprojection error).
     """
+    from dataclasses import replace
+
+    from ..camera import Rig
     from ..io import write_calibration_toml
     from ..selfcal import calibrate
 
     if Path(output).suffix.lower() != ".toml":
         raise InputError(f"the refined calibration is written as TOML: the name must end in .toml; got {str(output)!r}")
     result = calibrate(seq, sync=sync, fix_intrinsics=fix_intrinsics)  # GTSAM's own prints go to the log
-    write_calibration_toml(result.rig, output)
+    written = result.rig
+    absent = [] if given is None else [n for n in given.names if n not in result.rig.names]
+    if absent:
+        written = Rig(result.rig[n] if n in result.rig.names else given[n] for n in given.names)
+        note = (f"{', '.join(absent)}: no detections, so not refined: written as given (the others were "
+                "refined without them, in the same frame)")
+        if sync and given.names[0] in absent:
+            note += f"; the time offsets are relative to {result.rig.names[0]}, the first camera with detections"
+        result = replace(result, notes=result.notes + (note,))
+    write_calibration_toml(written, output)
     return result
 

@@ -7,7 +7,9 @@ from ..errors import InputError
 __all__ = ["load_inputs", "frame_range", "configuration"]
 
 
-def load_inputs(args):
+def load_inputs(args, full_rig: bool = False):
+    """The detections the arguments name (a DetectionSequence over the cameras that have some);
+    with ``full_rig``, also the whole calibration read, ``(seq, rig)``."""
     from ..io import read_calibration, read_detections
     from ..io.layout import LayoutError
     from ..io.session import read_trial
@@ -43,7 +45,7 @@ def load_inputs(args):
         if not wanted:
             raise InputError(f"{frames_from} selects none of the frames {seq.frames[0]}..{seq.frames[-1]}")
         seq = seq.select(wanted)
-    return seq
+    return (seq, rig) if full_rig else seq
 
 
 def frame_range(text: str, available: list[int]) -> list[int]:

@@ -81,7 +81,7 @@ def _reconstruct(args) -> int:
     config = configuration(args)  # before reading inputs: a typo in the config fails at once
     if (args.sync or args.fix_intrinsics) and not args.refine_calibration:
         raise InputError("--sync and --fix-intrinsics belong to --refine-calibration (or to skeletrack calibrate)")
-    seq = load_inputs(args)
+    seq, rig = load_inputs(args, full_rig=True)
     fps = _fps(args, seq)
     seq.fps = fps
     out = args.output
@@ -92,7 +92,7 @@ def _reconstruct(args) -> int:
     if args.refine_calibration:
         if out is None:
             raise InputError("--refine-calibration writes OUT.calibration.toml beside the output: give -o")
-        seq = _with_refined_calibration(args, seq, Path(out))
+        seq = _with_refined_calibration(args, seq, Path(out), rig)
     if args.stream:
         return _stream_reconstruct(args, config, seq, fps)
     pose3d = bool(args.project) and not args.no_pose3d
@@ -124,13 +124,14 @@ def _reconstruct(args) -> int:
     return 0
 
 
-def _with_refined_calibration(args, seq, out: Path):
-    """``--refine-calibration``: calibrate, write ``OUT.calibration.toml``, and hand the detections on
-    with the refined rig (its time offsets, with --sync, are applied by the pipeline)."""
+def _with_refined_calibration(args, seq, out: Path, rig):
+    """``--refine-calibration``: calibrate, write ``OUT.calibration.toml`` (``rig``'s cameras without
+    detections as given), and hand the detections on with the refined rig (its time offsets, with
+    --sync, are applied by the pipeline)."""
     from ..selfcal import with_rig
 
     written = out.with_name(out.stem + ".calibration.toml")
-    result = refine_calibration(seq, args.sync, args.fix_intrinsics, written)
+    result = refine_calibration(seq, args.sync, args.fix_intrinsics, written, given=rig)
     for line in result.format().splitlines():
         print(line)
     print(f"wrote {written}")
