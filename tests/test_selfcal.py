@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import re
 
 import numpy as np
 import pytest
@@ -294,6 +295,26 @@ def test_calibrate_finds_time_offsets():
     result = calibrate(scene.detections, SelfCalParams(max_offset_frames=8), sync=True, fix_intrinsics=True)
     np.testing.assert_array_equal(np.rint(result.time_offsets_frames), scene.truth.time_offsets_frames)
     assert [c.time_offset_frames for c in result.rig] == list(result.time_offsets_frames)
+
+
+def test_calibrating_out_of_step_cameras_without_sync_warns():
+    # Taken as in step, cameras out of step by up to 4 frames: each fits the others' people best at
+    # another offset, and the report says to rerun with sync. Given the true offsets: no warning.
+    scene = make_scene("lab", seed=2, frames=90, rotation_error_deg=0.5, translation_error_m=0.03,
+                       time_offset_max_frames=4)
+    true = scene.truth.time_offsets_frames
+    assert np.count_nonzero(true) >= 3
+    result = calibrate(scene.detections, fix_intrinsics=True)
+    note = [n for n in result.notes if n.startswith("the cameras look out of step")]
+    assert len(note) == 1 and "rerun with --sync" in note[0], result.notes
+    for name, d in zip(scene.rig.names, true):  # each named with the sign of its offset, at most 2 frames
+        named = re.search(rf"\b{name} {int(np.sign(d) * min(abs(d), 2)):+d}\b", note[0]) is not None
+        assert named == bool(d), (name, d, note[0])
+    given = Rig(dataclasses.replace(c, time_offset_frames=float(d)) for c, d in zip(scene.rig, true))
+    result = calibrate(with_rig(scene.detections, given), fix_intrinsics=True)
+    assert not any(n.startswith("the cameras look out of step") for n in result.notes), result.notes
+    off = calibrate(scene.detections, SelfCalParams(step_check_frames=0), fix_intrinsics=True)
+    assert not any(n.startswith("the cameras look out of step") for n in off.notes)
 
 
 def test_no_worse_rule_keeps_the_input(monkeypatch, caplog):

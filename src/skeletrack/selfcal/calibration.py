@@ -195,6 +195,10 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
                      np.rint(fine).tolist())
         offsets = fine
         timings["sync"] += clock() - t1
+    elif params.step_check_frames > 0:
+        t1 = clock()
+        _check_in_step(index, groups, rig, offsets, start, params, notes, len(problem))
+        timings["step_check"] = clock() - t1
     # The "no worse" rule, on the frames between those the bundle adjustment used.
     rows = held_out if held_out.any() else np.ones(len(problem), dtype=bool)
     before, before_c = reprojection_by_camera(start, problem.obs_px[rows], problem.obs_conf[rows])
@@ -624,6 +628,28 @@ def _place_lost(index: TrackletIndex, groups: list[list[int]], offsets: np.ndarr
                      f"({score:.0f} of its tracked poses explained, {now:.0f} before)")
         cams[c], found = cam, True
     return Rig(cams), found
+
+
+def _check_in_step(index: TrackletIndex, groups: list[list[int]], rig: Rig, offsets: np.ndarray, start: Rig,
+                   params: SelfCalParams, notes: list[str], person_frames: int) -> None:
+    """Without ``sync``: a WARNING (and a note) when cameras look out of step with the time offsets
+    the calibration gives (none: in step).
+
+    Each camera's whole offset within ``step_check_frames`` of the given one is scored by its
+    reprojection error against the others' people under the refined rig, its pose refitted at each
+    (:func:`.sync_refine.refine_offsets`, one sweep, whole frames), on about twice
+    ``ba_person_frames`` of the ``person_frames`` (every k-th frame). Cameras out of step by a frame
+    or more fit best elsewhere; the calibration refined with them in step has absorbed part of it.
+    """
+    step = max(1, math.ceil(person_frames / (2 * params.ba_person_frames)))
+    found, _ = refine_offsets(index, groups, rig, offsets, replace(params, max_offset_frames=params.step_check_frames),
+                              subframe=False, max_sweeps=1, frame_step=step)
+    off = np.flatnonzero(np.isfinite(found) & (np.rint(found) != np.rint(offsets)))
+    if off.size:
+        _warn(notes, "the cameras look out of step: with the others as given, their people fit the others' best at "
+              + ", ".join(f"{start.names[c]} {np.rint(found[c] - offsets[c]):+.0f}" for c in off)
+              + f" frame(s) from the given time offsets (searched within {params.step_check_frames} frames); this "
+              "calibration took the given offsets and is the worse for it: rerun with --sync, which finds them")
 
 
 def _warn(notes: list[str], text: str) -> None:

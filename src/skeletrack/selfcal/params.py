@@ -87,6 +87,10 @@ class SelfCalParams:
         With ``sync``: scale of the Cauchy cost of the reprojection errors that refine the offsets,
         as a share of the pose's size (bounding-box diagonal): the detector's error is about 1.5 %,
         a frame of walking at 30 fps about 3 %.
+    step_check_frames : int
+        Without ``sync``, each camera's whole time offset within this many frames of the given one
+        is scored under the refined rig (its pose refitted at each); a camera that fits best at
+        another gets a WARNING to rerun with ``sync``. 0: no check.
     ba_person_frames : int
         Budget of person-frames (one person seen by >= 2 cameras at one frame) in the bundle
         adjustment; every k-th frame is used, and the frames in between are held out to decide
@@ -232,6 +236,7 @@ class SelfCalParams:
     tau_max_share: float = 0.3
     max_offset_frames: int = 15
     sync_cost_scale: float = 0.02
+    step_check_frames: int = 2
     ba_person_frames: int = 400
     reprojection_sigma_m: float = 0.02
     reprojection_min_px: float = 1.0
@@ -264,6 +269,7 @@ class SelfCalParams:
     def __post_init__(self) -> None:
         whole = {"min_joints": 1, "max_gap_frames": 0, "min_tracklet_frames": 2, "cost_frame_step": 1,
                  "min_shared_joints": 1, "min_overlap_samples": 1, "max_offset_frames": 0, "ba_person_frames": 10,
+                 "step_check_frames": 0,
                  "min_rounds": 1, "max_rounds": 1, "restarts": 0, "lm_iterations": 1, "epipolar_iterations": 1,
                  "ground_passes": 1, "floor_iterations": 1, "ground_min_tracklets": 1}
         for name, low in whole.items():

@@ -208,9 +208,10 @@ class LeaveOneOut:
 
 
 def leave_one_out(index: TrackletIndex, groups: list[list[int]], rig: Rig, offsets: np.ndarray, c: int,
-                  params: SelfCalParams) -> LeaveOneOut | None:
+                  params: SelfCalParams, frame_step: int = 1) -> LeaveOneOut | None:
     """Camera c's :class:`LeaveOneOut`: the other cameras' poses (at their ``offsets``,
-    :func:`resample_groups`) triangulated with :func:`.bundle.triangulate_problem` under ``rig``.
+    :func:`resample_groups`) triangulated with :func:`.bundle.triangulate_problem` under ``rig``,
+    at every ``frame_step``-th frame of the first camera's timeline.
 
     None when camera c has no associated tracklet or no person is seen by two other cameras.
     """
@@ -221,7 +222,7 @@ def leave_one_out(index: TrackletIndex, groups: list[list[int]], rig: Rig, offse
     C = len(rig)
     others = [o for o in range(C) if o != c]
     group, frame, obs, conf = resample_groups(index, groups, offsets, C)
-    keep = ((conf[:, :, others] > 0).sum(axis=-1) >= 2).any(axis=1)
+    keep = ((conf[:, :, others] > 0).sum(axis=-1) >= 2).any(axis=1) & (frame % frame_step == 0)
     if not keep.any():
         return None
     group, frame = group[keep], frame[keep]
@@ -237,7 +238,7 @@ def leave_one_out(index: TrackletIndex, groups: list[list[int]], rig: Rig, offse
 
 def refine_offsets(index: TrackletIndex, groups: list[list[int]], rig: Rig, offsets: np.ndarray,
                    params: SelfCalParams, *, subframe: bool = True, max_sweeps: int = 4,
-                   resect_radius: int = 2) -> tuple[np.ndarray, dict]:
+                   resect_radius: int = 2, frame_step: int = 1) -> tuple[np.ndarray, dict]:
     """Each camera's time offset that minimises its reprojection error against the other cameras.
 
     Whole frames first, camera by camera with the others held at their whole offsets: every offset
@@ -264,6 +265,8 @@ def refine_offsets(index: TrackletIndex, groups: list[list[int]], rig: Rig, offs
     max_sweeps : int
         Sweeps over the cameras in each phase, at most.
     resect_radius : int
+    frame_step : int
+        Compare at every ``frame_step``-th frame only (:func:`leave_one_out`): a cheaper estimate.
 
     Returns
     -------
@@ -281,7 +284,7 @@ def refine_offsets(index: TrackletIndex, groups: list[list[int]], rig: Rig, offs
     def loo(c: int) -> LeaveOneOut | None:
         key = (c, tuple(np.delete(d, c).tolist()))  # what camera c's cost depends on
         if key not in cache:
-            cache[key] = leave_one_out(index, groups, rig, d, c, params)
+            cache[key] = leave_one_out(index, groups, rig, d, c, params, frame_step)
         return cache[key]
 
     whole_sweeps = 0
