@@ -640,16 +640,19 @@ def _check_in_step(index: TrackletIndex, groups: list[list[int]], rig: Rig, offs
     (:func:`.sync_refine.refine_offsets`, one sweep, whole frames), on about twice
     ``ba_person_frames`` of the ``person_frames`` (every k-th frame). Cameras out of step by a frame
     or more fit best elsewhere; the calibration refined with them in step has absorbed part of it.
+    Against others that are out of step themselves a camera may fit best elsewhere too: the warning
+    says that the rig is out of step, not by how much each camera is (``sync`` finds that).
     """
     step = max(1, math.ceil(person_frames / (2 * params.ba_person_frames)))
     found, _ = refine_offsets(index, groups, rig, offsets, replace(params, max_offset_frames=params.step_check_frames),
                               subframe=False, max_sweeps=1, frame_step=step)
     off = np.flatnonzero(np.isfinite(found) & (np.rint(found) != np.rint(offsets)))
     if off.size:
-        _warn(notes, "the cameras look out of step: with the others as given, their people fit the others' best at "
+        _warn(notes, "the cameras look out of step: taken one at a time against the others as given, "
               + ", ".join(f"{start.names[c]} {np.rint(found[c] - offsets[c]):+.0f}" for c in off)
-              + f" frame(s) from the given time offsets (searched within {params.step_check_frames} frames); this "
-              "calibration took the given offsets and is the worse for it: rerun with --sync, which finds them")
+              + f" frame(s) from the given time offsets fit their people best (searched within "
+              f"{params.step_check_frames} frames; with several cameras out of step these are not their offsets); "
+              "this calibration took the given offsets and is the worse for it: rerun with --sync, which finds them")
 
 
 def _warn(notes: list[str], text: str) -> None:
