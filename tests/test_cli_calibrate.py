@@ -49,7 +49,7 @@ def test_synth_rejects_a_malformed_calibration_error(tmp_path):
 
 def test_calibrate_writes_a_rig_closer_to_the_truth(wrong_rig_project, tmp_path, capsys):
     refined = tmp_path / "refined.toml"
-    assert main(["calibrate", "-q", str(wrong_rig_project), "-o", str(refined), "--fix-intrinsics"]) == 0
+    assert main(["calibrate", str(wrong_rig_project), "-o", str(refined), "--fix-intrinsics"]) == 0
     text = capsys.readouterr().out
     assert "refined" in text and f"wrote {refined}" in text
     true = read_calibration(wrong_rig_project / "truth_calibration.toml")

@@ -292,9 +292,15 @@ def test_a_focal_length_through_zero_is_held_and_the_adjustment_rerun(monkeypatc
 def test_calibrate_finds_time_offsets():
     scene = make_scene("lab", seed=2, frames=120, rotation_error_deg=0.5, translation_error_m=0.03,
                        time_offset_max_frames=6)
-    result = calibrate(scene.detections, SelfCalParams(max_offset_frames=8), sync=True, fix_intrinsics=True)
+    steps: list[str] = []
+    result = calibrate(scene.detections, SelfCalParams(max_offset_frames=8), sync=True, fix_intrinsics=True,
+                       on_step=steps.append)
     np.testing.assert_array_equal(np.rint(result.time_offsets_frames), scene.truth.time_offsets_frames)
     assert [c.time_offset_frames for c in result.rig] == list(result.time_offsets_frames)
+    # Progress: each step named as it starts, in order, an adjustment per round.
+    assert steps[:2] == ["tracklets", "round 1: associate"] and steps[-2:] == ["sub-frame time offsets", "held-out check"]
+    assert sum(s.endswith(": adjust") for s in steps) == result.rounds
+    assert "round 2: time offsets" in steps and "out-of-step check" not in steps
 
 
 def test_calibrating_out_of_step_cameras_without_sync_warns():
@@ -313,8 +319,10 @@ def test_calibrating_out_of_step_cameras_without_sync_warns():
     given = Rig(dataclasses.replace(c, time_offset_frames=float(d)) for c, d in zip(scene.rig, true))
     result = calibrate(with_rig(scene.detections, given), fix_intrinsics=True)
     assert not any(n.startswith("the cameras look out of step") for n in result.notes), result.notes
-    off = calibrate(scene.detections, SelfCalParams(step_check_frames=0), fix_intrinsics=True)
+    steps: list[str] = []
+    off = calibrate(scene.detections, SelfCalParams(step_check_frames=0), fix_intrinsics=True, on_step=steps.append)
     assert not any(n.startswith("the cameras look out of step") for n in off.notes)
+    assert "out-of-step check" not in steps and not any("time offsets" in s for s in steps)
 
 
 def test_no_worse_rule_keeps_the_input(monkeypatch, caplog):

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import logging
+from contextlib import nullcontext
 from pathlib import Path
 
 from ..errors import InputError
 from .flags import LAYOUT, Parents
 from .inputs import load_inputs
+from .run import progress
 
 __all__ = ["add_calibrate", "refine_calibration"]
 
@@ -45,17 +47,18 @@ def add_calibration_flags(parser) -> None:
 
 def cmd_calibrate(args) -> int:
     seq, rig = load_inputs(args, full_rig=True)
-    result = refine_calibration(seq, args.sync, args.fix_intrinsics, args.output, given=rig)
+    result = refine_calibration(seq, args.sync, args.fix_intrinsics, args.output, given=rig, quiet=args.quiet)
     print(result.format())
     print(f"wrote {args.output}")
     return 0
 
 
-def refine_calibration(seq, sync: bool, fix_intrinsics: bool, output, given=None) -> "object":
+def refine_calibration(seq, sync: bool, fix_intrinsics: bool, output, given=None, quiet: bool = True) -> "object":
     """Calibrate (``selfcal.calibrate``) and write the refined rig as TOML to ``output``.
 
     ``given`` is the whole calibration read (``seq.rig`` holds only the cameras with detections):
-    its cameras without any are written as given, in its order, with a note in the result.
+    its cameras without any are written as given, in its order, with a note in the result. Unless
+    ``quiet``, a progress bar on stderr names the step running (``calibrate``'s ``on_step``).
     Nothing is written when the run fails (one InputError line, exit 2). The report says when the
     input was kept (the refined calibration did not lower the held-out reprojection error).
     """
@@ -67,7 +70,22 @@ def refine_calibration(seq, sync: bool, fix_intrinsics: bool, output, given=None
 
     if Path(output).suffix.lower() != ".toml":
         raise InputError(f"the refined calibration is written as TOML: the name must end in .toml; got {str(output)!r}")
-    result = calibrate(seq, sync=sync, fix_intrinsics=fix_intrinsics)  # GTSAM's own prints go to the log
+    bar = progress(None, "calibrate", quiet, unit="step", bar_format="{desc} [{elapsed}]")  # steps differ in length: no rate
+
+    def step(text: str) -> None:
+        bar.set_description_str(f"calibrate: {text}", refresh=False)
+        bar.update(1)
+
+    redirect = nullcontext()
+    if not quiet:  # the WARNINGs of the run above the bar, not into its line
+        from tqdm.contrib.logging import logging_redirect_tqdm
+
+        redirect = logging_redirect_tqdm()
+    with redirect:
+        try:  # GTSAM's own prints go to the log
+            result = calibrate(seq, sync=sync, fix_intrinsics=fix_intrinsics, on_step=step)
+        finally:
+            bar.close()
     written = result.rig
     absent = [] if given is None else [n for n in given.names if n not in result.rig.names]
     if absent:

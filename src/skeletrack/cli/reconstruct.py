@@ -131,7 +131,7 @@ def _with_refined_calibration(args, seq, out: Path, rig):
     from ..selfcal import with_rig
 
     written = out.with_name(out.stem + ".calibration.toml")
-    result = refine_calibration(seq, args.sync, args.fix_intrinsics, written, given=rig)
+    result = refine_calibration(seq, args.sync, args.fix_intrinsics, written, given=rig, quiet=args.quiet)
     for line in result.format().splitlines():
         print(line)
     print(f"wrote {written}")

@@ -20,12 +20,15 @@ class _Silent:
     def update(self, n: int = 1) -> None:
         pass
 
+    def set_description_str(self, desc: str, refresh: bool = True) -> None:
+        pass
+
     def close(self) -> None:
         pass
 
 
-def progress(total: int | None, desc: str, quiet: bool, unit: str = "frame"):
-    """A tqdm bar on stderr, with its rate (silent with -q)."""
+def progress(total: int | None, desc: str, quiet: bool, unit: str = "frame", bar_format: str | None = None):
+    """A tqdm bar on stderr, with its rate (silent with -q); ``bar_format`` as tqdm's."""
     if quiet:
         return _Silent()
     from tqdm import tqdm
@@ -35,7 +38,7 @@ def progress(total: int | None, desc: str, quiet: bool, unit: str = "frame"):
     tqdm.monitor_interval = 0
     # disable=None: tqdm stays silent when stderr is not a terminal (logs, CI).
     return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=True if quiet else None, leave=False,
-                dynamic_ncols=True)
+                dynamic_ncols=True, bar_format=bar_format)
 
 
 def run_reconstruct(seq, config, quiet: bool, args=None):

@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -49,7 +50,7 @@ log = logging.getLogger(__name__)
 
 
 def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalParams(), *, sync: bool = False,
-              fix_intrinsics: bool = False) -> SelfCalResult:
+              fix_intrinsics: bool = False, on_step: Callable[[str], None] | None = None) -> SelfCalResult:
     """Refine a rig's cameras (and, with ``sync``, find their time offsets) from the people it sees.
 
     Parameters
@@ -65,6 +66,11 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         Keep K as given (else the focal lengths are refined, skew and principal point held; refined
         focal lengths within chance of the given ones are then held at the given:
         ``SelfCalParams.focal_hold_level``).
+    on_step : callable, optional
+        Called with a short description of each step as it starts (progress reporting): "tracklets",
+        then per round "round N: associate", "round N: time offsets" (with ``sync``), "round N:
+        adjust", and the steps after the rounds ("final adjustment", "sub-frame time offsets" or
+        "out-of-step check", "held-out check").
 
     Returns
     -------
@@ -93,6 +99,8 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
     C = len(start)
     if C < 2:
         raise InputError(f"self-calibration needs at least two cameras; the rig has {C} ({start.names[0]})")
+    step = on_step or (lambda text: None)
+    step("tracklets")
     index = tracklet_index(detections, params)
     timings["tracklets"] = clock() - t0
     if len({t.camera for t in index.tracklets}) < 2:
@@ -106,7 +114,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
                      "meet near the people, a degenerate configuration for two-view focal lengths): held")
     hold = np.zeros(C, dtype=bool)
     bones = detections.skeleton.bone_array
-    run, rounds, free, run_notes = _attempt(index, detections.skeleton, start, bones, params, sync, free, timings)
+    run, rounds, free, run_notes = _attempt(index, detections.skeleton, start, bones, params, sync, free, timings, step)
     std = run.ba.gauge_free_std()
     unobs_pose, unobs_focal = _unobservable(std, run.ba, run.rig, free, params)
     # A pose the data does not fix with its focal length free lies along the focal-distance valley,
@@ -127,7 +135,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         log.info("%s", text)
         notes.append(text)
         run, more, free, run_notes = _attempt(index, detections.skeleton, start, bones, params, sync,
-                                              free & ~(retry | unobs_focal), timings)
+                                              free & ~(retry | unobs_focal), timings, step)
         rounds += more
         std = run.ba.gauge_free_std()
         unobs_pose, unobs_focal = _unobservable(std, run.ba, run.rig, free, params)
@@ -173,6 +181,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         reset = Rig(s if (unobs_pose[c] or unobs_focal[c])
                     else replace(rig[c], K=s.K) if consistent[c] else rig[c] for c, s in enumerate(start))
         t1 = clock()
+        step("final adjustment")
         ba = bundle_adjust(problem, reset, start, bones, params, free_focal=free, hold_pose=hold,
                            joint_scale=run.joint_scale)
         timings["bundle"] += clock() - t1
@@ -189,6 +198,7 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
             _warn(notes, text)
     if sync:  # to a fraction of a frame, under the final rig and association
         t1 = clock()
+        step("sub-frame time offsets")
         fine, _ = refine_offsets(index, groups, rig, offsets, params)
         if not np.array_equal(np.rint(fine), np.rint(offsets)):
             log.info("time offsets moved by whole frames after the last round: %s -> %s", np.rint(offsets).tolist(),
@@ -197,9 +207,11 @@ def calibrate(detections: DetectionSequence, params: SelfCalParams = SelfCalPara
         timings["sync"] += clock() - t1
     elif params.step_check_frames > 0:
         t1 = clock()
+        step("out-of-step check")
         _check_in_step(index, groups, rig, offsets, start, params, notes, len(problem))
         timings["step_check"] = clock() - t1
     # The "no worse" rule, on the frames between those the bundle adjustment used.
+    step("held-out check")
     rows = held_out if held_out.any() else np.ones(len(problem), dtype=bool)
     before, before_c = reprojection_by_camera(start, problem.obs_px[rows], problem.obs_conf[rows])
     after, after_c = reprojection_by_camera(rig, problem.obs_px[rows], problem.obs_conf[rows])
@@ -266,7 +278,8 @@ class _Run:
 
 
 def _attempt(index: TrackletIndex, skeleton: Skeleton, start: Rig, bones: np.ndarray, params: SelfCalParams,
-             sync: bool, free: np.ndarray, timings: dict) -> tuple[_Run, int, np.ndarray, list[str]]:
+             sync: bool, free: np.ndarray, timings: dict, step: Callable[[str], None]
+             ) -> tuple[_Run, int, np.ndarray, list[str]]:
     """The rounds from the given rig (:func:`_rounds`), and again from the refined rig while they
     wander (``restarts``), with the focal lengths ``free`` may join.
 
@@ -275,7 +288,7 @@ def _attempt(index: TrackletIndex, skeleton: Skeleton, start: Rig, bones: np.nda
     """
     notes: list[str] = []
     given, free = free.copy(), free.copy()
-    run = _rounds(index, skeleton, start, start, bones, params, sync, free, notes, timings)
+    run = _rounds(index, skeleton, start, start, bones, params, sync, free, notes, timings, step)
     rounds = run.rounds
     for _ in range(params.restarts):
         if not run.wandered:
@@ -291,7 +304,7 @@ def _attempt(index: TrackletIndex, skeleton: Skeleton, start: Rig, bones: np.nda
         log.info("%s", text)
         notes.append(text)
         free = given.copy()
-        run = _rounds(index, skeleton, start, run.rig, bones, params, sync, free, notes, timings)
+        run = _rounds(index, skeleton, start, run.rig, bones, params, sync, free, notes, timings, step)
         rounds += run.rounds
     if free.any() and not run.focal_on:  # (an association back to an earlier one lets them join: _rounds)
         notes.append(f"the association did not settle within max_rounds = {params.max_rounds}: focal lengths "
@@ -301,10 +314,11 @@ def _attempt(index: TrackletIndex, skeleton: Skeleton, start: Rig, bones: np.nda
 
 
 def _rounds(index: TrackletIndex, skeleton: Skeleton, start: Rig, init: Rig, bones: np.ndarray, params: SelfCalParams,
-            sync: bool, free: np.ndarray, notes: list[str], timings: dict) -> _Run:
+            sync: bool, free: np.ndarray, notes: list[str], timings: dict, step: Callable[[str], None]) -> _Run:
     """Association and bundle adjustment in turn (steps 2-5 of the module's docstring), from the rig
     ``init`` with the priors at ``start``, until the association settles or ``max_rounds``. ``free``
-    (cameras whose focal length may join), ``notes`` and ``timings`` are updated in place."""
+    (cameras whose focal length may join), ``notes`` and ``timings`` are updated in place; ``step``
+    is told each step as it starts (:func:`calibrate`'s ``on_step``)."""
     clock = time.perf_counter
     C = len(start)
     hold = np.zeros(C, dtype=bool)
@@ -336,10 +350,12 @@ def _rounds(index: TrackletIndex, skeleton: Skeleton, start: Rig, init: Rig, bon
             offsets = np.where(np.isfinite(est), est, 0.0)
             timings["sync"] = timings.get("sync", 0.0) + clock() - t1
         elif sync:  # the reprojection error under the refined rig, with the last association
+            step(f"round {r + 1}: time offsets")
             offsets, _ = refine_offsets(index, groups, rig, offsets, params, subframe=False)
             timings["sync"] = timings.get("sync", 0.0) + clock() - t1
         d = np.rint(offsets).astype(np.int64)
         t1 = clock()
+        step(f"round {r + 1}: associate")
         costs = tracklet_costs(index, rig, d, params)
         if r == 0:
             first, bounds = _first_round_costs(index, rig, d, costs, skeleton, params)
@@ -385,6 +401,7 @@ def _rounds(index: TrackletIndex, skeleton: Skeleton, start: Rig, init: Rig, bon
         prev = groups
         rounds += 1
         t1 = clock()
+        step(f"round {r + 1}: adjust")
         ba, problem, held_out, groups, scale = _adjust(index, groups, d, rig, start, bones,
                                                        replace(params, kernel=params.first_kernel) if r == 0 else params,
                                                        free & focal_on, hold, f"round {r + 1}", warm, skeleton, flips,
