@@ -153,6 +153,27 @@ def test_calibrate_fails_in_one_line_and_writes_nothing(tmp_path):
     assert r.returncode == 2 and ".toml" in r.stderr
 
 
+def test_calibrate_takes_a_sessions_one_trial_and_names_them_when_there_are_several(tmp_path, capsys):
+    # A Pose2Sim session: the calibration beside the trials. With one trial, calibrate takes it and
+    # says so; with two, one error line lists them (their time offsets may differ) and nothing is written.
+    import shutil
+
+    from skeletrack.cli.calibrate import _one_trial
+
+    session = tmp_path / "session"
+    assert main(["synth", "--preset", "demo", "--frames", "10", "--out", str(session / "P1" / "T1")]) == 0
+    shutil.move(session / "P1" / "T1" / "calibration", session / "calibration")
+    assert _one_trial(session) == session / "P1" / "T1"
+    assert f"calibrating from {session / 'P1' / 'T1'}, the only trial in {session}" in capsys.readouterr().out
+    assert _one_trial(session / "P1" / "T1") == session / "P1" / "T1"
+    shutil.copytree(session / "P1" / "T1", session / "P1" / "T2")
+    r = run("calibrate", str(session), "-o", str(tmp_path / "refined.toml"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    errors = [line for line in r.stderr.splitlines() if "error:" in line]
+    assert len(errors) == 1 and "holds 2 Pose2Sim trials (P1/T1, P1/T2): calibrate from one of them" in errors[0]
+    assert not (tmp_path / "refined.toml").exists()
+
+
 @pytest.fixture(scope="module")
 def out_of_step():
     """A lab scene whose cameras are out of step (true calibration), its rig holding the true offsets."""

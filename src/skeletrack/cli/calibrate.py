@@ -30,7 +30,7 @@ def add_calibrate(sub, shared: Parents) -> None:
                        epilog=LAYOUT + "\nexamples:\n"
                        "  skeletrack calibrate --calibration calib.toml --detections pose/ -o refined.toml\n"
                        "  skeletrack calibrate my_pose2sim_project/ -o refined.toml --sync\n")
-    c.add_argument("project", nargs="?", metavar="PROJECT_DIR", help="a Pose2Sim trial folder")
+    c.add_argument("project", nargs="?", metavar="PROJECT_DIR", help="a Pose2Sim trial folder (or a session or participant folder holding one trial)")
     c.add_argument("-o", "--output", required=True, metavar="REFINED.toml", help="the refined calibration")
     add_calibration_flags(c)
     c.set_defaults(func=cmd_calibrate)
@@ -46,11 +46,32 @@ def add_calibration_flags(parser) -> None:
 
 
 def cmd_calibrate(args) -> int:
+    if args.project:  # a Pose2Sim session or participant folder: its one trial, or say which to take
+        args = argparse.Namespace(**{**vars(args), "project": str(_one_trial(Path(args.project)))})
     seq, rig = load_inputs(args, full_rig=True)
     result = refine_calibration(seq, args.sync, args.fix_intrinsics, args.output, given=rig, quiet=args.quiet)
     print(result.format())
     print(f"wrote {args.output}")
     return 0
+
+
+def _one_trial(folder: Path) -> Path:
+    """The trial ``calibrate FOLDER`` calibrates from: ``folder`` itself, or the only trial below it.
+
+    A session's trials share its calibration but not, in general, their time offsets, so one run
+    takes one trial; with several the error lists them (the refined rig serves them all).
+    """
+    from ..io.session import find_trials
+
+    trials = find_trials(folder)
+    if len(trials) > 1:
+        shown = ", ".join(str(t.relative_to(folder)) for t in trials[:5]) + (", ..." if len(trials) > 5 else "")
+        raise InputError(f"holds {len(trials)} Pose2Sim trials ({shown}): calibrate from one of them "
+                         f"(skeletrack calibrate {trials[0]} -o REFINED.toml); its refined calibration "
+                         "serves every trial recorded with the same cameras", folder)
+    if trials[0] != folder:
+        print(f"calibrating from {trials[0]}, the only trial in {folder}")
+    return trials[0]
 
 
 def refine_calibration(seq, sync: bool, fix_intrinsics: bool, output, given=None, quiet: bool = True) -> "object":
