@@ -27,7 +27,7 @@ from skeletrack.synthetic import make_scene
 
 EXAMPLES_DIR = Path(__file__).resolve().parents[1] / "examples"
 TESTED = ("custom_factor.py", "evaluate_against_truth.py", "pose2sim_project.py", "refinement_vs_triangulation.py",
-          "triangulate_one_frame.py")
+          "self_calibration.py", "triangulate_one_frame.py")
 NUMBER = r"(-?\d+(?:\.\d+)?)"
 CELL = r"\s+" + NUMBER  # one number of a table row
 
@@ -156,6 +156,38 @@ def test_refinement_vs_triangulation_on_own_files(tmp_path):
     plain = figure(out, rf"(?m)^plain triangulation\s+-{CELL * 3}\s*$")  # no truth: no MPJPE
     refined = figure(out, rf"(?m)^refined\s+-{CELL * 3}\s*$")
     assert refined[0] < 0.3 * plain[0] and refined[1] < plain[1] and "truth" not in out
+
+
+def test_self_calibration(tmp_path):
+    import ast
+
+    from skeletrack.io import read_calibration
+
+    out = run(tmp_path, "self_calibration.py", "--frames", 90, "--out", tmp_path / "out")
+    true = ast.literal_eval(re.search(r"true time offsets \(frames\): (\[.*\])", out).group(1))
+    found = ast.literal_eval(re.search(r"found time offsets \(frames\): (\[.*\])", out).group(1))
+    assert np.count_nonzero(true) >= 3 and np.array_equal(np.rint(found), true)
+    given = table_row(out, "given calibration", 4)  # MPJPE mm, F1, rotation max deg, centre max cm
+    refined = table_row(out, "self-calibrated", 4)
+    exact = table_row(out, "true, with offsets", 2)
+    assert given[0] > 5 * refined[0] and given[1] < 0.6 and given[2] > 1.5
+    assert refined[0] <= 1.1 * exact[0] + 1.0 and refined[1] >= exact[1] - 0.005
+    assert refined[2] < 0.2 and refined[3] < 1.5
+    rig = read_calibration(tmp_path / "out" / "refined.toml")
+    np.testing.assert_allclose([c.time_offset_frames for c in rig], found, atol=0.006)  # printed to 2 decimals
+
+
+def test_self_calibration_on_own_files(tmp_path):
+    from skeletrack.cli import main
+
+    project = tmp_path / "project"
+    assert main(["synth", "--preset", "demo", "--frames", "60", "--calibration-error", "1,0.05", "-q",
+                 "--out", str(project)]) == 0
+    out = run(tmp_path, "self_calibration.py", "--calibration", project / "calibration" / "Calib_scene.toml",
+              "--detections", project / "pose", "--sync")
+    before, after = figure(out, rf"reprojection error of held-out poses \(median\):{CELL} px ->{CELL} px")
+    assert "self-calibration: refined" in out and after < 0.6 * before and "MPJPE" not in out  # no truth
+    assert (default_out(tmp_path) / "refined.toml").is_file()
 
 
 def test_custom_factor(tmp_path):
