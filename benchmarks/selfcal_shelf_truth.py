@@ -15,8 +15,9 @@ Per camera it prints:
   their median reprojection error under the published camera, with its median residual vector
   (a shift the detections share);
 - the camera resected from the truth (``truth``): its angle and centre distance from the published
-  one, its residual, and the same resection from the even frames against the odd ones (how well
-  the pairs fix it);
+  one, its residual, and the same resection from each of ``--blocks`` contiguous blocks of frames
+  (their angles from the published camera, and the largest from the camera resected from all):
+  how much it depends on where the people were;
 - ``calibrate``'s rig refined from the published one (``--fix-intrinsics``; carried onto the
   published frame by the Umeyama similarity of the centres, as criterion 5 does): its distance from
   the published camera and from the ``truth`` camera.
@@ -100,7 +101,8 @@ def pairs(seq, truth, names, min_conf: float, shift: int = 0) -> list[dict]:
                     out[c]["uv"].append(det[d][keep, :2])
                     out[c]["frame"].append(np.full(int(keep.sum()), int(f)))
                     out[c]["joint"].append(np.flatnonzero(keep))
-    return [{k: np.concatenate(v) for k, v in o.items()} for o in out]
+    empty = {"X": np.zeros((0, 3)), "uv": np.zeros((0, 2)), "frame": np.zeros(0, int), "joint": np.zeros(0, int)}
+    return [{k: np.concatenate(v) if v else empty[k] for k, v in o.items()} for o in out]
 
 
 def resect(cam, X: np.ndarray, uv: np.ndarray):
@@ -153,6 +155,8 @@ def main(argv=None) -> int:
     ap.add_argument("data_dir", help="the shared data folder (shelf/4da)")
     ap.add_argument("--hips", action="store_true", help="pair the hips too (their definitions differ most)")
     ap.add_argument("--min-confidence", type=float, default=0.3)
+    ap.add_argument("--blocks", type=int, default=5, help="also resect each camera from this many contiguous "
+                    "blocks of frames")
     ap.add_argument("--shifts", type=int, nargs="*", default=[-2, -1, 1, 2],
                     help="also the published cameras' median error with the truth's frame f paired with the "
                     "detections' f + N (is gt.txt in step with the detections?)")
@@ -172,20 +176,29 @@ def main(argv=None) -> int:
         shifted[n] = [median_error(cam, g["X"], g["uv"])[0] for cam, g in zip(published, other)]
     own = calibrate(seq, fix_intrinsics=True)
     refined = align_rig(own.rig, published)
-    resected, halves = [], []
+    resected, blocks = [], []
+    edges = np.linspace(truth.frames.min(), truth.frames.max() + 1, args.blocks + 1)
     for cam, g in zip(published, got):
-        resected.append(resect(cam, g["X"], g["uv"]))
-        even = g["frame"] % 2 == 0
-        a, b = resect(cam, g["X"][even], g["uv"][even]), resect(cam, g["X"][~even], g["uv"][~even])
-        halves.append((rotation_angle_deg(a.R, b.R), 100 * float(np.linalg.norm(a.center - b.center))))
+        if not len(g["X"]):
+            raise SystemExit(f"camera {cam.name}: no detection paired with an annotated person")
+        full = resect(cam, g["X"], g["uv"])
+        resected.append(full)
+        # Contiguous blocks of frames (neighbouring frames hold nearly the same poses, so an even/odd
+        # split would only show that the fit repeats): how much the camera depends on the part of
+        # the recording it is resected from.
+        parts = [resect(cam, g["X"][m], g["uv"][m]) for m in
+                 ((g["frame"] >= lo) & (g["frame"] < hi) for lo, hi in zip(edges[:-1], edges[1:])) if m.sum() >= 50]
+        blocks.append([rotation_angle_deg(b.R, cam.R) for b in parts] + [max(rotation_angle_deg(b.R, full.R) for b in parts)])
     truth_rig = Rig(resected)
     offset_rig, offsets = resect_with_joint_offsets(published, got, len(names))
-    offset_e = rig_errors(offset_rig, published)  # centres gauge-free: the offsets trade with a common shift
-    offset_self = rig_errors(refined, align_rig(offset_rig, published), align=False)
+    # The mean offset is held at zero, so the rig stays in the published frame: compared directly,
+    # as the resected cameras are.
+    offset_e = rig_errors(offset_rig, published, align=False)
+    offset_self = rig_errors(refined, offset_rig, align=False)
     print(f"Shelf, OpenPose detections paired with gt.txt's annotated people ({len(names)} joints: {', '.join(names)}; "
           f"confidence >= {args.min_confidence:g}; gate {GATE_PX:g} px; Huber {HUBER_PX:g} px)")
     print(f"{'camera':>6s} {'pairs':>6s} {'pub px':>7s} {'shift px':>13s} | {'truth: deg':>10s} {'cm':>6s} {'px':>5s} "
-          f"{'halves deg':>10s} {'cm':>5s} | {'self: deg':>9s} {'cm':>6s} {'px':>5s} | {'self-truth deg':>14s} {'cm':>6s}")
+          f"{'blocks deg':>11s} {'vs all':>6s} | {'self: deg':>9s} {'cm':>6s} {'px':>5s} | {'self-truth deg':>14s} {'cm':>6s}")
     rows = []
     for c, (cam, g) in enumerate(zip(published, got)):
         pub_px, shift = median_error(cam, g["X"], g["uv"])
@@ -193,7 +206,7 @@ def main(argv=None) -> int:
                "truth_rot_deg": rotation_angle_deg(resected[c].R, cam.R),
                "truth_centre_cm": 100 * float(np.linalg.norm(resected[c].center - cam.center)),
                "truth_px": median_error(resected[c], g["X"], g["uv"])[0],
-               "halves_rot_deg": halves[c][0], "halves_centre_cm": halves[c][1],
+               "blocks_rot_deg": blocks[c][:-1], "blocks_from_all_max_deg": blocks[c][-1],
                "self_rot_deg": rotation_angle_deg(refined[c].R, cam.R),
                "self_centre_cm": 100 * float(np.linalg.norm(refined[c].center - cam.center)),
                "self_px": median_error(refined[c], g["X"], g["uv"])[0],
@@ -206,7 +219,7 @@ def main(argv=None) -> int:
         rows.append(row)
         print(f"{cam.name:>6s} {row['pairs']:6d} {pub_px:7.2f} {shift[0]:+6.2f},{shift[1]:+6.2f} | "
               f"{row['truth_rot_deg']:10.3f} {row['truth_centre_cm']:6.2f} {row['truth_px']:5.2f} "
-              f"{row['halves_rot_deg']:10.3f} {row['halves_centre_cm']:5.2f} | {row['self_rot_deg']:9.3f} "
+              f"{min(blocks[c][:-1]):5.2f}-{max(blocks[c][:-1]):5.2f} {blocks[c][-1]:6.2f} | {row['self_rot_deg']:9.3f} "
               f"{row['self_centre_cm']:6.2f} {row['self_px']:5.2f} | {row['self_truth_rot_deg']:14.3f} "
               f"{row['self_truth_centre_cm']:6.2f}", flush=True)
     for n, px in sorted(shifted.items()):
