@@ -39,11 +39,14 @@ from skeletrack.synthetic import make_scene
 
 def main(args) -> None:
     if args.calibration:
-        detections = read_detections(args.detections, read_calibration(args.calibration))
+        given = read_calibration(args.calibration)
+        detections = read_detections(args.detections, given)  # its rig: the cameras with detections
         if args.frames:
             detections = detections.select(detections.frames[:args.frames])
         result = calibrate(detections, sync=args.sync)
         print(result.format())
+        # A camera without detections is not refined: written as given, in the input's order.
+        rig = Rig(result.rig[n] if n in result.rig.names else given[n] for n in given.names)
     else:
         scene = make_scene("lab", seed=0, frames=args.frames or 150, rotation_error_deg=2.0,
                            translation_error_m=0.10, time_offset_max_frames=6)
@@ -71,7 +74,8 @@ def main(args) -> None:
         report = evaluate_scene(rec, truth)
         print(f"{'true, with offsets':22s} {report.mpjpe_m * 1e3:10.1f} {report.association.f1:6.3f}")
         print(f"self-calibration took {result.timings['total']:.1f} s: {result.status}")
-    write_calibration_toml(result.rig, args.out / "refined.toml")
+        rig = result.rig
+    write_calibration_toml(rig, args.out / "refined.toml")
     print(f"wrote {args.out / 'refined.toml'}")
 
 
@@ -86,6 +90,6 @@ if __name__ == "__main__":
     if (args.calibration is None) != (args.detections is None):
         parser.error("give both --calibration and --detections, or neither (synthetic scene)")
     if args.sync and args.calibration is None:
-        parser.error("--sync is for your data; the synthetic scene is always synchronised")
+        parser.error("--sync is for your data; on the synthetic scene the time offsets are always searched for")
     args.out = args.out or Path(tempfile.mkdtemp(prefix="skeletrack-example-"))
     main(args)

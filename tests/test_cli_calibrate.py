@@ -153,25 +153,28 @@ def test_calibrate_fails_in_one_line_and_writes_nothing(tmp_path):
     assert r.returncode == 2 and ".toml" in r.stderr
 
 
-def test_calibrate_takes_a_sessions_one_trial_and_names_them_when_there_are_several(tmp_path, capsys):
-    # A Pose2Sim session: the calibration beside the trials. With one trial, calibrate takes it and
-    # says so; with two, one error line lists them (their time offsets may differ) and nothing is written.
+def test_calibrate_takes_a_sessions_one_trial_and_names_them_when_there_are_several(tmp_path):
+    # A Pose2Sim session as Pose2Sim lays it out: the calibration beside the participants, a
+    # Config.toml at each level. With one trial, calibrate takes it and says so; with two, one error
+    # line lists them (their time offsets may differ) and nothing is written.
     import shutil
 
-    from skeletrack.cli.calibrate import _one_trial
-
     session = tmp_path / "session"
-    assert main(["synth", "--preset", "demo", "--frames", "10", "--out", str(session / "P1" / "T1")]) == 0
-    shutil.move(session / "P1" / "T1" / "calibration", session / "calibration")
-    assert _one_trial(session) == session / "P1" / "T1"
-    assert f"calibrating from {session / 'P1' / 'T1'}, the only trial in {session}" in capsys.readouterr().out
-    assert _one_trial(session / "P1" / "T1") == session / "P1" / "T1"
-    shutil.copytree(session / "P1" / "T1", session / "P1" / "T2")
-    r = run("calibrate", str(session), "-o", str(tmp_path / "refined.toml"))
+    trial = session / "P1" / "T1"
+    assert main(["synth", "--preset", "demo", "--frames", "40", "--calibration-error", "1,0.05", "--out", str(trial)]) == 0
+    shutil.move(trial / "calibration", session / "calibration")
+    for level in (session, session / "P1"):
+        shutil.copy(trial / "Config.toml", level / "Config.toml")
+    r = run("calibrate", str(session), "-o", str(tmp_path / "one.toml"), "--fix-intrinsics")
+    assert r.returncode == 0, r.stderr
+    assert f"calibrating from {trial}, the one trial found in {session}" in r.stdout
+    assert "self-calibration: refined" in r.stdout and (tmp_path / "one.toml").is_file()
+    shutil.copytree(trial, session / "P1" / "T2")
+    r = run("calibrate", str(session), "-o", str(tmp_path / "two.toml"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
     errors = [line for line in r.stderr.splitlines() if "error:" in line]
     assert len(errors) == 1 and "holds 2 Pose2Sim trials (P1/T1, P1/T2): calibrate from one of them" in errors[0]
-    assert not (tmp_path / "refined.toml").exists()
+    assert not (tmp_path / "two.toml").exists()
 
 
 @pytest.fixture(scope="module")

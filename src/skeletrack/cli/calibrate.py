@@ -59,7 +59,8 @@ def _one_trial(folder: Path) -> Path:
     """The trial ``calibrate FOLDER`` calibrates from: ``folder`` itself, or the only trial below it.
 
     A session's trials share its calibration but not, in general, their time offsets, so one run
-    takes one trial; with several the error lists them (the refined rig serves them all).
+    takes one trial; with several the error lists them (the refined cameras serve them all, the
+    time offsets ``--sync`` finds only the trial they were found in).
     """
     from ..io.session import find_trials
 
@@ -67,10 +68,10 @@ def _one_trial(folder: Path) -> Path:
     if len(trials) > 1:
         shown = ", ".join(str(t.relative_to(folder)) for t in trials[:5]) + (", ..." if len(trials) > 5 else "")
         raise InputError(f"holds {len(trials)} Pose2Sim trials ({shown}): calibrate from one of them "
-                         f"(skeletrack calibrate {trials[0]} -o REFINED.toml); its refined calibration "
-                         "serves every trial recorded with the same cameras", folder)
+                         f"(skeletrack calibrate {trials[0]} -o REFINED.toml); its refined cameras serve "
+                         "every trial recorded with them (with --sync, its time offsets are that trial's)", folder)
     if trials[0] != folder:
-        print(f"calibrating from {trials[0]}, the only trial in {folder}")
+        print(f"calibrating from {trials[0]}, the one trial found in {folder}")
     return trials[0]
 
 
