@@ -153,10 +153,11 @@ def test_calibrate_fails_in_one_line_and_writes_nothing(tmp_path):
     assert r.returncode == 2 and ".toml" in r.stderr
 
 
-def test_calibrate_takes_a_sessions_one_trial_and_names_them_when_there_are_several(tmp_path):
+def test_calibrate_takes_a_sessions_trials_at_once_and_one_with_sync(tmp_path):
     # A Pose2Sim session as Pose2Sim lays it out: the calibration beside the participants, a
-    # Config.toml at each level. With one trial, calibrate takes it and says so; with two, one error
-    # line lists them (their time offsets may differ) and nothing is written.
+    # Config.toml at each level. One trial: calibrate takes it and says so. Two (the first and the
+    # second half of the recording): both at once; with --sync, whose offsets are per trial, one
+    # error line lists them and nothing is written.
     import shutil
 
     session = tmp_path / "session"
@@ -170,11 +171,21 @@ def test_calibrate_takes_a_sessions_one_trial_and_names_them_when_there_are_seve
     assert f"calibrating from {trial}, the one trial found in {session}" in r.stdout
     assert "self-calibration: refined" in r.stdout and (tmp_path / "one.toml").is_file()
     shutil.copytree(trial, session / "P1" / "T2")
-    r = run("calibrate", str(session), "-o", str(tmp_path / "two.toml"))
+    for half, folder in ((slice(20, None), trial), (slice(None, 20), session / "P1" / "T2")):
+        for camera in (folder / "pose").iterdir():
+            for path in sorted(camera.glob("*.json"))[half]:
+                path.unlink()
+    r = run("calibrate", str(session), "-o", str(tmp_path / "both.toml"), "--fix-intrinsics")
+    assert r.returncode == 0, r.stderr
+    assert f"calibrating from the 2 trials in {session} at once (P1/T1, P1/T2): 40 frames" in r.stdout
+    assert "self-calibration: refined" in r.stdout
+    both, true = read_calibration(tmp_path / "both.toml"), read_calibration(trial / "truth_calibration.toml")
+    assert rig_errors(both, true)["rotation_deg"].max() < 0.5
+    r = run("calibrate", str(session), "-o", str(tmp_path / "sync.toml"), "--sync")
     assert r.returncode == 2 and "Traceback" not in r.stderr
     errors = [line for line in r.stderr.splitlines() if "error:" in line]
-    assert len(errors) == 1 and "holds 2 Pose2Sim trials (P1/T1, P1/T2): calibrate from one of them" in errors[0]
-    assert not (tmp_path / "two.toml").exists()
+    assert len(errors) == 1 and "holds 2 Pose2Sim trials (P1/T1, P1/T2), whose time offsets may differ" in errors[0]
+    assert not (tmp_path / "sync.toml").exists()
 
 
 @pytest.fixture(scope="module")

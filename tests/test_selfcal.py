@@ -18,7 +18,7 @@ from skeletrack.selfcal import (SelfCalParams, apply_time_offsets, assignments_i
                                with_rig)
 from skeletrack.selfcal import calibration as calibrate_module
 from skeletrack.selfcal.report import align_rig, transform_rig, umeyama
-from skeletrack.structures import DetectionSequence, FrameDetections
+from skeletrack.structures import DetectionSequence, FrameDetections, join_recordings
 from skeletrack.synthetic import make_scene, perturb_rig, rotation_about
 
 
@@ -95,6 +95,27 @@ def test_camera_time_offset_is_validated_and_kept_by_with_pose():
             Camera(cam.name, cam.K, cam.R, cam.t, time_offset_frames=bad)
     moved = Camera(cam.name, cam.K, cam.R, cam.t, time_offset_frames=4).with_pose(cam.R, cam.t + 1)
     assert moved.time_offset_frames == 4.0
+
+
+def test_join_recordings_renumbers_frames_and_fills_missing_cameras():
+    scene = make_scene("clean", seed=0, frames=6)
+    seq, rig = scene.detections, scene.detections.rig
+    first = seq.select(seq.frames[:3])
+    second_rig = rig.subset(rig.names[1:])  # a trial without the first camera's detections
+    second = DetectionSequence.from_frames(second_rig, seq.skeleton,
+                                           [FrameDetections(f.frame, f.poses[1:]) for f in seq.select(seq.frames[3:])])
+    joined = join_recordings([first, second], rig, gap_frames=100)
+    assert joined.rig is rig and joined.frames == [0, 1, 2, 102, 103, 104]  # 2 + 100 = 102: second's frame 3
+    frame = joined[103]
+    assert frame.frame == 103 and len(frame.poses) == len(rig) and frame.poses[0].shape == (0, seq.skeleton.num_joints, 3)
+    for got, want in zip(frame.poses[1:], seq[4].poses[1:]):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(joined[1].poses[0], seq[1].poses[0])
+    moved = Rig([rig[0].with_pose(rig[0].R, rig[0].t + 0.01), *list(rig)[1:]])
+    with pytest.raises(ValueError, match="camera .* is not calibrated as the rig's"):
+        join_recordings([first, with_rig(second, second_rig), with_rig(first, moved)], rig)
+    with pytest.raises(ValueError, match="no recording"):
+        join_recordings([], rig)
 
 
 def test_apply_time_offsets_puts_every_camera_in_the_first_cameras_timeline():

@@ -19,6 +19,7 @@ from .skeleton import Skeleton
 __all__ = [
     "FrameDetections",
     "DetectionSequence",
+    "join_recordings",
     "JointStatus",
     "FrameResult",
     "Track",
@@ -246,6 +247,70 @@ class DetectionSequence:
         wanted = set(int(f) for f in frames)
         return DetectionSequence(self.rig, self.skeleton, [f for f in self.frames if f in wanted],
                                  self._loader, self.source, self.fps, self.from_files)
+
+
+def join_recordings(sequences: Sequence[DetectionSequence], rig: Rig, gap_frames: int = 10_000) -> DetectionSequence:
+    """Several recordings of one rig as one sequence, for a step that pools them (self-calibration
+    from every trial of a session).
+
+    Recording k's frame f becomes ``base_k + f``: the first keeps its numbers, and each next one
+    starts ``gap_frames`` after the previous one ends, so nothing that links frames over short gaps
+    (tracklets, time-offset searches) links two recordings. Frames are read lazily, from each
+    recording's own loader.
+
+    Parameters
+    ----------
+    sequences : sequence of DetectionSequence
+        The recordings, in order; each one's rig holds the cameras it has detections for.
+    rig : Rig
+        The calibration they share: each recording's cameras must be cameras of it, with the same
+        parameters. The joined sequence has its cameras, poses empty where a recording has none.
+    gap_frames : int
+        Frames left between two recordings (more than any gap or offset the consumer searches).
+
+    Raises
+    ------
+    ValueError
+        No recording, another skeleton than the first's, two stated frame rates that differ (the
+        joined sequence has the one they state, or none), or a camera that is not
+        ``rig``'s or differs from it (the message names the recording and the camera).
+    """
+    if not sequences:
+        raise ValueError("no recording to join")
+    first = sequences[0]
+    where: dict[int, tuple[int, int]] = {}  # joined frame -> (recording, its frame)
+    base, end, fps = 0, None, None
+    for k, seq in enumerate(sequences):
+        if seq.skeleton.name != first.skeleton.name:
+            raise ValueError(f"recording {k + 1} ({seq.source}) has {seq.skeleton.name} poses; the first has "
+                             f"{first.skeleton.name}")
+        if seq.fps is not None and fps is not None and seq.fps != fps:
+            raise ValueError(f"recording {k + 1} ({seq.source}) is at {seq.fps:g} fps; an earlier one at {fps:g}")
+        fps = fps if fps is not None else seq.fps
+        for cam in seq.rig:
+            if cam.name not in rig.names:
+                raise ValueError(f"recording {k + 1} ({seq.source}): camera {cam.name} is not in the rig {list(rig.names)}")
+            ref = rig[cam.name]
+            if not (np.allclose(cam.P, ref.P, rtol=1e-9, atol=1e-12) and cam.dist.shape == ref.dist.shape
+                    and np.allclose(cam.dist, ref.dist, rtol=1e-9, atol=1e-12) and cam.fisheye == ref.fisheye):
+                raise ValueError(f"recording {k + 1} ({seq.source}): camera {cam.name} is not calibrated as the rig's")
+        if not seq.frames:
+            continue
+        if end is not None:
+            base = end + gap_frames - seq.frames[0]
+        where.update((base + f, (k, f)) for f in seq.frames)
+        end = base + seq.frames[-1]
+    columns = [[seq.rig.names.index(n) if n in seq.rig.names else -1 for n in rig.names] for seq in sequences]
+    empty = np.zeros((0, first.skeleton.num_joints, 3))
+
+    def load(frame: int) -> FrameDetections:
+        k, f = where[frame]
+        poses = sequences[k][f].poses
+        return FrameDetections(frame, tuple(poses[c] if c >= 0 else empty for c in columns[k]))
+
+    source = " + ".join(seq.source for seq in sequences)
+    return DetectionSequence(rig, first.skeleton, sorted(where), load, source, fps,
+                             any(seq.from_files for seq in sequences))
 
 
 class JointStatus(IntEnum):

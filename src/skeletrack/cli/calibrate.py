@@ -30,7 +30,7 @@ def add_calibrate(sub, shared: Parents) -> None:
                        epilog=LAYOUT + "\nexamples:\n"
                        "  skeletrack calibrate --calibration calib.toml --detections pose/ -o refined.toml\n"
                        "  skeletrack calibrate my_pose2sim_project/ -o refined.toml --sync\n")
-    c.add_argument("project", nargs="?", metavar="PROJECT_DIR", help="a Pose2Sim trial folder (or a session or participant folder holding one trial)")
+    c.add_argument("project", nargs="?", metavar="PROJECT_DIR", help="a Pose2Sim trial folder, or a session or participant folder (its trials at once; one with --sync)")
     c.add_argument("-o", "--output", required=True, metavar="REFINED.toml", help="the refined calibration")
     add_calibration_flags(c)
     c.set_defaults(func=cmd_calibrate)
@@ -46,33 +46,52 @@ def add_calibration_flags(parser) -> None:
 
 
 def cmd_calibrate(args) -> int:
-    if args.project:  # a Pose2Sim session or participant folder: its one trial, or say which to take
-        args = argparse.Namespace(**{**vars(args), "project": str(_one_trial(Path(args.project)))})
-    seq, rig = load_inputs(args, full_rig=True)
+    if args.project:  # a Pose2Sim session or participant folder: its trials, pooled
+        seq, rig = _session_inputs(args)
+    else:
+        seq, rig = load_inputs(args, full_rig=True)
     result = refine_calibration(seq, args.sync, args.fix_intrinsics, args.output, given=rig, quiet=args.quiet)
     print(result.format())
     print(f"wrote {args.output}")
     return 0
 
 
-def _one_trial(folder: Path) -> Path:
-    """The trial ``calibrate FOLDER`` calibrates from: ``folder`` itself, or the only trial below it.
+def _session_inputs(args):
+    """``(seq, rig)`` of ``calibrate PROJECT_DIR``: the trial's detections, or those of every trial
+    of a session or participant folder joined into one sequence (``structures.join_recordings``).
 
-    A session's trials share its calibration but not, in general, their time offsets, so one run
-    takes one trial; with several the error lists them (the refined cameras serve them all, the
-    time offsets ``--sync`` finds only the trial they were found in).
+    A session's trials share its calibration, so more of them fix the cameras better; they need not
+    share their time offsets, so with ``--sync`` one run takes one trial, and the error lists them.
     """
-    from ..io.session import find_trials
+    import numpy as np
 
+    from ..io.session import find_trials
+    from ..structures import join_recordings
+
+    folder = Path(args.project)
     trials = find_trials(folder)
-    if len(trials) > 1:
-        shown = ", ".join(str(t.relative_to(folder)) for t in trials[:5]) + (", ..." if len(trials) > 5 else "")
-        raise InputError(f"holds {len(trials)} Pose2Sim trials ({shown}): calibrate from one of them "
-                         f"(skeletrack calibrate {trials[0]} -o REFINED.toml); its refined cameras serve "
-                         "every trial recorded with them (with --sync, its time offsets are that trial's)", folder)
-    if trials[0] != folder:
-        print(f"calibrating from {trials[0]}, the one trial found in {folder}")
-    return trials[0]
+    if len(trials) == 1:
+        if trials[0] != folder:
+            print(f"calibrating from {trials[0]}, the one trial found in {folder}")
+        return load_inputs(argparse.Namespace(**{**vars(args), "project": str(trials[0])}), full_rig=True)
+    shown = ", ".join(str(t.relative_to(folder)) for t in trials[:5]) + (", ..." if len(trials) > 5 else "")
+    if args.sync:
+        raise InputError(f"holds {len(trials)} Pose2Sim trials ({shown}), whose time offsets may differ: with "
+                         f"--sync, calibrate from one of them (skeletrack calibrate {trials[0]} -o REFINED.toml --sync); "
+                         "without --sync, from all of them at once", folder)
+    loaded = [load_inputs(argparse.Namespace(**{**vars(args), "project": str(t)}), full_rig=True) for t in trials]
+    rig = loaded[0][1]
+    for trial, (_, other) in zip(trials[1:], loaded[1:]):
+        if other.names != rig.names or not all(np.allclose(a.P, b.P) for a, b in zip(other, rig)):
+            raise InputError(f"{trial} is calibrated otherwise than {trials[0]}: calibrate each trial on its own",
+                             folder)
+    try:
+        seq = join_recordings([s for s, _ in loaded], rig)
+    except ValueError as exc:  # another pose model or frame rate in one trial
+        raise InputError(str(exc), folder) from None
+    print(f"calibrating from the {len(trials)} trials in {folder} at once ({shown}): "
+          f"{sum(len(s.frames) for s, _ in loaded)} frames")
+    return seq, rig
 
 
 def refine_calibration(seq, sync: bool, fix_intrinsics: bool, output, given=None, quiet: bool = True) -> "object":
