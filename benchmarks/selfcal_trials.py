@@ -11,8 +11,8 @@ person-frames used and the seconds; and, for reference, the same frames as one r
 
 Usage (from the repository root, in skeletrack's environment)::
 
-    python benchmarks/selfcal_trials.py [--seeds 0 1 2 3] [--trials 1 2 3 5] [--trial-frames 60]
-        [--rotation 2] [--translation 0.1] [--json out.json]
+    python benchmarks/selfcal_trials.py [--seeds 0 1 2 3 4 5 6 7] [--trials 1 2 3 5] [--trial-frames 40]
+        [--scene-trials 5] [--rotation 2] [--translation 0.1] [--json out.json]
 """
 
 from __future__ import annotations
@@ -43,20 +43,24 @@ def run(detections, truth_rig) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(8)))
     ap.add_argument("--trials", type=int, nargs="+", default=[1, 2, 3, 5], help="how many trials to join")
-    ap.add_argument("--trial-frames", type=int, default=60)
+    ap.add_argument("--trial-frames", type=int, default=40)
+    ap.add_argument("--scene-trials", type=int, default=5, help="the scene is this many trials long")
     ap.add_argument("--rotation", type=float, default=2.0, help="every camera's rotation error, deg")
     ap.add_argument("--translation", type=float, default=0.1, help="every camera's centre error, m")
     ap.add_argument("--json")
     args = ap.parse_args(argv)
+    if max(args.trials) > args.scene_trials:
+        ap.error(f"--trials asks for {max(args.trials)} trials; the scene holds --scene-trials {args.scene_trials}")
     logging.basicConfig(level=logging.ERROR, format="%(levelname)s %(name)s: %(message)s")
     rows = []
     n = args.trial_frames
     print(f"lab, {args.rotation:g} deg / {100 * args.translation:g} cm off, trials of {n} frames; worst camera "
           "against the truth (gauge-free)")
     for seed in args.seeds:
-        scene = make_scene("lab", seed=seed, frames=n * max(args.trials), rotation_error_deg=args.rotation,
+        # The scene's length is fixed, so that a trial's frames do not depend on how many are joined.
+        scene = make_scene("lab", seed=seed, frames=n * args.scene_trials, rotation_error_deg=args.rotation,
                            translation_error_m=args.translation)
         frames = scene.detections.frames
         trials = [scene.detections.select(frames[i * n:(i + 1) * n]) for i in range(max(args.trials))]

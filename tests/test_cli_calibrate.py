@@ -3,6 +3,7 @@ reconstruct, evaluate and export (issue 15's wiring into the product)."""
 
 import dataclasses
 import json
+import re
 import subprocess
 import sys
 
@@ -175,12 +176,21 @@ def test_calibrate_takes_a_sessions_trials_at_once_and_one_with_sync(tmp_path):
         for camera in (folder / "pose").iterdir():
             for path in sorted(camera.glob("*.json"))[half]:
                 path.unlink()
+    shutil.rmtree(session / "P1" / "T2" / "pose" / "cam_03_json")  # in T1 only
+    for folder in (trial, session / "P1" / "T2"):
+        shutil.rmtree(folder / "pose" / "cam_04_json")  # in neither: written as given
     r = run("calibrate", str(session), "-o", str(tmp_path / "both.toml"), "--fix-intrinsics")
     assert r.returncode == 0, r.stderr
     assert f"calibrating from the 2 trials in {session} at once (P1/T1, P1/T2): 40 frames" in r.stdout
-    assert "self-calibration: refined" in r.stdout
+    assert "self-calibration: refined" in r.stdout and "note: cam_04: no detections, so not refined" in r.stdout
     both, true = read_calibration(tmp_path / "both.toml"), read_calibration(trial / "truth_calibration.toml")
-    assert rig_errors(both, true)["rotation_deg"].max() < 0.5
+    given = read_calibration(session / "calibration" / "Calib_scene.toml")
+    assert both.names == given.names and np.allclose(both["cam_04"].P, given["cam_04"].P)
+    three = [n for n in both.names if n != "cam_04"]
+    assert rig_errors(both.subset(three), true.subset(three))["rotation_deg"].max() < 0.5
+    alone = run("calibrate", str(trial), "-o", str(tmp_path / "alone.toml"), "--fix-intrinsics")
+    used = [int(re.search(r"(\d+) person-frames of", out).group(1)) for out in (r.stdout, alone.stdout)]
+    assert used[0] > 1.5 * used[1]  # the second trial's people joined the first's
     r = run("calibrate", str(session), "-o", str(tmp_path / "sync.toml"), "--sync")
     assert r.returncode == 2 and "Traceback" not in r.stderr
     errors = [line for line in r.stderr.splitlines() if "error:" in line]

@@ -116,6 +116,15 @@ def test_join_recordings_renumbers_frames_and_fills_missing_cameras():
         join_recordings([first, with_rig(second, second_rig), with_rig(first, moved)], rig)
     with pytest.raises(ValueError, match="no recording"):
         join_recordings([], rig)
+    offset = Rig([dataclasses.replace(rig[0], time_offset_frames=2.0), *list(rig)[1:]])
+    with pytest.raises(ValueError, match="another time offset"):
+        join_recordings([first, with_rig(first, offset)], rig)
+    with pytest.raises(ValueError, match="not in the rig"):
+        join_recordings([first], second_rig)
+    with pytest.raises(ValueError, match="gap_frames"):
+        join_recordings([first, second], rig, gap_frames=0)
+    nobody = first.select([])  # an empty recording takes no frame numbers
+    assert join_recordings([first, nobody, second], rig, gap_frames=100).frames == joined.frames
 
 
 def test_apply_time_offsets_puts_every_camera_in_the_first_cameras_timeline():

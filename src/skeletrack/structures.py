@@ -266,17 +266,22 @@ def join_recordings(sequences: Sequence[DetectionSequence], rig: Rig, gap_frames
         The calibration they share: each recording's cameras must be cameras of it, with the same
         parameters. The joined sequence has its cameras, poses empty where a recording has none.
     gap_frames : int
-        Frames left between two recordings (more than any gap or offset the consumer searches).
+        Frames left between two recordings (more than any gap or offset the consumer searches;
+        self-calibration links over a few frames and searches offsets of up to
+        ``max_offset_frames``, 15).
 
     Raises
     ------
     ValueError
         No recording, another skeleton than the first's, two stated frame rates that differ (the
-        joined sequence has the one they state, or none), or a camera that is not
-        ``rig``'s or differs from it (the message names the recording and the camera).
+        joined sequence has the one they state, or none), a camera that is not ``rig``'s or
+        differs from it, its time offset included (the message names the recording and the
+        camera), or ``gap_frames`` under 1.
     """
     if not sequences:
         raise ValueError("no recording to join")
+    if int(gap_frames) != gap_frames or gap_frames < 1:
+        raise ValueError(f"gap_frames must be a whole number of frames >= 1; got {gap_frames!r}")
     first = sequences[0]
     where: dict[int, tuple[int, int]] = {}  # joined frame -> (recording, its frame)
     base, end, fps = 0, None, None
@@ -292,14 +297,17 @@ def join_recordings(sequences: Sequence[DetectionSequence], rig: Rig, gap_frames
                 raise ValueError(f"recording {k + 1} ({seq.source}): camera {cam.name} is not in the rig {list(rig.names)}")
             ref = rig[cam.name]
             if not (np.allclose(cam.P, ref.P, rtol=1e-9, atol=1e-12) and cam.dist.shape == ref.dist.shape
-                    and np.allclose(cam.dist, ref.dist, rtol=1e-9, atol=1e-12) and cam.fisheye == ref.fisheye):
-                raise ValueError(f"recording {k + 1} ({seq.source}): camera {cam.name} is not calibrated as the rig's")
+                    and np.allclose(cam.dist, ref.dist, rtol=1e-9, atol=1e-12) and cam.fisheye == ref.fisheye
+                    and cam.time_offset_frames == ref.time_offset_frames):
+                raise ValueError(f"recording {k + 1} ({seq.source}): camera {cam.name} is not calibrated as the rig's"
+                                 + (" (another time offset)" if cam.time_offset_frames != ref.time_offset_frames else ""))
         if not seq.frames:
             continue
+        lo, hi = min(seq.frames), max(seq.frames)
         if end is not None:
-            base = end + gap_frames - seq.frames[0]
+            base = end + int(gap_frames) - lo
         where.update((base + f, (k, f)) for f in seq.frames)
-        end = base + seq.frames[-1]
+        end = base + hi
     columns = [[seq.rig.names.index(n) if n in seq.rig.names else -1 for n in rig.names] for seq in sequences]
     empty = np.zeros((0, first.skeleton.num_joints, 3))
 

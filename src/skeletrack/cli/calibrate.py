@@ -79,15 +79,23 @@ def _session_inputs(args):
         raise InputError(f"holds {len(trials)} Pose2Sim trials ({shown}), whose time offsets may differ: with "
                          f"--sync, calibrate from one of them (skeletrack calibrate {trials[0]} -o REFINED.toml --sync); "
                          "without --sync, from all of them at once", folder)
+    if args.detections:
+        raise InputError(f"holds {len(trials)} Pose2Sim trials ({shown}): --detections names one recording's "
+                         "poses; give a trial folder with it, or leave it out", folder)
     loaded = [load_inputs(argparse.Namespace(**{**vars(args), "project": str(t)}), full_rig=True) for t in trials]
     rig = loaded[0][1]
     for trial, (_, other) in zip(trials[1:], loaded[1:]):
-        if other.names != rig.names or not all(np.allclose(a.P, b.P) for a, b in zip(other, rig)):
-            raise InputError(f"{trial} is calibrated otherwise than {trials[0]}: calibrate each trial on its own",
-                             folder)
+        same = other.names == rig.names and all(
+            np.allclose(a.P, b.P) and a.time_offset_frames == b.time_offset_frames for a, b in zip(other, rig))
+        if not same:
+            raise InputError(f"{trial} is calibrated otherwise than {trials[0]} (cameras, poses or time offsets): "
+                             "calibrate each trial on its own", folder)
+    # The joined sequence has the cameras some trial has detections for; the others are written as
+    # given (refine_calibration's `given`), as for one trial.
+    seen = {n for s, _ in loaded for n in s.rig.names}
     try:
-        seq = join_recordings([s for s, _ in loaded], rig)
-    except ValueError as exc:  # another pose model or frame rate in one trial
+        seq = join_recordings([s for s, _ in loaded], rig.subset([n for n in rig.names if n in seen]))
+    except ValueError as exc:  # another pose model in one trial
         raise InputError(str(exc), folder) from None
     print(f"calibrating from the {len(trials)} trials in {folder} at once ({shown}): "
           f"{sum(len(s.frames) for s, _ in loaded)} frames")

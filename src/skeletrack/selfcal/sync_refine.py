@@ -129,8 +129,11 @@ class LeaveOneOut:
     ----------
     camera : Camera, c under the rig
     points : (n, J, 3) float64, metres: the joints the other cameras triangulate, per row
-    table : (G, W) int64, row of each group at each frame ``f_lo + w`` of the first camera's timeline (-1)
-    f_lo : int
+    keys : (n,) int64, ascending: ``group * width + (frame - f_lo)`` of each row of ``points``, a
+        frame of the first camera's timeline (looked up by bisection: a dense (groups, frames)
+        table would hold every frame between two joined recordings)
+    rows : (n,) int64, the row of ``points`` of each key
+    f_lo, width : int
     group, frame : (m,) int64, camera c's associated poses: their group and own frame
     uv : (m, J, 2) float64, their undistorted pixels; size : (m,) their bounding-box diagonals, px
     scale : float, the Cauchy scale, share of the size; min_poses : int
@@ -138,8 +141,10 @@ class LeaveOneOut:
 
     camera: Camera
     points: np.ndarray
-    table: np.ndarray
+    keys: np.ndarray
+    rows: np.ndarray
     f_lo: int
+    width: int
     group: np.ndarray
     frame: np.ndarray
     uv: np.ndarray
@@ -155,14 +160,20 @@ class LeaveOneOut:
         F0 = np.floor(t + 1e-9).astype(np.int64)
         a = np.clip(t - F0, 0.0, 1.0)
         i0 = F0 - self.f_lo
-        width = self.table.shape[1]
-        inside = (i0 >= 0) & (i0 + 1 < width)
-        r0 = np.where(inside, self.table[self.group, np.clip(i0, 0, width - 1)], -1)
-        r1 = np.where(inside, self.table[self.group, np.clip(i0 + 1, 0, width - 1)], -1)
+        inside = (i0 >= 0) & (i0 + 1 < self.width)
+        r0 = np.where(inside, self._row(self.group * self.width + i0), -1)
+        r1 = np.where(inside, self._row(self.group * self.width + i0 + 1), -1)
         ok = (r0 >= 0) & ((a < 1e-9) | (r1 >= 0))
         k = np.flatnonzero(ok)
         w = a[k, None, None]
         return k, (1.0 - w) * self.points[r0[k]] + w * self.points[np.where(r1[k] >= 0, r1[k], r0[k])]
+
+    def _row(self, key: np.ndarray) -> np.ndarray:
+        """The row of ``points`` of each key, -1 where there is none."""
+        if not len(self.keys):
+            return np.full(key.shape, -1, dtype=np.int64)
+        i = np.minimum(np.searchsorted(self.keys, key), len(self.keys) - 1)
+        return np.where(self.keys[i] == key, self.rows[i], -1)
 
     def cost(self, delta: float, camera: Camera | None = None) -> tuple[float, int]:
         """``(value, poses)``: the mean over the poses compared of ``log(1 + (e / scale)^2)``, e the
@@ -229,11 +240,12 @@ def leave_one_out(index: TrackletIndex, groups: list[list[int]], rig: Rig, offse
     X, _ = triangulate_problem(rig.subset([rig.names[o] for o in others]), obs[keep][:, :, others],
                                conf[keep][:, :, others])  # NaN where under two views agree
     f_lo = int(frame.min())
-    table = np.full((len(groups), int(frame.max()) - f_lo + 2), -1, dtype=np.int64)
-    table[group, frame - f_lo] = np.arange(len(group))
+    width = int(frame.max()) - f_lo + 2
+    key = group * width + (frame - f_lo)
+    order = np.argsort(key, kind="stable")
     uv = index.poses[c].uv[rows]
-    return LeaveOneOut(rig[c], X, table, f_lo, G, f, uv, _sizes(uv), params.sync_cost_scale,
-                       params.min_overlap_samples)
+    return LeaveOneOut(rig[c], X, key[order], order.astype(np.int64), f_lo, width, G, f, uv, _sizes(uv),
+                       params.sync_cost_scale, params.min_overlap_samples)
 
 
 def refine_offsets(index: TrackletIndex, groups: list[list[int]], rig: Rig, offsets: np.ndarray,
