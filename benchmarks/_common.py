@@ -55,6 +55,17 @@ def source_state() -> str:
     return f"commit {rev}" + (f" + uncommitted changes in {', '.join(changed)}" if changed else " (clean)")
 
 
+def write_json(path, args, **fields) -> None:
+    """A benchmark's figures as JSON to ``path`` (nothing when it is None), with the machine, the
+    source state and the command's arguments (``args``, an argparse namespace) beside them."""
+    if path is None:
+        return
+    import json
+
+    with open(path, "w") as fh:
+        json.dump({"machine": machine(), "source": source_state(), "args": vars(args), **fields}, fh, indent=1)
+
+
 def parse_assignments(items) -> dict:
     """``["key=value", ...]`` to a dict, each value read as a Python literal when it is one
     (``3``, ``0.5``, ``True``, ``(3.0, 4.0)``), else kept as the string."""

@@ -24,13 +24,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 import time
 
 import numpy as np
 
-from _common import machine, source_state
+from _common import machine, source_state, write_json
 from skeletrack.selfcal import SelfCalParams
 from skeletrack.selfcal import calibration as selfcal_calibration
 from skeletrack.selfcal.matching import cluster_tracklets, tracklet_costs, tracklet_index
@@ -88,9 +87,7 @@ def main(argv=None) -> int:
         g = [100 * r[mode]["grouped"] for r in rows]
         print(f"{mode:9s}: wrong {min(w):.1f}-{max(w):.1f} % over seeds {args.seeds[0]}-{args.seeds[-1]}, "
               f"grouped {min(g):.1f}-{max(g):.1f} %")
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump({"machine": machine(), "source": source_state(), "args": vars(args), "rows": rows}, fh, indent=1)
+    write_json(args.json, args, rows=rows)
     return 0
 
 

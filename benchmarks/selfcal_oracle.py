@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import machine, source_state
+from _common import machine, source_state, write_json
 from selfcal import BOUNDS, MPJPE_BOUNDS, SEED_CASES, _param, _scene, score, truth_recon
 from skeletrack.camera import Camera
 from skeletrack.selfcal import SelfCalParams, align_rig, calibrate, rig_errors
@@ -233,9 +233,7 @@ def main(argv=None) -> int:
             worst = [r["rows"][name]["centre_max_cm"] for r in rows]
             print(f"  {name:62s} {met} of {len(rows)}, worst centre {max(worst):.2f} cm (median {np.median(worst):.2f})")
         seeds.extend(rows)
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump({"machine": machine(), "source": source_state(), "args": vars(args), "seeds": seeds}, fh, indent=1)
+    write_json(args.json, args, seeds=seeds)
     return 0
 
 

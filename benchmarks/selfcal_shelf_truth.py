@@ -40,7 +40,6 @@ Usage (from the repository root, in skeletrack's environment)::
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 import time
@@ -50,7 +49,7 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares, linear_sum_assignment
 
-from _common import machine, read_shelf, shelf_root, source_state
+from _common import read_shelf, shelf_root, write_json
 from skeletrack.camera import Rig
 from skeletrack.evaluation import evaluate_shelf
 from skeletrack.io.shelf import read_shelf_gt
@@ -237,11 +236,8 @@ def main(argv=None) -> int:
     print(f"average PCP: published {scores['published']:.2f}, resected from the truth {scores['truth']:.2f} "
           f"(with the joint offsets {scores['truth_offsets']:.2f}), "
           f"self-calibrated (from the published, K fixed) {scores['self']:.2f}; {time.perf_counter() - t0:.0f} s")
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump({"machine": machine(), "source": source_state(), "args": vars(args), "cameras": rows,
-                       "joint_offsets_m": dict(zip(names, offsets.tolist())),
-                       "shifted_published_px": {str(k): v for k, v in shifted.items()}, "pcp": scores}, fh, indent=1)
+    write_json(args.json, args, cameras=rows, joint_offsets_m=dict(zip(names, offsets.tolist())),
+               shifted_published_px={str(k): v for k, v in shifted.items()}, pcp=scores)
     return 0
 
 

@@ -18,14 +18,13 @@ Usage (from the repository root, in skeletrack's environment)::
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 import time
 
 import numpy as np
 
-from _common import machine, source_state
+from _common import write_json
 from skeletrack.selfcal import calibrate, rig_errors
 from skeletrack.structures import join_recordings
 from skeletrack.synthetic import make_scene
@@ -82,9 +81,7 @@ def main(argv=None) -> int:
             print(f"  {label:28s} {np.median([r['rot_max_deg'] for r in sel]):.3f} deg, "
                   f"{np.median([r['centre_max_cm'] for r in sel]):.2f} cm (worst seed {max(r['rot_max_deg'] for r in sel):.3f} "
                   f"deg, {max(r['centre_max_cm'] for r in sel):.2f} cm)")
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump({"machine": machine(), "source": source_state(), "args": vars(args), "rows": rows}, fh, indent=1)
+    write_json(args.json, args, rows=rows)
     return 0
 
 
