@@ -327,7 +327,7 @@ def test_pose2sim_page_commands_run_as_printed(scene, tmp_path, monkeypatch, cap
     import shlex
 
     commands = _page_commands()
-    assert len(commands) == 4 and all("S00_Demo_Session" in c for c in commands)
+    assert len(commands) == 6 and all("S00_Demo_Session" in c for c in commands)
     session = write_session(scene, tmp_path, trials=(DEMO_TRIAL.name,),
                             names=(DEMO_SESSION.name, DEMO_TRIAL.parent.name, "Calib_qualisys.toml"))
     trial = session / DEMO_TRIAL
