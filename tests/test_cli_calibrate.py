@@ -154,11 +154,10 @@ def test_calibrate_fails_in_one_line_and_writes_nothing(tmp_path):
     assert r.returncode == 2 and ".toml" in r.stderr
 
 
-def test_calibrate_takes_a_sessions_trials_at_once_and_one_with_sync(tmp_path):
-    # A Pose2Sim session as Pose2Sim lays it out: the calibration beside the participants, a
-    # Config.toml at each level. One trial: calibrate takes it and says so. Two (the first and the
-    # second half of the recording): both at once; with --sync, whose offsets are per trial, one
-    # error line lists them and nothing is written.
+def _session(tmp_path, halves: bool = True):
+    """A Pose2Sim session as Pose2Sim lays it out (the calibration, 1 deg / 5 cm off, beside the
+    participant; a Config.toml at each level) holding trial P1/T1 of 40 frames; with ``halves``,
+    also P1/T2, T1 keeping the first 20 frames and T2 the last 20."""
     import shutil
 
     session = tmp_path / "session"
@@ -167,15 +166,27 @@ def test_calibrate_takes_a_sessions_trials_at_once_and_one_with_sync(tmp_path):
     shutil.move(trial / "calibration", session / "calibration")
     for level in (session, session / "P1"):
         shutil.copy(trial / "Config.toml", level / "Config.toml")
+    if halves:
+        shutil.copytree(trial, session / "P1" / "T2")
+        for half, folder in ((slice(20, None), trial), (slice(None, 20), session / "P1" / "T2")):
+            for camera in (folder / "pose").iterdir():
+                for path in sorted(camera.glob("*.json"))[half]:
+                    path.unlink()
+    return session, trial
+
+
+def test_calibrate_takes_a_sessions_trials_at_once_and_one_with_sync(tmp_path):
+    # One trial: calibrate takes it and says so. Two (the first and the second half of the
+    # recording): both at once; with --sync, whose offsets are per trial, one error line lists
+    # them and nothing is written.
+    import shutil
+
+    session, trial = _session(tmp_path / "one", halves=False)
     r = run("calibrate", str(session), "-o", str(tmp_path / "one.toml"), "--fix-intrinsics")
     assert r.returncode == 0, r.stderr
     assert f"calibrating from {trial}, the one trial found in {session}" in r.stdout
     assert "self-calibration: refined" in r.stdout and (tmp_path / "one.toml").is_file()
-    shutil.copytree(trial, session / "P1" / "T2")
-    for half, folder in ((slice(20, None), trial), (slice(None, 20), session / "P1" / "T2")):
-        for camera in (folder / "pose").iterdir():
-            for path in sorted(camera.glob("*.json"))[half]:
-                path.unlink()
+    session, trial = _session(tmp_path / "two")
     shutil.rmtree(session / "P1" / "T2" / "pose" / "cam_03_json")  # in T1 only
     for folder in (trial, session / "P1" / "T2"):
         shutil.rmtree(folder / "pose" / "cam_04_json")  # in neither: written as given
@@ -196,6 +207,23 @@ def test_calibrate_takes_a_sessions_trials_at_once_and_one_with_sync(tmp_path):
     errors = [line for line in r.stderr.splitlines() if "error:" in line]
     assert len(errors) == 1 and "holds 2 Pose2Sim trials (P1/T1, P1/T2), whose time offsets may differ" in errors[0]
     assert not (tmp_path / "sync.toml").exists()
+
+
+def test_reconstruct_a_session_refines_the_calibration_from_its_trials_at_once(tmp_path):
+    session, trial = _session(tmp_path)
+    r = run("reconstruct", "-q", str(session), "--refine-calibration", "--fix-intrinsics", "--no-refine")
+    assert r.returncode == 0, r.stderr
+    assert f"calibrating from the 2 trials in {session} at once (P1/T1, P1/T2): 40 frames" in r.stdout
+    assert r.stdout.count("self-calibration: refined") == 1  # once, for both
+    written = [t / "pose-3d" / "skeletrack.calibration.toml" for t in (trial, session / "P1" / "T2")]
+    assert written[0].read_text() == written[1].read_text()
+    for t in (trial, session / "P1" / "T2"):
+        assert (t / "pose-3d" / "skeletrack.json").is_file()
+    true = read_calibration(trial / "truth_calibration.toml")
+    assert rig_errors(read_calibration(written[0]), true)["rotation_deg"].max() < 0.5
+    r = run("reconstruct", "-q", str(session), "--refine-calibration", "--sync", "--no-refine")
+    assert r.returncode == 0, r.stderr  # with --sync, each trial its own calibration and offsets
+    assert r.stdout.count("self-calibration:") == 2 and "at once" not in r.stdout
 
 
 @pytest.fixture(scope="module")

@@ -69,10 +69,37 @@ def _reconstruct_session(args, trials) -> int:
     if single:
         raise InputError(f"{args.project} holds {len(trials)} trials, each written into its own pose-3d/: "
                          f"drop {', '.join(single)}, or give one trial")
+    if args.refine_calibration and not args.sync:
+        args = _session_refined_calibration(args, trials)
     for k, trial in enumerate(trials, 1):
         print(f"trial {k}/{len(trials)}: {trial}")
         _reconstruct(argparse.Namespace(**{**vars(args), "project": str(trial)}))
     return 0
+
+
+def _session_refined_calibration(args, trials) -> argparse.Namespace:
+    """``reconstruct SESSION_DIR --refine-calibration`` without ``--sync``: the cameras refined once
+    from every trial at once (as ``calibrate SESSION_DIR``: short trials fix them better together),
+    written into each trial's ``pose-3d/skeletrack.calibration.toml``; the arguments for the trials,
+    which then reconstruct with that file. With ``--sync`` each trial is refined on its own, its
+    time offsets being its own."""
+    import shutil
+
+    from .calibrate import _session_inputs
+
+    seq, rig = _session_inputs(args)
+    first = trials[0] / "pose-3d" / "skeletrack.calibration.toml"
+    result = refine_calibration(seq, False, args.fix_intrinsics, first, given=rig, quiet=args.quiet)
+    for line in result.format().splitlines():
+        print(line)
+    for trial in trials:
+        written = trial / "pose-3d" / "skeletrack.calibration.toml"
+        if written != first:
+            written.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(first, written)
+        print(f"wrote {written}")
+    return argparse.Namespace(**{**vars(args), "calibration": str(first), "refine_calibration": False,
+                                 "fix_intrinsics": False})
 
 
 def _reconstruct(args) -> int:
