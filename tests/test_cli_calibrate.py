@@ -209,6 +209,20 @@ def test_calibrate_takes_a_sessions_trials_at_once_and_one_with_sync(tmp_path):
     assert not (tmp_path / "sync.toml").exists()
 
 
+def test_calibrate_a_session_whose_trials_are_calibrated_otherwise_fails_in_one_line(tmp_path):
+    import shutil
+
+    session, trial = _session(tmp_path)
+    other = session / "P1" / "T2" / "calibration"  # T2's own calibration: the true one, not the session's
+    other.mkdir()
+    shutil.copy(trial / "truth_calibration.toml", other / "Calib_scene.toml")
+    r = run("calibrate", str(session), "-o", str(tmp_path / "refined.toml"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    errors = [line for line in r.stderr.splitlines() if "error:" in line]
+    assert len(errors) == 1 and "T2 is calibrated otherwise than" in errors[0], r.stderr
+    assert not (tmp_path / "refined.toml").exists()
+
+
 def test_reconstruct_a_session_refines_the_calibration_from_its_trials_at_once(tmp_path):
     session, trial = _session(tmp_path)
     r = run("reconstruct", "-q", str(session), "--refine-calibration", "--fix-intrinsics", "--no-refine")
