@@ -296,6 +296,13 @@ class Camera:
             & (uv[..., 1] >= -margin_px) & (uv[..., 1] <= h - 1 + margin_px)
         )
 
+    def same_calibration(self, other: "Camera") -> bool:
+        """Whether ``other`` is this camera as calibrated: projection, distortion model and
+        coefficients, and time offset (its name and image size aside)."""
+        return bool(np.allclose(self.P, other.P, rtol=1e-9, atol=1e-12) and self.dist.shape == other.dist.shape
+                    and np.allclose(self.dist, other.dist, rtol=1e-9, atol=1e-12) and self.fisheye == other.fisheye
+                    and self.time_offset_frames == other.time_offset_frames)
+
     def with_pose(self, R: np.ndarray, t: np.ndarray) -> "Camera":
         """The same intrinsics with another camera-from-world pose."""
         return Camera(self.name, self.K, R, t, self.dist, self.size, self.fisheye, self.time_offset_frames)

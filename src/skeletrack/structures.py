@@ -296,9 +296,7 @@ def join_recordings(sequences: Sequence[DetectionSequence], rig: Rig, gap_frames
             if cam.name not in rig.names:
                 raise ValueError(f"recording {k + 1} ({seq.source}): camera {cam.name} is not in the rig {list(rig.names)}")
             ref = rig[cam.name]
-            if not (np.allclose(cam.P, ref.P, rtol=1e-9, atol=1e-12) and cam.dist.shape == ref.dist.shape
-                    and np.allclose(cam.dist, ref.dist, rtol=1e-9, atol=1e-12) and cam.fisheye == ref.fisheye
-                    and cam.time_offset_frames == ref.time_offset_frames):
+            if not cam.same_calibration(ref):
                 raise ValueError(f"recording {k + 1} ({seq.source}): camera {cam.name} is not calibrated as the rig's"
                                  + (" (another time offset)" if cam.time_offset_frames != ref.time_offset_frames else ""))
         if not seq.frames:

@@ -63,8 +63,6 @@ def _session_inputs(args):
     A session's trials share its calibration, so more of them fix the cameras better; they need not
     share their time offsets, so with ``--sync`` one run takes one trial, and the error lists them.
     """
-    import numpy as np
-
     from ..io.session import find_trials
     from ..structures import join_recordings
 
@@ -85,9 +83,7 @@ def _session_inputs(args):
     loaded = [load_inputs(argparse.Namespace(**{**vars(args), "project": str(t)}), full_rig=True) for t in trials]
     rig = loaded[0][1]
     for trial, (_, other) in zip(trials[1:], loaded[1:]):
-        same = other.names == rig.names and all(
-            np.allclose(a.P, b.P) and a.time_offset_frames == b.time_offset_frames for a, b in zip(other, rig))
-        if not same:
+        if other.names != rig.names or not all(a.same_calibration(b) for a, b in zip(other, rig)):
             raise InputError(f"{trial} is calibrated otherwise than {trials[0]} (cameras, poses or time offsets): "
                              "calibrate each trial on its own", folder)
     # The joined sequence has the cameras some trial has detections for; the others are written as

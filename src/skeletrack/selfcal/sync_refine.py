@@ -169,9 +169,8 @@ class LeaveOneOut:
         return k, (1.0 - w) * self.points[r0[k]] + w * self.points[np.where(r1[k] >= 0, r1[k], r0[k])]
 
     def _row(self, key: np.ndarray) -> np.ndarray:
-        """The row of ``points`` of each key, -1 where there is none."""
-        if not len(self.keys):
-            return np.full(key.shape, -1, dtype=np.int64)
+        """The row of ``points`` of each key, -1 where there is none (``keys`` is never empty:
+        :func:`leave_one_out` returns None instead)."""
         i = np.minimum(np.searchsorted(self.keys, key), len(self.keys) - 1)
         return np.where(self.keys[i] == key, self.rows[i], -1)
 
@@ -244,7 +243,7 @@ def leave_one_out(index: TrackletIndex, groups: list[list[int]], rig: Rig, offse
     key = group * width + (frame - f_lo)
     order = np.argsort(key, kind="stable")
     uv = index.poses[c].uv[rows]
-    return LeaveOneOut(rig[c], X, key[order], order.astype(np.int64), f_lo, width, G, f, uv, _sizes(uv),
+    return LeaveOneOut(rig[c], X, key[order], order, f_lo, width, G, f, uv, _sizes(uv),
                        params.sync_cost_scale, params.min_overlap_samples)
 
 
